@@ -1,0 +1,55 @@
+"""Static settings of a simulation run (hashable, so jit can specialise on them)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """How a run is integrated and judged (SPEC, "Simulation" and "Outcome").
+
+    Arguments:
+    - `T`: horizon in seconds (default 20 s; the paper gives none).
+    - `dt`: RK4 step in seconds (default 1 ms).
+    - `control_every`: the controller runs every this many steps and its torques are held
+      in between (zero-order hold); 1 is a 1 kHz digital controller at dt = 1 ms.
+    - `theta_fall`: |θ_b| at which the chair has fallen (default π/2).
+    - `theta_p_max`: the pendulum's allowed range, max |θ_p| (default π/2).
+    - `balance_theta_b`, `balance_dtheta_b`: final |θ_b| and |θ̇_b| below which a run that
+      did not fall counts as balanced (0.02 rad, 0.05 rad/s); `balance_theta_b` is also the
+      band of `settling_time`.
+    """
+
+    T: float = 20.0
+    dt: float = 1e-3
+    control_every: int = 1
+    theta_fall: float = math.pi / 2
+    theta_p_max: float = math.pi / 2
+    balance_theta_b: float = 0.02
+    balance_dtheta_b: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("T", "dt", "theta_fall", "theta_p_max", "balance_theta_b", "balance_dtheta_b"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"SimConfig.{name}: must be a finite number > 0, got {value!r}")
+        if not isinstance(self.control_every, int) or self.control_every < 1:
+            raise ValueError(
+                f"SimConfig.control_every: must be an integer >= 1, got {self.control_every!r}"
+            )
+        steps = self.T / self.dt
+        if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 1:
+            raise ValueError(
+                f"SimConfig.T: {self.T} s is not a whole number of dt = {self.dt} s steps"
+            )
+        if self.n_steps % self.control_every:
+            raise ValueError(
+                f"SimConfig.control_every: {self.n_steps} steps are not a whole number of "
+                f"control periods of {self.control_every} steps"
+            )
+
+    @property
+    def n_steps(self) -> int:
+        return round(self.T / self.dt)

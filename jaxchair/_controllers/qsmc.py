@@ -1,0 +1,102 @@
+"""Quasi-sliding-mode control of the wheelchair with the pendulum (Section 4.2)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+from jax import Array
+
+from .._linalg import inverse_3x3
+from .._models import ChairState, pendulum_terms
+from .._params import PhysicalParams, Reference, desired_at
+from .._pytree import check_fields, pytree_dataclass
+from ._base import Controller, register_controller, tracking_errors
+
+
+@pytree_dataclass
+class QSMCGains:
+    """QSMC gains; defaults are the paper's (Section 5.1).
+
+    Arguments:
+    - `c1`, `c2`: slopes of the sliding surfaces (Eq. 5).
+    - `rho1`, `rho2`: reaching gains of Eq. 22.
+    - `eps1`, `eps2`: boundary widths of Eq. 22's sigmoid σ / (|σ| + ε).
+    """
+
+    c1: Any = 1.0
+    c2: Any = 0.4
+    rho1: Any = 0.2
+    rho2: Any = 0.2
+    eps1: Any = 0.05
+    eps2: Any = 0.05
+
+    def __post_init__(self) -> None:
+        check_fields(
+            self,
+            {
+                "c1": "positive",
+                "c2": "positive",
+                "rho1": "nonnegative",
+                "rho2": "nonnegative",
+                "eps1": "positive",
+                "eps2": "positive",
+            },
+        )
+
+
+@register_controller("qsmc", model="pendulum")
+def qsmc() -> Controller:
+    """QSMC, Eqs. (5), (22), (23).
+
+    Eq. (23) is the solution of [[M⁻¹12, M⁻¹13], [M⁻¹22, M⁻¹23]] [τ_w, τ_p]ᵀ = [F1, F2]ᵀ;
+    it is computed as that 2×2 solve (no division by M⁻¹23, which can vanish). Its
+    determinant is reported as the diagnostic `decoupling_det`; where it is exactly zero the
+    torques are set to zero rather than inf, and the run's `min_abs_det` metric shows it.
+    """
+
+    def control(
+        state: ChairState,
+        t: Array,
+        reference: Reference,
+        nominal: PhysicalParams,
+        gains: QSMCGains,
+    ) -> tuple[Array, dict]:
+        desired = desired_at(reference, t)
+        e1, e2, e3, e4 = tracking_errors(state, desired)
+        mass, coriolis, gravity = pendulum_terms(state.q, state.dq, nominal)
+        inv = inverse_3x3(mass)  # M⁻¹_ij is an element of M̂⁻¹ (SPEC)
+        hg = coriolis + gravity
+        sigma1 = gains.c1 * e1 + e2  # Eq. 5
+        sigma2 = gains.c2 * e3 + e4
+        f1 = (
+            -gains.rho1 * sigma1 / (jnp.abs(sigma1) + gains.eps1)  # Eq. 22
+            - gains.c1 * e2
+            + inv[0] @ hg
+            + desired.ddtheta_b
+        )
+        f2 = (
+            -gains.rho2 * sigma2 / (jnp.abs(sigma2) + gains.eps2)
+            - gains.c2 * e4
+            + inv[1] @ hg
+            + desired.ddtheta_w
+        )
+        a11, a12, a21, a22 = inv[0, 1], inv[0, 2], inv[1, 1], inv[1, 2]
+        det = a11 * a22 - a12 * a21
+        singular = det == 0
+        safe_det = jnp.where(singular, 1.0, det)
+        tau_w = jnp.where(singular, 0.0, (a22 * f1 - a12 * f2) / safe_det)
+        tau_p = jnp.where(singular, 0.0, (a11 * f2 - a21 * f1) / safe_det)
+        return jnp.stack([tau_w, tau_p]), {
+            "sigma1": sigma1,
+            "sigma2": sigma2,
+            "decoupling_det": det,
+        }
+
+    return Controller(
+        name="qsmc",
+        model="pendulum",
+        gains_type=QSMCGains,
+        control=control,
+        diagnostic_names=("sigma1", "sigma2", "decoupling_det"),
+    )

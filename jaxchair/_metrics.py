@@ -1,0 +1,231 @@
+"""The outcome of a run (SPEC, "Outcome of a run"), accumulated step by step.
+
+`metrics_init`, `metrics_update`, `metrics_finalize` are the pure functions a scan carries;
+nothing about the trajectory needs storing. Peaks and energies are taken at the controller's
+sample instants (the held torque times the state at the step's start), only over steps
+taken before a fall, so a fallen or diverged scenario never pollutes its own numbers, and
+never another's.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+from jax import Array
+
+from ._config import SimConfig
+from ._models import ChairState
+from ._pytree import as_dict, pytree_dataclass
+
+
+@pytree_dataclass
+class Metrics:
+    """SPEC's outcome of one run; names are used everywhere (JSON, datasets).
+
+    Arguments:
+    - `fell`: |θ_b| reached `theta_fall` or the state stopped being finite.
+    - `diverged`: the state became non-finite (the run is frozen at its last finite state).
+    - `balanced`: not fell, final |θ_b| and |θ̇_b| within the balance band, and (pendulum)
+      no `pendulum_overrun`.
+    - `pendulum_overrun`: max |θ_p| exceeded `theta_p_max`.
+    - `t_fall`: time of the fall (NaN if never).
+    - `max_abs_theta_b`, `max_abs_theta_p`: over the states visited before a fall.
+    - `final_theta_b`, `final_dtheta_b`, `final_dtheta_w`, `final_speed_error` (θ̇_w − ω_d):
+      at the end (at the fall for a fallen run).
+    - `rms_speed_error`: RMS of θ̇_w − ω_d over the sample instants.
+    - `settling_time`: last time |θ_b| exceeded `balance_theta_b`.
+    - `peak_abs_tau_w`, `peak_abs_tau_p`, `peak_abs_power_w`, `peak_abs_power_p`: peaks of
+      the held torques and of P = τ θ̇ at the sample instants.
+    - `energy_w`, `energy_p`: ∫|P_w| dt, ∫|P_p| dt.
+    - `min_abs_det`: smallest |det| of QSMC's decoupling matrix (NaN where not applicable).
+    """
+
+    fell: Any
+    diverged: Any
+    balanced: Any
+    pendulum_overrun: Any
+    t_fall: Any
+    max_abs_theta_b: Any
+    max_abs_theta_p: Any
+    final_theta_b: Any
+    final_dtheta_b: Any
+    final_dtheta_w: Any
+    final_speed_error: Any
+    rms_speed_error: Any
+    settling_time: Any
+    peak_abs_tau_w: Any
+    peak_abs_tau_p: Any
+    peak_abs_power_w: Any
+    peak_abs_power_p: Any
+    energy_w: Any
+    energy_p: Any
+    min_abs_det: Any
+
+
+METRIC_NAMES: tuple[str, ...] = tuple(Metrics.__dataclass_fields__)
+
+
+@pytree_dataclass
+class MetricsAccumulator:
+    """Running sums and extrema carried through the scan."""
+
+    alive: Any
+    diverged: Any
+    t_fall: Any
+    max_abs_theta_b: Any
+    max_abs_theta_p: Any
+    last_unsettled_t: Any
+    sum_sq_speed_error: Any
+    n_samples: Any
+    peak_abs_tau_w: Any
+    peak_abs_tau_p: Any
+    peak_abs_power_w: Any
+    peak_abs_power_p: Any
+    energy_w: Any
+    energy_p: Any
+    min_abs_det: Any
+
+
+def _theta_p(state: ChairState) -> Array:
+    return state.q[2] if state.q.shape[-1] > 2 else jnp.zeros_like(state.q[0])
+
+
+def _entry(x: Array, i: int) -> Array:
+    return x[i] if x.shape[-1] > i else jnp.zeros_like(x[0])
+
+
+def metrics_init(state: ChairState, config: SimConfig) -> MetricsAccumulator:
+    """Accumulator for a run starting at `state` (its dtype is kept)."""
+    zero = jnp.zeros_like(state.q[0])
+    abs_b = jnp.abs(state.q[0])
+    return MetricsAccumulator(
+        alive=jnp.array(True),
+        diverged=jnp.array(False),
+        t_fall=zero + jnp.nan,
+        max_abs_theta_b=abs_b,
+        max_abs_theta_p=jnp.abs(_theta_p(state)),
+        last_unsettled_t=zero,
+        sum_sq_speed_error=zero,
+        n_samples=zero,
+        peak_abs_tau_w=zero,
+        peak_abs_tau_p=zero,
+        peak_abs_power_w=zero,
+        peak_abs_power_p=zero,
+        energy_w=zero,
+        energy_p=zero,
+        min_abs_det=zero + jnp.inf,
+    )
+
+
+def metrics_update(
+    acc: MetricsAccumulator,
+    t: Array,
+    state: ChairState,
+    torques: Array,
+    diagnostics: dict,
+    next_state: ChairState,
+    omega_d: Array,
+    config: SimConfig,
+) -> tuple[MetricsAccumulator, Array]:
+    """Fold one step (sample at `t`, held `torques`, result `next_state`) into `acc`.
+
+    Returns the new accumulator and `keep`: whether `next_state` is to be kept (false once
+    the run has diverged, so the caller freezes it at its last finite state).
+    """
+    alive = acc.alive
+    dt = config.dt
+    finite = jnp.all(jnp.isfinite(next_state.q)) & jnp.all(jnp.isfinite(next_state.dq))
+    abs_b_next = jnp.abs(next_state.q[0])
+    fell_now = alive & (~finite | (abs_b_next >= config.theta_fall))
+
+    tau_w, tau_p = _entry(torques, 0), _entry(torques, 1)
+    power_w = tau_w * state.dq[1]
+    power_p = tau_p * _entry(state.dq, 2)
+    speed_error = state.dq[1] - omega_d
+
+    def peak(old: Array, value: Array) -> Array:
+        return jnp.where(alive, jnp.maximum(old, jnp.abs(value)), old)
+
+    def total(old: Array, value: Array) -> Array:
+        return jnp.where(alive, old + value, old)
+
+    # The state after the step counts for max |θ| only if it is finite.
+    visit = alive & finite
+    det = diagnostics.get("decoupling_det")
+    t_next = t + dt
+    new = MetricsAccumulator(
+        alive=alive & ~fell_now,
+        diverged=acc.diverged | (alive & ~finite),
+        t_fall=jnp.where(fell_now, t_next, acc.t_fall),
+        max_abs_theta_b=jnp.where(
+            visit, jnp.maximum(acc.max_abs_theta_b, abs_b_next), acc.max_abs_theta_b
+        ),
+        max_abs_theta_p=jnp.where(
+            visit,
+            jnp.maximum(acc.max_abs_theta_p, jnp.abs(_theta_p(next_state))),
+            acc.max_abs_theta_p,
+        ),
+        last_unsettled_t=jnp.where(
+            visit & (abs_b_next > config.balance_theta_b), t_next, acc.last_unsettled_t
+        ),
+        sum_sq_speed_error=total(acc.sum_sq_speed_error, speed_error**2),
+        n_samples=total(acc.n_samples, 1.0),
+        peak_abs_tau_w=peak(acc.peak_abs_tau_w, tau_w),
+        peak_abs_tau_p=peak(acc.peak_abs_tau_p, tau_p),
+        peak_abs_power_w=peak(acc.peak_abs_power_w, power_w),
+        peak_abs_power_p=peak(acc.peak_abs_power_p, power_p),
+        energy_w=total(acc.energy_w, jnp.abs(power_w) * dt),
+        energy_p=total(acc.energy_p, jnp.abs(power_p) * dt),
+        min_abs_det=acc.min_abs_det
+        if det is None
+        else jnp.where(alive, jnp.minimum(acc.min_abs_det, jnp.abs(det)), acc.min_abs_det),
+    )
+    return new, visit
+
+
+def metrics_finalize(
+    acc: MetricsAccumulator, final_state: ChairState, omega_d: Array, config: SimConfig
+) -> Metrics:
+    """The SPEC outcome from the accumulator and the run's last (kept) state."""
+    fell = ~acc.alive
+    overrun = acc.max_abs_theta_p > config.theta_p_max
+    final_b, final_db = final_state.q[0], final_state.dq[0]
+    balanced = (
+        ~fell
+        & (jnp.abs(final_b) < config.balance_theta_b)
+        & (jnp.abs(final_db) < config.balance_dtheta_b)
+        & ~overrun
+    )
+    n = jnp.maximum(acc.n_samples, 1.0)
+    return Metrics(
+        fell=fell,
+        diverged=acc.diverged,
+        balanced=balanced,
+        pendulum_overrun=overrun,
+        t_fall=acc.t_fall,
+        max_abs_theta_b=acc.max_abs_theta_b,
+        max_abs_theta_p=acc.max_abs_theta_p,
+        final_theta_b=final_b,
+        final_dtheta_b=final_db,
+        final_dtheta_w=final_state.dq[1],
+        final_speed_error=final_state.dq[1] - omega_d,
+        rms_speed_error=jnp.sqrt(acc.sum_sq_speed_error / n),
+        settling_time=acc.last_unsettled_t,
+        peak_abs_tau_w=acc.peak_abs_tau_w,
+        peak_abs_tau_p=acc.peak_abs_tau_p,
+        peak_abs_power_w=acc.peak_abs_power_w,
+        peak_abs_power_p=acc.peak_abs_power_p,
+        energy_w=acc.energy_w,
+        energy_p=acc.energy_p,
+        min_abs_det=jnp.where(jnp.isinf(acc.min_abs_det), jnp.nan, acc.min_abs_det),
+    )
+
+
+def metrics_to_python(metrics: Metrics) -> dict[str, Any]:
+    """Metrics of one run as plain Python values (bool / float; NaN stays NaN)."""
+    out: dict[str, Any] = {}
+    for name, value in as_dict(metrics).items():
+        arr = jnp.asarray(value)
+        out[name] = bool(arr) if arr.dtype == jnp.bool_ else float(arr)
+    return out

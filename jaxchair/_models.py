@@ -1,0 +1,265 @@
+"""The two wheelchair models of Section 3: closed-form EOM and their energies.
+
+Both are written `M(q) q̈ + H(q, q̇) + G(q) = Q` (Eq. 2). A model is a `Model`: a small
+NamedTuple of pure functions, built by `conventional()` or `pendulum()`. The energies
+`kinetic_energy` / `potential_energy` are the paper's T and U, used by the Lagrangian path
+(`lagrangian_terms`) that proves the closed forms right and by the energy tests.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from ._linalg import small_inverse
+from ._params import PhysicalParams
+from ._pytree import pytree_dataclass
+
+
+@pytree_dataclass
+class ChairState:
+    """State x = [q, q̇] of a wheelchair model.
+
+    Arguments:
+    - `q`: generalized coordinates, [θ_b, θ_w] (conventional) or [θ_b, θ_w, θ_p] (pendulum).
+    - `dq`: their time derivatives.
+    """
+
+    q: Any
+    dq: Any
+
+
+class Model(NamedTuple):
+    """A wheelchair model as pure functions of `(q, q̇, params)`.
+
+    Fields:
+    - `name`: `"conventional"` or `"pendulum"`.
+    - `n_dof`, `n_inputs`: number of coordinates and of actuator torques.
+    - `dynamics_terms(q, dq, params) -> (M, H, G)`: Eq. 2's matrices, closed form.
+    - `generalized_force(torques, params) -> Q`: actuator torques mapped to Eq. 2's Q.
+    - `kinetic_energy(q, dq, params)`, `potential_energy(q, params)`: the paper's T, U.
+    - `motor_reaction`: whether the wheel motor's reaction torque acts on the body.
+    """
+
+    name: str
+    n_dof: int
+    n_inputs: int
+    dynamics_terms: Callable[[Array, Array, PhysicalParams], tuple[Array, Array, Array]]
+    generalized_force: Callable[[Array, PhysicalParams], Array]
+    kinetic_energy: Callable[[Array, Array, PhysicalParams], Array]
+    potential_energy: Callable[[Array, PhysicalParams], Array]
+    motor_reaction: bool = False
+
+
+# --- conventional (2-DOF), Section 3.1 ---------------------------------------------------
+
+
+def conventional_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
+    """M, H, G of the conventional wheelchair (Section 3.1), q = [θ_b, θ_w]."""
+    sin_b, cos_b = jnp.sin(q[0]), jnp.cos(q[0])
+    dtheta_b = dq[0]
+    m12 = p.m_b * p.r * p.l * cos_b
+    mass = jnp.stack(
+        [
+            jnp.stack([p.m_b * p.l**2 + p.J_b, m12]),
+            jnp.stack([m12, (2 * p.m_w + p.m_b) * p.r**2 + 2 * p.J_w]),
+        ]
+    )
+    zero = jnp.zeros_like(sin_b)
+    coriolis = jnp.stack([zero, -p.m_b * p.r * p.l * dtheta_b**2 * sin_b])
+    gravity = jnp.stack([-p.m_b * p.g * p.l * sin_b, zero])
+    return mass, coriolis, gravity
+
+
+def conventional_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
+    """T = 2 T_w + T_b (Section 3.1)."""
+    dtheta_b, dtheta_w = dq[0], dq[1]
+    wheel = 0.5 * p.m_w * p.r**2 * dtheta_w**2 + 0.5 * p.J_w * dtheta_w**2
+    body = (
+        0.5 * p.m_b * p.r**2 * dtheta_w**2
+        + 0.5 * p.m_b * p.l**2 * dtheta_b**2
+        + p.m_b * p.r * p.l * dtheta_w * dtheta_b * jnp.cos(q[0])
+        + 0.5 * p.J_b * dtheta_b**2
+    )
+    return 2 * wheel + body
+
+
+def conventional_potential_energy(q: Array, p: PhysicalParams) -> Array:
+    """U = 2 U_w + U_b with U_w = 0, U_b = m_b g l cos θ_b (the seat above the axle)."""
+    return p.m_b * p.g * p.l * jnp.cos(q[0])
+
+
+# --- pendulum (3-DOF), Section 3.2 and Appendix A ----------------------------------------
+
+
+def pendulum_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
+    """M, H, G of the wheelchair with the pendulum-like mass (Appendix A).
+
+    q = [θ_b, θ_w, θ_p], θ_p measured from link OP (relative to the body).
+    """
+    sin_b, cos_b = jnp.sin(q[0]), jnp.cos(q[0])
+    sin_p, cos_p = jnp.sin(q[2]), jnp.cos(q[2])
+    # Angle-sum identities: one sin/cos pair per angle, shared by every term.
+    sin_bp = sin_b * cos_p + cos_b * sin_p
+    cos_bp = cos_b * cos_p - sin_b * sin_p
+    dtheta_b, dtheta_p = dq[0], dq[2]
+    m_b, m_p, m_w = p.m_b, p.m_p, p.m_w
+    r, l, l_p, b, g = p.r, p.l, p.l_p, p.b, p.g
+
+    m11 = m_b * l**2 + m_p * b**2 + m_p * l_p**2 - 2 * m_p * b * l_p * cos_p + p.J_b + p.J_p
+    m12 = m_b * r * l * cos_b + m_p * r * b * cos_b - m_p * r * l_p * cos_bp
+    m13 = m_p * l_p**2 - m_p * b * l_p * cos_p + p.J_p
+    m22 = (m_b + m_p + 2 * m_w) * r**2 + 2 * p.J_w
+    m23 = -m_p * r * l_p * cos_bp
+    m33 = m_p * l_p**2 + p.J_p
+    mass = jnp.stack(
+        [jnp.stack([m11, m12, m13]), jnp.stack([m12, m22, m23]), jnp.stack([m13, m23, m33])]
+    )
+    coriolis = jnp.stack(
+        [
+            m_p * b * l_p * (dtheta_p**2 + 2 * dtheta_b * dtheta_p) * sin_p,
+            -(m_b * l + m_p * b) * r * dtheta_b**2 * sin_b
+            + m_p * r * l_p * (dtheta_b + dtheta_p) ** 2 * sin_bp,
+            -m_p * b * l_p * dtheta_b**2 * sin_p,
+        ]
+    )
+    gravity = jnp.stack(
+        [
+            -m_b * g * l * sin_b - m_p * g * b * sin_b + m_p * g * l_p * sin_bp,
+            jnp.zeros_like(sin_b),
+            m_p * g * l_p * sin_bp,
+        ]
+    )
+    return mass, coriolis, gravity
+
+
+def pendulum_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
+    """T = 2 T_w + T_b + T_p (Section 3.2)."""
+    theta_b, theta_p = q[0], q[2]
+    dtheta_b, dtheta_w, dtheta_p = dq[0], dq[1], dq[2]
+    r, b, l_p = p.r, p.b, p.l_p
+    rel = dtheta_b + dtheta_p
+    t_p = (
+        0.5
+        * p.m_p
+        * (
+            r**2 * dtheta_w**2
+            + b**2 * dtheta_b**2
+            + 2 * r * b * dtheta_b * dtheta_w * jnp.cos(theta_b)
+            + l_p**2 * rel**2
+            - 2 * r * l_p * dtheta_w * rel * jnp.cos(theta_b + theta_p)
+            - 2 * b * l_p * dtheta_b * rel * jnp.cos(theta_p)
+        )
+        + 0.5 * p.J_p * rel**2
+    )
+    return conventional_kinetic_energy(q[:2], dq[:2], p) + t_p
+
+
+def pendulum_potential_energy(q: Array, p: PhysicalParams) -> Array:
+    """U = 2 U_w + U_b + U_p, U_p = m_p g (b cos θ_b − l' cos(θ_p + θ_b))."""
+    u_p = p.m_p * p.g * (p.b * jnp.cos(q[0]) - p.l_p * jnp.cos(q[2] + q[0]))
+    return conventional_potential_energy(q[:2], p) + u_p
+
+
+# --- generalized forces and model factories -----------------------------------------------
+
+
+def _wheel_force(tau_w: Array, motor_reaction: bool) -> list[Array]:
+    # Without reaction (the paper): Q = [0, τ_w]. With it, the motor sits between body and
+    # wheel, so the body receives −τ_w (SPEC, "motor reaction").
+    body = -tau_w if motor_reaction else jnp.zeros_like(tau_w)
+    return [body, tau_w]
+
+
+def conventional(motor_reaction: bool = False) -> Model:
+    """The conventional 2-DOF wheelchair (Section 3.1), driven by the wheel torque τ_w.
+
+    Arguments:
+    - `motor_reaction`: if true, the wheel motor's reaction torque acts on the body,
+      Q = [−τ_w, τ_w]; the paper (default) neglects it, Q = [0, τ_w].
+    """
+
+    def generalized_force(torques: Array, p: PhysicalParams) -> Array:
+        return jnp.stack(_wheel_force(torques[0], motor_reaction))
+
+    return Model(
+        name="conventional",
+        n_dof=2,
+        n_inputs=1,
+        dynamics_terms=conventional_terms,
+        generalized_force=generalized_force,
+        kinetic_energy=conventional_kinetic_energy,
+        potential_energy=conventional_potential_energy,
+        motor_reaction=motor_reaction,
+    )
+
+
+def pendulum(motor_reaction: bool = False) -> Model:
+    """The proposed 3-DOF wheelchair with the pendulum-like mass (Section 3.2, Appendix A).
+
+    Inputs are [τ_w, τ_p]; τ_p acts between body and pendulum (θ_p is relative).
+
+    Arguments:
+    - `motor_reaction`: if true, Q = [−τ_w, τ_w, τ_p]; default (the paper) Q = [0, τ_w, τ_p].
+    """
+
+    def generalized_force(torques: Array, p: PhysicalParams) -> Array:
+        return jnp.stack(_wheel_force(torques[0], motor_reaction) + [torques[1]])
+
+    return Model(
+        name="pendulum",
+        n_dof=3,
+        n_inputs=2,
+        dynamics_terms=pendulum_terms,
+        generalized_force=generalized_force,
+        kinetic_energy=pendulum_kinetic_energy,
+        potential_energy=pendulum_potential_energy,
+        motor_reaction=motor_reaction,
+    )
+
+
+MODELS: dict[str, Callable[..., Model]] = {"conventional": conventional, "pendulum": pendulum}
+
+
+def get_model(name: str, motor_reaction: bool = False) -> Model:
+    """Model by name (`"conventional"` or `"pendulum"`)."""
+    if name not in MODELS:
+        raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
+    return MODELS[name](motor_reaction=motor_reaction)
+
+
+def forward_dynamics(
+    model: Model, state: ChairState, torques: Array, params: PhysicalParams
+) -> Array:
+    """q̈ = M⁻¹(q) (Q − H − G) (Eq. 7)."""
+    mass, coriolis, gravity = model.dynamics_terms(state.q, state.dq, params)
+    force = model.generalized_force(torques, params) - coriolis - gravity
+    return small_inverse(mass) @ force
+
+
+def total_energy(model: Model, state: ChairState, params: PhysicalParams) -> Array:
+    """T + U, conserved when no torque acts."""
+    return model.kinetic_energy(state.q, state.dq, params) + model.potential_energy(state.q, params)
+
+
+def lagrangian_terms(
+    model: Model, q: Array, dq: Array, params: PhysicalParams
+) -> tuple[Array, Array, Array]:
+    """M, H, G from the Euler–Lagrange equation (Eq. 1) by autodiff of the paper's T and U.
+
+    d/dt ∂T/∂q̇ − ∂T/∂q + ∂U/∂q = Q gives M = ∂²T/∂q̇², H = (∂²T/∂q̇∂q) q̇ − ∂T/∂q,
+    G = ∂U/∂q. Independent of the closed forms: used to prove them right.
+    """
+
+    def kinetic(q_, dq_):
+        return model.kinetic_energy(q_, dq_, params)
+
+    mass = jax.hessian(kinetic, argnums=1)(q, dq)
+    dT_ddq_dq = jax.jacfwd(jax.grad(kinetic, argnums=1), argnums=0)(q, dq)
+    coriolis = dT_ddq_dq @ dq - jax.grad(kinetic, argnums=0)(q, dq)
+    gravity = jax.grad(lambda q_: model.potential_energy(q_, params))(q)
+    return mass, coriolis, gravity

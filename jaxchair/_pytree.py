@@ -1,0 +1,94 @@
+"""Frozen dataclasses registered as JAX pytrees.
+
+Every concept in jaxchair (parameters, gains, states, metrics) is one of these, so that any
+field can be traced, vmapped or differentiated. Unflattening bypasses `__init__` on purpose:
+JAX rebuilds pytrees with tracers, batched arrays and sentinels (e.g. `in_axes` specs), and
+validation belongs to construction by a user, not to JAX's bookkeeping.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, TypeVar
+
+import jax
+import numpy as np
+
+T = TypeVar("T")
+
+
+def pytree_dataclass(cls: type[T]) -> type[T]:
+    """Make `cls` a frozen dataclass whose fields are all pytree leaves (children)."""
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    names = tuple(f.name for f in dataclasses.fields(cls))
+
+    def flatten_with_keys(obj):
+        return [(jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in names], None
+
+    def unflatten(_aux, children):
+        obj = object.__new__(cls)
+        for n, c in zip(names, children, strict=True):
+            object.__setattr__(obj, n, c)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(
+        cls,
+        flatten_with_keys,
+        unflatten,
+        flatten_func=lambda o: ([getattr(o, n) for n in names], None),
+    )
+    return cls
+
+
+def is_concrete(value: Any) -> bool:
+    """True when `value` holds numbers we can inspect now (not a tracer inside jit/vmap/grad)."""
+    return not isinstance(value, jax.core.Tracer)
+
+
+def check_fields(obj: Any, rules: dict[str, str]) -> None:
+    """Validate the concrete numeric fields of a pytree dataclass.
+
+    Arguments:
+    - `obj`: the dataclass instance.
+    - `rules`: field name -> one of `"positive"`, `"nonnegative"`, `"finite"`.
+
+    All fields must be real, finite numbers; every non-scalar field must share one batch
+    shape (so that a batch of parameters can be vmapped). Raises `ValueError` naming the
+    offending field.
+    """
+    cls = type(obj).__name__
+    batch_shape: tuple[int, ...] | None = None
+    batch_field = ""
+    for name, rule in rules.items():
+        value = getattr(obj, name)
+        if not is_concrete(value):
+            continue
+        try:
+            arr = np.asarray(value)
+        except Exception as exc:  # noqa: BLE001 - anything unconvertible is a bad value
+            raise ValueError(f"{cls}.{name}: not a number ({value!r})") from exc
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"{cls}.{name}: must be a real number, got {value!r}")
+        if arr.ndim > 1:
+            raise ValueError(
+                f"{cls}.{name}: must be a scalar or a 1-D batch, got shape {arr.shape}"
+            )
+        if arr.ndim == 1:
+            if batch_shape is None:
+                batch_shape, batch_field = arr.shape, name
+            elif arr.shape != batch_shape:
+                raise ValueError(
+                    f"{cls}.{name}: shape {arr.shape} does not match "
+                    f"{batch_field}'s batch shape {batch_shape}"
+                )
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{cls}.{name}: must be finite, got {value!r}")
+        if rule == "positive" and not np.all(arr > 0):
+            raise ValueError(f"{cls}.{name}: must be > 0, got {value!r}")
+        if rule == "nonnegative" and not np.all(arr >= 0):
+            raise ValueError(f"{cls}.{name}: must be >= 0, got {value!r}")
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    """Fields of a pytree dataclass as a plain dict (values untouched)."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}

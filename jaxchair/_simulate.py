@@ -1,0 +1,265 @@
+"""Closed-loop simulation: fixed-step RK4 with a zero-order-hold digital controller.
+
+The simulator is an `(init, step)` pair (as in jax-md): `init(scenario)` builds the scan
+carry, `step(carry, scenario, gains)` advances one RK4 step of `dt`. `simulate` runs it in
+`lax.scan`, either recording the trajectory or carrying only the metrics. Nothing here is
+jitted or vmapped: callers apply `jax.jit` / `jax.vmap` at the edge (sweeps, CLI).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from ._config import SimConfig
+from ._controllers import Controller
+from ._metrics import Metrics, MetricsAccumulator, metrics_finalize, metrics_init, metrics_update
+from ._models import ChairState, Model, forward_dynamics
+from ._params import TABLE_2, PhysicalParams, Reference, perturbed
+from ._pytree import pytree_dataclass
+
+
+@pytree_dataclass
+class Scenario:
+    """Everything that defines one run except the gains: vmappable as a whole or in part.
+
+    Arguments:
+    - `initial`: the initial `ChairState`.
+    - `plant`: the parameters the simulated chair really has.
+    - `nominal`: the parameters the controller believes (SPEC: always Table 2 by default).
+    - `reference`: the desired motion.
+    """
+
+    initial: ChairState
+    plant: PhysicalParams
+    nominal: PhysicalParams
+    reference: Reference
+
+
+PAPER_CASES: dict[int, dict[str, float]] = {
+    1: {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0},
+    2: {"theta_b0": 0.1, "omega_d": 10.0, "delta_m_b": 20.0},
+}
+"""Section 5's two cases: initial pitch, desired wheel speed, body-mass uncertainty."""
+
+
+def cast_floats(tree: Any, dtype: Any) -> Any:
+    """Cast every floating (or Python number) leaf of `tree` to `dtype`."""
+
+    def cast(x: Any) -> Any:
+        if isinstance(x, (bool, jnp.bool_)) or (hasattr(x, "dtype") and x.dtype == jnp.bool_):
+            return x
+        return jnp.asarray(x, dtype=dtype)
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def make_scenario(
+    model: Model,
+    theta_b0: Any = 0.2,
+    omega_d: Any = 20.0,
+    delta_m_b: Any = 0.0,
+    nominal: PhysicalParams = TABLE_2,
+    plant_deltas: dict[str, Any] | None = None,
+    dtype: Any = None,
+) -> Scenario:
+    """A scenario in the paper's terms: all initial values zero but θ_b0 (SPEC).
+
+    Arguments:
+    - `model`: the plant model (sets the number of coordinates).
+    - `theta_b0`: initial pitch (rad).
+    - `omega_d`: desired wheel speed (rad/s).
+    - `delta_m_b`: body-mass uncertainty Δm_b (kg), plant only.
+    - `nominal`: the controller's parameters (Table 2).
+    - `plant_deltas`: further additive plant-only perturbations, e.g. `{"l": 0.05}`.
+    - `dtype`: floating dtype of every leaf; default JAX's default float dtype.
+
+    Arguments may be tracers, so this composes with `jax.vmap`.
+    """
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    deltas = dict(plant_deltas or {})
+    deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b
+    plant = perturbed(nominal, **deltas)
+    q0 = jnp.zeros(model.n_dof, dtype=dtype).at[0].set(theta_b0)
+    scenario = Scenario(
+        initial=ChairState(q=q0, dq=jnp.zeros(model.n_dof, dtype=dtype)),
+        plant=plant,
+        nominal=nominal,
+        reference=Reference(omega_d=omega_d),
+    )
+    return cast_floats(scenario, dtype)
+
+
+def rk4_step(vector_field: Callable[[Any], Any], x: Any, dt: Any) -> Any:
+    """One classical Runge–Kutta step of `dx/dt = vector_field(x)` for a pytree `x`."""
+
+    def axpy(a: Any, k: Any) -> Any:
+        return jax.tree_util.tree_map(lambda xi, ki: xi + a * ki, x, k)
+
+    k1 = vector_field(x)
+    k2 = vector_field(axpy(dt / 2, k1))
+    k3 = vector_field(axpy(dt / 2, k2))
+    k4 = vector_field(axpy(dt, k3))
+    return jax.tree_util.tree_map(
+        lambda xi, a, b, c, d: xi + dt / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4
+    )
+
+
+def plant_step(
+    model: Model, state: ChairState, torques: Array, params: PhysicalParams, dt: Any
+) -> ChairState:
+    """Advance the plant one RK4 step of `dt` with `torques` held constant."""
+
+    def vector_field(x: ChairState) -> ChairState:
+        return ChairState(q=x.dq, dq=forward_dynamics(model, x, torques, params))
+
+    return rk4_step(vector_field, state, dt)
+
+
+@pytree_dataclass
+class SimCarry:
+    """The scan carry: plant state, step index, held torques, and the metrics so far."""
+
+    state: ChairState
+    step: Any
+    torques: Any
+    diagnostics: Any
+    metrics: MetricsAccumulator
+
+
+class Simulator(NamedTuple):
+    """A closed loop as an `(init, step)` pair of pure functions.
+
+    - `init(scenario, gains) -> SimCarry`
+    - `step(carry, scenario, gains) -> (carry, record)`, `record` a dict of this step's
+      sample (t, q, dq, tau, power, diagnostics, alive).
+    """
+
+    init: Callable[[Scenario, Any], SimCarry]
+    step: Callable[[SimCarry, Scenario, Any], tuple[SimCarry, dict]]
+
+
+def check_pairing(model: Model, controller: Controller) -> None:
+    """Refuse a controller driving a model its equations are not written for."""
+    if controller.model != model.name:
+        raise ValueError(
+            f"controller {controller.name!r} is written for the {controller.model!r} model, "
+            f"not {model.name!r}"
+        )
+
+
+def closed_loop(model: Model, controller: Controller, config: SimConfig = SimConfig()) -> Simulator:
+    """Build the `(init, step)` pair of `controller` driving `model` (SPEC, "Simulation").
+
+    The controller runs at the start of every `config.control_every`-th step on the state
+    it sees there; its torques are held until it runs again (zero-order hold).
+    """
+    check_pairing(model, controller)
+
+    def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
+        return controller.control(state, t, scenario.reference, scenario.nominal, gains)
+
+    def init(scenario: Scenario, gains: Any) -> SimCarry:
+        state = scenario.initial
+        t0 = jnp.zeros_like(state.q[0])
+        torques, diagnostics = run_controller(state, t0, scenario, gains)
+        return SimCarry(
+            state=state,
+            step=jnp.array(0, dtype=jnp.int32),
+            torques=torques,
+            diagnostics=diagnostics,
+            metrics=metrics_init(state, config),
+        )
+
+    def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
+        state = carry.state
+        dtype = state.q.dtype
+        t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
+        if config.control_every == 1:
+            torques, diagnostics = run_controller(state, t, scenario, gains)
+        else:
+            torques, diagnostics = jax.lax.cond(
+                carry.step % config.control_every == 0,
+                lambda: run_controller(state, t, scenario, gains),
+                lambda: (carry.torques, carry.diagnostics),
+            )
+        next_state = plant_step(
+            model, state, torques, scenario.plant, jnp.asarray(config.dt, dtype)
+        )
+        omega_d = scenario.reference.omega_d
+        acc, keep = metrics_update(
+            carry.metrics, t, state, torques, diagnostics, next_state, omega_d, config
+        )
+        # A fallen run is frozen where it fell; a diverged one at its last finite state, so
+        # NaN never enters the carry (or any other scenario's numbers under vmap).
+        frozen = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(keep & carry.metrics.alive, new, old), next_state, state
+        )
+        record = {
+            "t": t,
+            "q": state.q,
+            "dq": state.dq,
+            "tau": torques,
+            "power": torques * state.dq[1 : 1 + torques.shape[0]],
+            "alive": carry.metrics.alive,
+            **diagnostics,
+        }
+        new_carry = SimCarry(
+            state=frozen,
+            step=carry.step + 1,
+            torques=torques,
+            diagnostics=diagnostics,
+            metrics=acc,
+        )
+        return new_carry, record
+
+    return Simulator(init=init, step=step)
+
+
+class SimResult(NamedTuple):
+    """What `simulate` returns: the metrics, the final state, and (if recorded) the trajectory.
+
+    `trajectory` maps `t`, `q`, `dq`, `tau`, `power`, `alive` and the controller's
+    diagnostics (e.g. `sigma1`) to arrays with one row per sample instant t_k = k dt,
+    k = 0..N−1; `final_state` is the state at T.
+    """
+
+    metrics: Metrics
+    final_state: ChairState
+    trajectory: dict | None
+
+
+def simulate(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    gains: Any = None,
+    config: SimConfig = SimConfig(),
+    record: bool = True,
+) -> SimResult:
+    """Simulate one closed-loop run (pure; wrap in `jax.jit` / `jax.vmap` as needed).
+
+    Arguments:
+    - `model`: the plant model, e.g. `pendulum()`.
+    - `controller`: e.g. `qsmc()`; its `model` must match.
+    - `scenario`: initial state, plant and nominal parameters, reference (`make_scenario`).
+    - `gains`: the controller's gains pytree; default the paper's.
+    - `config`: horizon, step, control period and outcome thresholds (static).
+    - `record`: keep the trajectory (True) or only the metrics (False: no per-step storage).
+    """
+    if gains is None:
+        gains = controller.default_gains
+    gains = cast_floats(gains, scenario.initial.q.dtype)
+    sim = closed_loop(model, controller, config)
+
+    def body(carry: SimCarry, _: None) -> tuple[SimCarry, dict | None]:
+        carry, rec = sim.step(carry, scenario, gains)
+        return carry, (rec if record else None)
+
+    carry, trajectory = jax.lax.scan(body, sim.init(scenario, gains), None, length=config.n_steps)
+    metrics = metrics_finalize(carry.metrics, carry.state, scenario.reference.omega_d, config)
+    return SimResult(metrics=metrics, final_state=carry.state, trajectory=trajectory)
