@@ -1,0 +1,123 @@
+"""Files jaxchair reads and writes: gains JSON, metrics JSON, trajectory NPZ.
+
+Nothing here unpickles: NPZ files are written from plain arrays and read with
+`allow_pickle=False`; JSON holds NaN as `null`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._controllers import Controller
+from ._pytree import as_dict
+
+
+def to_jsonable(value: Any) -> Any:
+    """Plain JSON types; non-finite floats become `null` (strict JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) or (hasattr(value, "shape") and value.shape == ()):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if hasattr(value, "tolist"):
+        return to_jsonable(value.tolist())
+    return value
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` via a temporary file and a rename (no half-written files)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_json(path: str | os.PathLike, data: Any) -> None:
+    """Write `data` as indented strict JSON, atomically."""
+    atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def gains_to_dict(gains: Any) -> dict[str, float]:
+    return {k: float(v) for k, v in as_dict(gains).items()}
+
+
+def save_gains(path: str | os.PathLike, controller: Controller, gains: Any) -> None:
+    """Write a gains file: `{"controller": "qsmc", "gains": {"c1": 1.0, ...}}` (SPEC)."""
+    write_json(path, {"controller": controller.name, "gains": gains_to_dict(gains)})
+
+
+def load_gains(path: str | os.PathLike, controller: Controller) -> Any:
+    """Read a gains file for `controller`; missing gains take the paper's values.
+
+    Raises `ValueError` (naming the file) for unreadable JSON, a file written for another
+    controller, unknown gain names or non-numeric values.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"gains file {str(path)!r} does not exist") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"gains file {str(path)!r} is not readable JSON: {exc}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
+        raise ValueError(
+            f'gains file {str(path)!r}: expected {{"controller": ..., "gains": {{...}}}}'
+        )
+    if data.get("controller") != controller.name:
+        raise ValueError(
+            f"gains file {str(path)!r} is for controller {data.get('controller')!r}, "
+            f"not {controller.name!r}"
+        )
+    values = data["gains"]
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"gains file {str(path)!r}: gain {name!r} is not a number")
+    try:
+        return controller.make_gains(**{k: float(v) for k, v in values.items()})
+    except ValueError as exc:
+        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+
+
+def save_trajectory_npz(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a recorded trajectory (plain arrays, no pickles) plus `q_final`, `dq_final`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.asarray(v) for k, v in trajectory.items()}
+    arrays["q_final"] = np.asarray(final_state.q)
+    arrays["dq_final"] = np.asarray(final_state.dq)
+    for key, value in info.items():
+        arrays[key] = np.asarray(str(value))
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_trajectory_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a trajectory written by `save_trajectory_npz` (never unpickles)."""
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
