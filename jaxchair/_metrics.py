@@ -144,11 +144,21 @@ def metrics_update(
     power_p = tau_p * _entry(state.dq, 2)
     speed_error = state.dq[1] - omega_d
 
+    # A sample counts only while the run is alive and what it measured is finite: the
+    # torque that sends a run to inf is not a number to report, only the divergence is.
+    sample = (
+        alive
+        & jnp.isfinite(tau_w)
+        & jnp.isfinite(tau_p)
+        & jnp.isfinite(power_w)
+        & jnp.isfinite(power_p)
+    )
+
     def peak(old: Array, value: Array) -> Array:
-        return jnp.where(alive, jnp.maximum(old, jnp.abs(value)), old)
+        return jnp.where(sample, jnp.maximum(old, jnp.abs(value)), old)
 
     def total(old: Array, value: Array) -> Array:
-        return jnp.where(alive, old + value, old)
+        return jnp.where(sample, old + value, old)
 
     # The state after the step counts for max |θ| only if it is finite.
     visit = alive & finite
@@ -179,7 +189,9 @@ def metrics_update(
         energy_p=total(acc.energy_p, jnp.abs(power_p) * dt),
         min_abs_det=acc.min_abs_det
         if det is None
-        else jnp.where(alive, jnp.minimum(acc.min_abs_det, jnp.abs(det)), acc.min_abs_det),
+        else jnp.where(
+            alive & jnp.isfinite(det), jnp.minimum(acc.min_abs_det, jnp.abs(det)), acc.min_abs_det
+        ),
     )
     return new, visit
 
