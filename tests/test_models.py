@@ -108,7 +108,7 @@ def kinematic_energies(name, q, dq, p):
     masses = {"wheel": (p.m_w, p.J_w, 2), "body": (p.m_b, p.J_b, 1), "pendulum": (p.m_p, p.J_p, 1)}
     pos, vel = jax.jvp(lambda q_: cog_positions(name, q_, p), (q,), (dq,))
     kinetic, potential = 0.0, 0.0
-    for body, (x, y, _) in pos.items():
+    for body, (_, y, _) in pos.items():
         m, inertia, count = masses[body]
         vx, vy, omega = vel[body]
         kinetic += count * (0.5 * m * (vx**2 + vy**2) + 0.5 * inertia * omega**2)
