@@ -41,6 +41,13 @@ from ._params import (
     desired_at,
     perturbed,
 )
+from ._plots import (
+    outcome_codes,
+    plot_metric_map,
+    plot_stability_map,
+    sweep_summary_lines,
+    write_sweep_figures,
+)
 from ._simulate import (
     PAPER_CASES,
     Scenario,
@@ -54,6 +61,8 @@ from ._simulate import (
     rk4_step,
     simulate,
 )
+from ._sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
+from ._sweep_spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
 
 __version__ = "0.1.0"
 
@@ -67,6 +76,9 @@ __all__ = [
     "PARAM_UNITS",
     "TABLE_2",
     "ChairState",
+    "GridAxis",
+    "RandomAxis",
+    "SweepSpec",
     "Controller",
     "HSMCGains",
     "Metrics",
@@ -89,6 +101,17 @@ __all__ = [
     "get_model",
     "hsmc",
     "lagrangian_terms",
+    "load_dataset",
+    "load_spec_toml",
+    "outcome_codes",
+    "plot_metric_map",
+    "plot_stability_map",
+    "run_sweep",
+    "sample_points",
+    "save_dataset",
+    "spec_of",
+    "sweep_summary_lines",
+    "write_sweep_figures",
     "make_scenario",
     "metrics_to_python",
     "pendulum",

@@ -56,6 +56,23 @@ def write_json(path: str | os.PathLike, data: Any) -> None:
     atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
+def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) -> Any:
+    """Read and parse a text file; `ValueError` naming the file if absent or malformed.
+
+    Arguments:
+    - `path`: the file.
+    - `what`: what it is, for messages ("gains file", "spec file").
+    - `parse`: text -> document (`json.loads`, `tomllib.loads`).
+    - `error`: the exception type(s) `parse` raises on malformed text.
+    """
+    try:
+        return parse(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{what} {str(path)!r} does not exist") from None
+    except (OSError, UnicodeDecodeError, error) as exc:
+        raise ValueError(f"{what} {str(path)!r} is not readable: {exc}") from None
+
+
 def gains_to_dict(gains: Any) -> dict[str, float]:
     return {k: float(v) for k, v in as_dict(gains).items()}
 
@@ -65,35 +82,44 @@ def save_gains(path: str | os.PathLike, controller: Controller, gains: Any) -> N
     write_json(path, {"controller": controller.name, "gains": gains_to_dict(gains)})
 
 
-def load_gains(path: str | os.PathLike, controller: Controller) -> Any:
-    """Read a gains file for `controller`; missing gains take the paper's values.
+def read_gains_file(path: str | os.PathLike) -> tuple[Controller, Any]:
+    """Read a gains file: the controller it names and its gains (missing ones: the paper's).
 
-    Raises `ValueError` (naming the file) for unreadable JSON, a file written for another
+    Raises `ValueError` (naming the file) for unreadable JSON, a missing or unknown
     controller, unknown gain names or non-numeric values.
     """
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"gains file {str(path)!r} does not exist") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"gains file {str(path)!r} is not readable JSON: {exc}") from None
+    from ._controllers import get_controller
+
+    data = read_document(path, "gains file", json.loads, json.JSONDecodeError)
     if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
         raise ValueError(
             f'gains file {str(path)!r}: expected {{"controller": ..., "gains": {{...}}}}'
         )
-    if data.get("controller") != controller.name:
-        raise ValueError(
-            f"gains file {str(path)!r} is for controller {data.get('controller')!r}, "
-            f"not {controller.name!r}"
-        )
-    values = data["gains"]
-    for name, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"gains file {str(path)!r}: gain {name!r} is not a number")
+    name = data.get("controller")
+    if not isinstance(name, str):
+        raise ValueError(f"gains file {str(path)!r} names no controller")
     try:
-        return controller.make_gains(**{k: float(v) for k, v in values.items()})
+        controller = get_controller(name)
     except ValueError as exc:
         raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+    values = data["gains"]
+    for gain, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"gains file {str(path)!r}: gain {gain!r} is not a number")
+    try:
+        return controller, controller.make_gains(**{k: float(v) for k, v in values.items()})
+    except ValueError as exc:
+        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+
+
+def load_gains(path: str | os.PathLike, controller: Controller) -> Any:
+    """Gains for `controller` from a gains file; refuses a file written for another one."""
+    found, gains = read_gains_file(path)
+    if found.name != controller.name:
+        raise ValueError(
+            f"gains file {str(path)!r} is for controller {found.name!r}, not {controller.name!r}"
+        )
+    return gains
 
 
 def save_trajectory_npz(

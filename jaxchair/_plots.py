@@ -213,3 +213,225 @@ def plot_overview(runs_by_case: dict[int, dict[str, Any]], path: Path) -> Path:
     fig.suptitle("jaxchair reproduction: conventional (HSMC) vs pendulum (QSMC) wheelchair")
     path.parent.mkdir(parents=True, exist_ok=True)
     return _save(fig, path)
+
+
+# --- sweep maps ---------------------------------------------------------------------------
+
+OUTCOMES = ("balanced", "upright, not settled", "pendulum overrun", "fell", "diverged")
+# Light to dark, so the categories read in greyscale too.
+OUTCOME_COLORS = ("#f7f7f7", "#fee08b", "#f46d43", "#8e0152", "#000000")
+CONTROLLER_TITLES = {"hsmc": "CM + HSMC", "qsmc": "PM + QSMC"}
+METRIC_LABELS = {
+    "peak_abs_power_w": "peak |P_w| (W)",
+    "energy_w": "∫|P_w| dt (J)",
+    "max_abs_theta_p": "max |θ_p| (rad)",
+    "peak_abs_tau_w": "peak |τ_w| (N·m)",
+    "settling_time": "settling time (s)",
+}
+
+
+def outcome_codes(ds: Any) -> Any:
+    """One integer per scenario: 0 balanced, 1 upright but outside the balance band at T,
+    2 upright but the pendulum left its range (`pendulum_overrun`), 3 fell, 4 diverged."""
+    code = (~ds["balanced"]).astype(int)
+    code = code.where(~ds["pendulum_overrun"], 2)
+    code = code.where(~ds["fell"], 3)
+    return code.where(~ds["diverged"], 4)
+
+
+def _axis_label(ds: Any, name: str) -> str:
+    attrs = ds[name].attrs
+    return f"{attrs.get('long_name', name)} ({attrs.get('units', '')})"
+
+
+def _map_axes(ds: Any, x: str | None, y: str | None) -> tuple[str, str | None]:
+    dims = [d for d in ds["balanced"].dims if d != "controller"]
+    if dims == ["sample"]:
+        names = [c for c in ds.coords if ds[c].dims == ("sample",) and c != "sample"]
+    else:
+        names = dims
+    x = x or names[0]
+    y = y if y is not None else (names[1] if len(names) > 1 else None)
+    return x, y
+
+
+def plot_stability_map(
+    ds: Any, x: str | None = None, y: str | None = None, path: Path | None = None
+) -> Any:
+    """Outcome per scenario over two inputs, one panel per controller, boundary drawn.
+
+    Arguments:
+    - `ds`: a sweep dataset (`run_sweep`).
+    - `x`, `y`: the two inputs (default the first two axes). Grid axes beyond these two are
+      summarised as the balanced fraction over the rest.
+    - `path`: where to save the PNG (the figure is returned either way).
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    x, y = _map_axes(ds, x, y)
+    controllers = list(ds["controller"].values)
+    fig, axes = plt.subplots(
+        1, len(controllers), figsize=(5.2 * len(controllers), 4.4), squeeze=False, sharey=True
+    )
+    cmap = ListedColormap(OUTCOME_COLORS)
+    norm = BoundaryNorm(np.arange(-0.5, len(OUTCOMES)), cmap.N)
+    codes = outcome_codes(ds)
+    grid = "sample" not in ds.dims
+    for ax, controller in zip(axes[0], controllers, strict=True):
+        sel = codes.sel(controller=controller)
+        balanced = ds["balanced"].sel(controller=controller)
+        frac = float(balanced.mean())
+        if grid and y is not None:
+            others = [d for d in sel.dims if d not in (x, y)]
+            if others:
+                field = balanced.mean(others).transpose(y, x)
+                mesh = ax.pcolormesh(
+                    ds[x], ds[y], field, cmap="Greys_r", vmin=0, vmax=1, shading="nearest"
+                )
+                fig.colorbar(mesh, ax=ax, label="balanced fraction over " + ", ".join(others))
+            else:
+                field = sel.transpose(y, x)
+                ax.pcolormesh(ds[x], ds[y], field, cmap=cmap, norm=norm, shading="nearest")
+                field = balanced.astype(float).transpose(y, x)
+            if 0 < float(field.min()) < 1 or (float(field.min()) == 0 and float(field.max()) > 0):
+                ax.contour(ds[x], ds[y], field, levels=[0.5], colors="#1f4e9c", linewidths=1.5)
+            ax.set_ylabel(_axis_label(ds, y))
+        elif y is not None:  # random design: scatter
+            ax.scatter(
+                ds[x], ds[y], c=sel, cmap=cmap, norm=norm, s=8, edgecolors="#555555", linewidths=0.2
+            )
+            ax.set_ylabel(_axis_label(ds, y))
+        else:  # one axis
+            ax.scatter(
+                ds[x], sel, c=sel, cmap=cmap, norm=norm, s=12, edgecolors="#555555", linewidths=0.3
+            )
+            ax.set_yticks(range(len(OUTCOMES)), OUTCOMES)
+        ax.set_xlabel(_axis_label(ds, x))
+        ax.set_title(
+            f"{CONTROLLER_TITLES.get(controller, controller)}: {frac:.1%} balanced", fontsize=10
+        )
+    handles = [
+        Patch(facecolor=c, edgecolor="#555555", label=n)
+        for c, n in zip(OUTCOME_COLORS, OUTCOMES, strict=True)
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=len(OUTCOMES), fontsize=8, frameon=False)
+    fig.suptitle(_title(ds), fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def _title(ds: Any) -> str:
+    import json
+
+    from ._sweep_spec import SCENARIO_DEFAULTS
+
+    spec = json.loads(ds.attrs.get("spec", "{}"))
+    swept = {a["name"] for a in spec.get("grid", []) + spec.get("random", [])}
+    fixed = {k: v for k, v in SCENARIO_DEFAULTS.items() if k not in swept}
+    fixed.update(spec.get("fixed", {}))
+    fixed = ", ".join(f"{k} = {v:g}" for k, v in sorted(fixed.items()))
+    return f"Outcome after T = {spec.get('T', float('nan')):g} s" + (f" ({fixed})" if fixed else "")
+
+
+def plot_metric_map(
+    ds: Any, metric: str, x: str | None = None, y: str | None = None, path: Path | None = None
+) -> Any:
+    """A metric over two inputs per controller, masked (blank) where the chair fell.
+
+    Colour map `viridis` (monotonic in lightness, so it reads in greyscale); log scale
+    when the values span more than three decades.
+    """
+    from matplotlib.colors import LogNorm
+
+    x, y = _map_axes(ds, x, y)
+    controllers = list(ds["controller"].values)
+    fig, axes = plt.subplots(
+        1, len(controllers), figsize=(5.2 * len(controllers), 4.2), squeeze=False, sharey=True
+    )
+    values = ds[metric].where(~ds["fell"])
+    grid = "sample" not in ds.dims
+    finite = values.values[np.isfinite(values.values)]
+    positive = finite[finite > 0]
+    norm = None
+    if positive.size and positive.max() > 1e3 * positive.min():
+        norm = LogNorm(vmin=positive.min(), vmax=positive.max())
+    vmin, vmax = (
+        (float(finite.min()), float(finite.max())) if finite.size and norm is None else (None, None)
+    )
+    for ax, controller in zip(axes[0], controllers, strict=True):
+        sel = values.sel(controller=controller)
+        if grid and y is not None:
+            others = [d for d in sel.dims if d not in (x, y)]
+            field = sel.median(others) if others else sel
+            mesh = ax.pcolormesh(
+                ds[x],
+                ds[y],
+                field.transpose(y, x),
+                cmap="viridis",
+                norm=norm,
+                vmin=vmin,
+                vmax=vmax,
+                shading="nearest",
+            )
+            ax.set_ylabel(_axis_label(ds, y))
+        elif y is not None:
+            mesh = ax.scatter(
+                ds[x], ds[y], c=sel, cmap="viridis", norm=norm, vmin=vmin, vmax=vmax, s=8
+            )
+            ax.set_ylabel(_axis_label(ds, y))
+        else:
+            mesh = ax.scatter(
+                ds[x], sel, c=sel, cmap="viridis", norm=norm, vmin=vmin, vmax=vmax, s=10
+            )
+            ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+        ax.set_facecolor("#dddddd")
+        ax.set_xlabel(_axis_label(ds, x))
+        ax.set_title(f"{CONTROLLER_TITLES.get(controller, controller)}", fontsize=10)
+        fig.colorbar(mesh, ax=ax, label=METRIC_LABELS.get(metric, metric))
+    fig.suptitle(f"{METRIC_LABELS.get(metric, metric)}; grey: the chair fell", fontsize=10)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def sweep_summary_lines(ds: Any) -> list[str]:
+    """One line per controller: balanced / fell / diverged fractions, median energy."""
+    lines = []
+    for controller in ds["controller"].values:
+        sub = ds.sel(controller=controller)
+        n = int(sub["balanced"].size)
+        balanced = int(sub["balanced"].sum())
+        fell = int(sub["fell"].sum())
+        diverged = int(sub["diverged"].sum())
+        energy = sub["energy_w"].where(sub["balanced"])
+        median = float(energy.median()) if balanced else float("nan")
+        lines.append(
+            f"{controller}: balanced {balanced / n:.1%} ({balanced}/{n}), fell {fell / n:.1%}, "
+            f"diverged {diverged / n:.1%}, median energy_w of balanced runs {median:.1f} J"
+        )
+    return lines
+
+
+SWEEP_METRIC_MAPS = ("peak_abs_power_w", "energy_w", "max_abs_theta_p")
+
+
+def write_sweep_figures(
+    ds: Any, out: Path, x: str | None = None, y: str | None = None
+) -> list[Path]:
+    """The standard pictures of a sweep plus `summary.txt`; returns the paths written."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig = plot_stability_map(ds, x, y, path=out / "stability_map.png")
+    plt.close(fig)
+    paths.append(out / "stability_map.png")
+    for metric in SWEEP_METRIC_MAPS:
+        path = out / f"map_{metric}.png"
+        plt.close(plot_metric_map(ds, metric, x, y, path=path))
+        paths.append(path)
+    (out / "summary.txt").write_text("\n".join(sweep_summary_lines(ds)) + "\n", encoding="utf-8")
+    paths.append(out / "summary.txt")
+    return paths

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_REPRODUCE_DIR = Path("jaxchair-results") / "reproduce"
+DEFAULT_SWEEP_DIR = Path("jaxchair-results") / "sweep"
 
 
 class UsageError(Exception):
@@ -171,6 +173,108 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", type=Path, metavar="FILE", help="write the metrics JSON here (default: stdout)"
     )
     sim.set_defaults(func=cmd_simulate)
+
+    sw = sub.add_parser(
+        "sweep",
+        help="Monte Carlo / grid sweep: labelled dataset (NetCDF), stability and power maps",
+        description="Sweep scenario inputs, plant parameters or gains for one or more controllers. "
+        "A value START:STOP:COUNT makes a grid axis, a single value a fixed input.",
+    )
+    sw.add_argument(
+        "--spec", type=Path, metavar="FILE.toml", help="sweep spec file; flags below override it"
+    )
+    sw.add_argument("--controllers", help="comma-separated controllers (default hsmc,qsmc)")
+    sw.add_argument("--theta-b0", metavar="START:STOP:COUNT|VALUE", help="initial pitch θ_b0 (rad)")
+    sw.add_argument(
+        "--delta-m-b", metavar="START:STOP:COUNT|VALUE", help="body-mass uncertainty Δm_b (kg)"
+    )
+    sw.add_argument(
+        "--omega-d", metavar="START:STOP:COUNT|VALUE", help="desired wheel speed ω_d (rad/s)"
+    )
+    sw.add_argument(
+        "--axis",
+        action="append",
+        default=[],
+        metavar="NAME=START:STOP:COUNT|NAME=VALUE",
+        help="any other input: plant parameter (plant only) or gain (repeatable)",
+    )
+    sw.add_argument(
+        "--random",
+        action="append",
+        default=[],
+        metavar="NAME=DIST:A:B",
+        help="random axis: uniform:LOW:HIGH, lhs:LOW:HIGH or normal:MEAN:STD (repeatable)",
+    )
+    sw.add_argument("--samples", type=positive_int, help="number of random samples")
+    sw.add_argument("--seed", type=int, help="seed of the random design (default 0)")
+    sw.add_argument(
+        "--param",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="nominal physical parameter, plant and controller (repeatable)",
+    )
+    sw.add_argument(
+        "--gains",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="gains JSON for a controller (repeatable)",
+    )
+    sw.add_argument("--T", type=finite_float, help="horizon in s (default 20)")
+    sw.add_argument("--dt", type=finite_float, help="RK4 step in s (default 0.001)")
+    sw.add_argument(
+        "--control-every", type=positive_int, help="controller period in steps (default 1)"
+    )
+    sw.add_argument("--theta-fall", type=finite_float, help="fall threshold in rad (default π/2)")
+    sw.add_argument("--theta-p-max", type=finite_float, help="pendulum range in rad (default π/2)")
+    sw.add_argument(
+        "--precision", choices=["float64", "float32"], help="floating precision (default float64)"
+    )
+    sw.add_argument(
+        "--motor-reaction",
+        action="store_true",
+        default=None,
+        help="wheel motor reaction on the body",
+    )
+    sw.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        help="scenarios per compiled call (default from the memory budget)",
+    )
+    sw.add_argument(
+        "--memory-budget-mb",
+        type=finite_float,
+        help="working-memory budget for a chunk (default 1024)",
+    )
+    sw.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_SWEEP_DIR,
+        help=f"output folder (default {DEFAULT_SWEEP_DIR})",
+    )
+    sw.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    sw.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("--x", help="map x axis (default the first axis)")
+    sw.add_argument("--y", help="map y axis (default the second axis)")
+    sw.add_argument(
+        "--coordinator", metavar="HOST:PORT", help="multi-process run: jax.distributed coordinator"
+    )
+    sw.add_argument(
+        "--num-processes", type=positive_int, help="multi-process run: number of processes"
+    )
+    sw.add_argument("--process-id", type=int, help="multi-process run: this process's index")
+    sw.set_defaults(func=cmd_sweep)
+
+    pl = sub.add_parser("plot", help="redraw a sweep's maps from its saved dataset (no recompute)")
+    pl.add_argument("folder", type=Path, help="a sweep output folder (or its sweep.nc)")
+    pl.add_argument("--out", type=Path, help="where to write the pictures (default the folder)")
+    pl.add_argument("--x", help="map x axis")
+    pl.add_argument("--y", help="map y axis")
+    pl.set_defaults(func=cmd_plot)
     return parser
 
 
@@ -183,20 +287,13 @@ def _check_writable_target(path: Path, what: str) -> None:
 
 
 def _load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
-    from ._controllers import get_controller
-    from ._io import load_gains
+    """Controller name -> gains, from gains files that each name their controller."""
+    from ._io import read_gains_file
 
     out: dict[str, Any] = {}
     for path in paths:
-        try:
-            name = json.loads(path.read_text(encoding="utf-8")).get("controller")
-        except FileNotFoundError:
-            raise UsageError(f"gains file {str(path)!r} does not exist") from None
-        except (OSError, json.JSONDecodeError, AttributeError) as exc:
-            raise UsageError(f"gains file {str(path)!r} is not a gains JSON: {exc}") from None
-        if not isinstance(name, str):
-            raise UsageError(f"gains file {str(path)!r} names no controller")
-        out[name] = load_gains(path, get_controller(name))
+        controller, gains = read_gains_file(path)
+        out[controller.name] = gains
     return out
 
 
@@ -320,21 +417,224 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return _computing(compute, report)
 
 
+def _axis_value(flag: str, name: str, text: str, grid: list, fixed: dict) -> None:
+    parts = text.split(":")
+    try:
+        if len(parts) == 3:
+            count = int(parts[2])
+            grid.append(
+                {
+                    "name": name,
+                    "start": finite_float(parts[0]),
+                    "stop": finite_float(parts[1]),
+                    "count": count,
+                }
+            )
+        elif len(parts) == 1:
+            fixed[name] = finite_float(parts[0])
+        else:
+            raise ValueError
+    except (ValueError, argparse.ArgumentTypeError):
+        raise UsageError(
+            f"{flag}: expected START:STOP:COUNT or a single value, got {text!r}"
+        ) from None
+
+
+def build_sweep_spec(args: argparse.Namespace) -> Any:
+    """The `SweepSpec` of `jaxchair sweep`: a TOML file, if given, overridden by flags."""
+    from ._sweep_spec import SweepSpec, read_spec_toml
+
+    base = read_spec_toml(args.spec) if args.spec else {}
+    grid: list[dict] = []
+    fixed: dict[str, float] = {}
+    for flag, name in (
+        ("--theta-b0", "theta_b0"),
+        ("--delta-m-b", "delta_m_b"),
+        ("--omega-d", "omega_d"),
+    ):
+        value = getattr(args, name)
+        if value is not None:
+            _axis_value(flag, name, value, grid, fixed)
+    for text in args.axis:
+        name, sep, value = text.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--axis: expected NAME=START:STOP:COUNT or NAME=VALUE, got {text!r}")
+        _axis_value("--axis", name.strip(), value, grid, fixed)
+    random = []
+    for text in args.random:
+        name, sep, value = text.partition("=")
+        parts = value.split(":")
+        if not sep or len(parts) != 3:
+            raise UsageError(f"--random: expected NAME=DIST:A:B, got {text!r}")
+        try:
+            random.append(
+                {
+                    "name": name.strip(),
+                    "distribution": parts[0],
+                    "a": finite_float(parts[1]),
+                    "b": finite_float(parts[2]),
+                }
+            )
+        except argparse.ArgumentTypeError as exc:
+            raise UsageError(f"--random {text!r}: {exc}") from None
+    d = dict(base)
+    if grid or random:  # axes given as flags replace the file's design
+        d["grid"], d["random"] = grid, random
+        d.setdefault("samples", 0)
+    if fixed:
+        d["fixed"] = {**d.get("fixed", {}), **fixed}
+    if args.param:
+        d["params"] = {**d.get("params", {}), **dict(args.param)}
+    if args.controllers is not None:
+        d["controllers"] = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    if args.gains:
+        gains = _load_gains_files(args.gains)
+        from ._io import gains_to_dict
+
+        d["gains"] = {**d.get("gains", {}), **{c: gains_to_dict(g) for c, g in gains.items()}}
+    for key in (
+        "samples",
+        "seed",
+        "T",
+        "dt",
+        "control_every",
+        "theta_fall",
+        "theta_p_max",
+        "precision",
+        "motor_reaction",
+        "chunk_size",
+        "memory_budget_mb",
+    ):
+        value = getattr(args, key)
+        if value is not None:
+            d[key] = value
+    if not (d.get("grid") or d.get("random")):
+        raise UsageError(
+            "no axis to sweep: give e.g. --theta-b0 -0.6:0.6:121 or --random theta_b0=uniform:-0.6:0.6 --samples 1000"
+        )
+    return SweepSpec.from_dict(d)
+
+
+def _check_map_axes(args: argparse.Namespace, spec: Any) -> None:
+    for flag in ("x", "y"):
+        name = getattr(args, flag)
+        if name is not None and name not in spec.axes:
+            raise UsageError(f"--{flag} {name!r} is not a swept axis; axes: {', '.join(spec.axes)}")
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    spec = build_sweep_spec(args)
+    _check_map_axes(args, spec)
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other")
+    distributed = (args.coordinator, args.num_processes, args.process_id)
+    if any(v is not None for v in distributed) and not all(v is not None for v in distributed):
+        raise UsageError(
+            "a multi-process run needs --coordinator, --num-processes and --process-id"
+        )
+    if args.process_id is not None and not 0 <= args.process_id < args.num_processes:
+        raise UsageError(
+            f"--process-id must be in [0, {args.num_processes}), got {args.process_id}"
+        )
+    from ._sweep import prepare_folder_check
+
+    prepare_folder_check(args.out, spec, resume=args.resume, overwrite=args.overwrite)
+
+    def compute():
+        from ._plots import sweep_summary_lines, write_sweep_figures
+        from ._sweep import run_sweep
+
+        kwargs: dict[str, Any] = {}
+        if args.coordinator is not None:
+            import jax
+            from jax.experimental import multihost_utils
+
+            jax.distributed.initialize(
+                coordinator_address=args.coordinator,
+                num_processes=args.num_processes,
+                process_id=args.process_id,
+            )
+            kwargs = {
+                "process_index": jax.process_index(),
+                "process_count": jax.process_count(),
+                "barrier": multihost_utils.sync_global_devices,
+            }
+        start = time.perf_counter()
+        ds = run_sweep(
+            spec,
+            args.out,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            progress=not args.quiet,
+            **kwargs,
+        )
+        if kwargs.get("process_index", 0) == 0:
+            write_sweep_figures(ds, args.out, args.x, args.y)
+            for line in sweep_summary_lines(ds):
+                print(line)
+            print(
+                f"wrote {args.out / 'sweep.nc'} and maps in {args.out}/ ({time.perf_counter() - start:.1f} s)"
+            )
+        return ds
+
+    try:
+        return _computing(compute, lambda _: None)
+    except KeyboardInterrupt:  # pragma: no cover - _computing handles it
+        return 130
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ._plots import sweep_summary_lines, write_sweep_figures
+    from ._sweep import load_dataset, spec_of
+
+    ds = load_dataset(args.folder)
+    _check_map_axes(args, spec_of(ds))
+    out = args.out or (args.folder if args.folder.is_dir() else args.folder.parent)
+    paths = write_sweep_figures(ds, out, args.x, args.y)
+    for line in sweep_summary_lines(ds):
+        print(line)
+    print(f"wrote {', '.join(p.name for p in paths)} in {out}/")
+    return 0
+
+
 def _computing(compute, finish) -> int:
     """Run the compute stage; input has been validated, so errors here are real failures."""
     try:
         result = compute()
     except KeyboardInterrupt:
-        print("jaxchair: interrupted", file=sys.stderr)
+        print(
+            "jaxchair: interrupted; finished work is kept (a sweep continues with --resume)",
+            file=sys.stderr,
+        )
         return 130
     finish(result)
     return 0
+
+
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
+
+
+def attach_negative_values(argv: Sequence[str]) -> list[str]:
+    """`--theta-b0 -0.6:0.6:121` -> `--theta-b0=-0.6:0.6:121`.
+
+    argparse takes a token starting with "-" for an option unless it is a plain negative
+    number; a range is not. No jaxchair option starts with a digit, so a token like "-0.6…"
+    after an option without "=" is always that option's value.
+    """
+    out: list[str] = []
+    for token in argv:
+        if out and _NEGATIVE_VALUE.match(token) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `jaxchair` console script."""
     parser = build_parser()
     try:
+        argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
         args = parser.parse_args(argv)
         import jax
 

@@ -1,0 +1,493 @@
+"""The sweep engine: thousands of metrics-only rollouts, chunked, sharded and resumable.
+
+`run_sweep(spec)` compiles one vmapped metrics-only rollout per controller (once per sweep,
+never per chunk), shards each chunk over the local JAX devices (a 1-D mesh over the scenario
+axis), and, given an output folder, writes every finished chunk atomically so an interrupted
+run resumes where it stopped. The result is an `xarray.Dataset` with one dimension per grid
+axis (or `sample`), a `controller` dimension and every SPEC metric as a variable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._controllers import DEFAULT_MODEL, get_controller
+from ._io import atomic_write_text, gains_to_dict
+from ._metrics import METRIC_NAMES
+from ._models import get_model
+from ._params import PARAM_NAMES, TABLE_2
+from ._simulate import make_scenario, simulate
+from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
+
+# Working memory of one metrics-only scenario inside the compiled scan (carry plus the
+# step's temporaries), rounded up generously from XLA's memory analysis of the step.
+BYTES_PER_SCENARIO = 16 * 1024
+MAX_CHUNK = 16384  # more than this buys no throughput and makes progress coarse
+RUN_FILE = "run.json"
+DATASET_FILE = "sweep.nc"
+
+
+class SweepFolderError(ValueError):
+    """An output folder that holds another (or an unfinished) run."""
+
+
+# -- points ---------------------------------------------------------------------------
+
+
+def sample_points(spec: SweepSpec) -> dict[str, np.ndarray]:
+    """The swept inputs of every scenario, flattened: axis name -> array of `n_points`.
+
+    Grid: the Cartesian product in C order (the last axis fastest). Random: drawn from
+    `jax.random.key(spec.seed)`, one independent key per axis, so the same seed gives the
+    same samples on every machine.
+    """
+    if spec.grid:
+        mesh = np.meshgrid(*[a.values() for a in spec.grid], indexing="ij")
+        return {a.name: m.ravel() for a, m in zip(spec.grid, mesh, strict=True)}
+    keys = jax.random.split(jax.random.key(spec.seed), len(spec.random))
+    n = spec.samples
+    out = {}
+    for axis, key in zip(spec.random, keys, strict=True):
+        if axis.distribution == "uniform":
+            u = jax.random.uniform(key, (n,), dtype=jnp.float64)
+        elif axis.distribution == "lhs":
+            # Latin hypercube: one sample in each of n equal strata, strata in random order.
+            k_perm, k_u = jax.random.split(key)
+            strata = jax.random.permutation(k_perm, n)
+            u = (strata + jax.random.uniform(k_u, (n,), dtype=jnp.float64)) / n
+        else:
+            out[axis.name] = np.asarray(
+                axis.a + axis.b * jax.random.normal(key, (n,), dtype=jnp.float64)
+            )
+            continue
+        out[axis.name] = np.asarray(axis.a + (axis.b - axis.a) * u)
+    return out
+
+
+def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
+    """Refuse swept values that make a plant or gains non-physical (before any compute)."""
+    nominal = TABLE_2.replace(**spec.params)
+    n = spec.n_points
+
+    def column(value: Any) -> np.ndarray:
+        return np.broadcast_to(np.asarray(value, dtype=float), (n,))
+
+    values = {**SCENARIO_DEFAULTS, **spec.fixed, **points}
+    plant = {k: column(values[k]) for k in PARAM_NAMES if k in values}
+    plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
+    try:
+        nominal.replace(**plant)
+        for name in spec.controllers:
+            controller = get_controller(name)
+            swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}
+            if swept:
+                controller.make_gains(**{**spec.gains.get(name, {}), **swept})
+    except ValueError as exc:
+        raise ValueError(f"sweep spec: swept values out of range: {exc}") from None
+
+
+# -- the compiled batch ---------------------------------------------------------------
+
+
+def _dtype(spec: SweepSpec) -> Any:
+    return jnp.float64 if spec.precision == "float64" else jnp.float32
+
+
+def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[str, Any]], Any]:
+    """`points -> Metrics` for one controller: the vmapped metrics-only rollout (not jitted).
+
+    `points` maps each swept input name to an array of scenarios; everything else comes
+    from the spec (fixed values, nominal parameters, gains, config).
+    """
+    controller = get_controller(controller_name)
+    model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.motor_reaction)
+    nominal = TABLE_2.replace(**spec.params)
+    base_gains = {**gains_to_dict(controller.default_gains), **spec.gains.get(controller_name, {})}
+    config = spec.sim_config
+    dtype = _dtype(spec)
+    fixed = {**SCENARIO_DEFAULTS, **spec.fixed}
+
+    def one(point: dict[str, Any]):
+        values = {**fixed, **point}
+        scenario = make_scenario(
+            model,
+            theta_b0=values["theta_b0"],
+            omega_d=values["omega_d"],
+            delta_m_b=values["delta_m_b"],
+            nominal=nominal,
+            dtype=dtype,
+        )
+        plant = {k: values[k] for k in PARAM_NAMES if k in values}
+        if "m_b" in plant:  # an absolute plant mass, plus any Δm_b
+            plant["m_b"] = plant["m_b"] + values["delta_m_b"]
+        if plant:
+            plant = {k: jnp.asarray(v, dtype) for k, v in plant.items()}
+            scenario = dataclasses.replace(
+                scenario, plant=dataclasses.replace(scenario.plant, **plant)
+            )
+        gains = controller.gains_type(
+            **{**base_gains, **{k: values[k] for k in controller.gain_names if k in values}}
+        )
+        return simulate(model, controller, scenario, gains, config=config, record=False).metrics
+
+    return jax.vmap(one)
+
+
+def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
+    """Scenarios per compiled call: from the memory budget, a multiple of the device count."""
+    if spec.chunk_size is not None:
+        size = spec.chunk_size
+    else:
+        size = min(
+            MAX_CHUNK, int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO), spec.n_points
+        )
+    size = max(size, 1)
+    return -(-size // n_devices) * n_devices
+
+
+class _Engine:
+    """One compiled, sharded batch function per controller, built on first use."""
+
+    def __init__(self, spec: SweepSpec, chunk_size: int, devices: list[Any]) -> None:
+        self.spec = spec
+        self.chunk_size = chunk_size
+        self.devices = devices if chunk_size % len(devices) == 0 else devices[:1]
+        self.mesh = jax.sharding.Mesh(np.array(self.devices), ("scenario",))
+        self.sharding = jax.sharding.NamedSharding(
+            self.mesh, jax.sharding.PartitionSpec("scenario")
+        )
+        self._fns: dict[str, Any] = {}
+        self.compile_seconds: dict[str, float] = {}
+
+    def _fn(self, controller: str):
+        if controller not in self._fns:
+            fn = jax.jit(batch_metrics_fn(self.spec, controller), out_shardings=self.sharding)
+            example = {
+                k: jax.ShapeDtypeStruct(
+                    (self.chunk_size,), _dtype(self.spec), sharding=self.sharding
+                )
+                for k in self.spec.axes
+            }
+            start = time.perf_counter()
+            self._fns[controller] = fn.lower(example).compile()
+            self.compile_seconds[controller] = time.perf_counter() - start
+        return self._fns[controller]
+
+    def run(self, controller: str, points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Metrics of a chunk of `n <= chunk_size` scenarios (padded, then trimmed)."""
+        n = len(next(iter(points.values())))
+        pad = self.chunk_size - n
+        dtype = _dtype(self.spec)
+        batch = {
+            k: jax.device_put(
+                np.pad(np.asarray(v, dtype=dtype), (0, pad), mode="edge"), self.sharding
+            )
+            for k, v in points.items()
+        }
+        metrics = self._fn(controller)(batch)
+        return {name: np.asarray(getattr(metrics, name))[:n] for name in METRIC_NAMES}
+
+
+# -- durable folder ---------------------------------------------------------------------
+
+
+def _chunk_path(out: Path, controller: str, index: int) -> Path:
+    return out / "chunks" / f"{controller}-{index:06d}.npz"
+
+
+def _save_chunk(path: Path, metrics: dict[str, np.ndarray], seconds: float) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
+    np.savez(tmp, compute_seconds=np.asarray(seconds), **metrics)
+    os.replace(tmp, path)  # atomic: a chunk file is complete or absent
+
+
+def _load_chunk(path: Path, n: int) -> tuple[dict[str, np.ndarray], float] | None:
+    """A finished chunk, or None if absent or unreadable (it is then recomputed)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            metrics = {name: data[name] for name in METRIC_NAMES}
+            seconds = float(data["compute_seconds"])
+    except (FileNotFoundError, KeyError, ValueError, OSError):
+        return None
+    if any(v.shape != (n,) for v in metrics.values()):
+        return None
+    return metrics, seconds
+
+
+def prepare_folder_check(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> None:
+    """Refuse, before any compute, an output folder `run_sweep` would refuse."""
+    _stored_chunk_size(out, spec, resume, overwrite)
+
+
+def _stored_chunk_size(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> int | None:
+    """The chunk size of the run `out` holds for `spec` when resuming; None for a fresh run."""
+    run_file = out / RUN_FILE
+    if out.exists() and not out.is_dir():
+        raise SweepFolderError(f"output {str(out)!r} exists and is not a folder")
+    if overwrite or not run_file.exists():
+        if not overwrite and (out / "chunks").exists():
+            raise SweepFolderError(
+                f"output folder {str(out)!r} has chunks but no {RUN_FILE}; use --overwrite"
+            )
+        if resume and not overwrite:
+            raise SweepFolderError(f"nothing to resume in {str(out)!r}")
+        return None
+    try:
+        stored = json.loads(run_file.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SweepFolderError(
+            f"{str(run_file)!r} is unreadable ({exc}); use --overwrite"
+        ) from None
+    if stored.get("spec") != json.loads(spec.to_json()):
+        raise SweepFolderError(
+            f"output folder {str(out)!r} holds a different sweep; use another folder or --overwrite"
+        )
+    if not resume:
+        raise SweepFolderError(
+            f"output folder {str(out)!r} already holds this sweep; use --resume to finish or reuse it, or --overwrite"
+        )
+    return int(stored["chunk_size"])
+
+
+def prepare_folder(
+    out: Path, spec: SweepSpec, chunk_size: int, resume: bool, overwrite: bool
+) -> int:
+    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its own)."""
+    stored = _stored_chunk_size(out, spec, resume, overwrite)
+    if stored is not None:
+        return stored
+    if overwrite and out.exists():
+        shutil.rmtree(out / "chunks", ignore_errors=True)
+        (out / DATASET_FILE).unlink(missing_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    run = {"spec": json.loads(spec.to_json()), "chunk_size": chunk_size}
+    atomic_write_text(out / RUN_FILE, json.dumps(run, indent=2))
+    return chunk_size
+
+
+# -- the sweep --------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class SweepProgress:
+    """What a progress display is told: scenarios done so far, and the total."""
+
+    done: int
+    total: int
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path | None = None,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+    process_index: int = 0,
+    process_count: int = 1,
+    barrier: Callable[[str], None] | None = None,
+    devices: list[Any] | None = None,
+) -> Any:
+    """Run a sweep and return its `xarray.Dataset` (SPEC metric names as variables).
+
+    Arguments:
+    - `spec`: the `SweepSpec` (validated on construction; swept values checked here).
+    - `out`: folder for durable results: `run.json`, finished chunks, `sweep.nc`. Without it
+      everything stays in memory.
+    - `resume`: continue a run in `out` (same spec) from its finished chunks.
+    - `overwrite`: replace whatever run `out` holds.
+    - `progress`: show a progress bar (scenarios/s, ETA) on stderr.
+    - `process_index`, `process_count`, `barrier`: multi-process runs (see
+      `jaxchair.cli`'s `--coordinator`): each process computes every `process_count`-th chunk
+      into the shared `out`; `barrier(name)` waits for all processes. Process 0 writes the
+      dataset; every process returns it.
+    - `devices`: JAX devices to shard each chunk over; default this process's local devices.
+    """
+    import xarray as xr  # noqa: F401 - fail early if missing
+    from tqdm.auto import tqdm
+
+    started = time.perf_counter()
+    points = sample_points(spec)
+    validate_points(spec, points)
+    devices = list(devices) if devices is not None else jax.local_devices()
+    chunk_size = default_chunk_size(spec, len(devices))
+    out_path = Path(out) if out is not None else None
+    if process_count > 1 and out_path is None:
+        raise ValueError("a multi-process sweep needs an output folder shared by all processes")
+    if out_path is not None:
+        if process_index == 0:
+            chunk_size = prepare_folder(out_path, spec, chunk_size, resume, overwrite)
+        if barrier is not None:
+            barrier("jaxchair-sweep-prepared")
+        if process_index != 0:
+            chunk_size = int(
+                json.loads((out_path / RUN_FILE).read_text(encoding="utf-8"))["chunk_size"]
+            )
+    n = spec.n_points
+    n_chunks = -(-n // chunk_size)
+    jobs = [(c, i) for c in spec.controllers for i in range(n_chunks)]
+    mine = jobs[process_index::process_count]
+    engine = _Engine(spec, chunk_size, devices)
+    results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
+    compute_seconds = 0.0
+
+    def bounds(i: int) -> tuple[int, int]:
+        return i * chunk_size, min(n, (i + 1) * chunk_size)
+
+    todo = []
+    for job in mine:
+        lo, hi = bounds(job[1])
+        loaded = _load_chunk(_chunk_path(out_path, *job), hi - lo) if out_path is not None else None
+        if loaded is None:
+            todo.append(job)
+    done_count = sum(bounds(i)[1] - bounds(i)[0] for c, i in mine if (c, i) not in todo)
+    bar = tqdm(
+        total=sum(bounds(i)[1] - bounds(i)[0] for _, i in mine),
+        initial=done_count,
+        unit="scenario",
+        unit_scale=True,
+        disable=not progress,
+        desc=f"sweep {n} x {len(spec.controllers)}"
+        + (f" [process {process_index}]" if process_count > 1 else ""),
+        smoothing=0.1,
+    )
+    try:
+        for controller, i in todo:
+            lo, hi = bounds(i)
+            t0 = time.perf_counter()
+            metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()})
+            seconds = time.perf_counter() - t0
+            compute_seconds += seconds
+            if out_path is not None:
+                _save_chunk(_chunk_path(out_path, controller, i), metrics, seconds)
+            else:
+                results[(controller, i)] = metrics
+            bar.update(hi - lo)
+    finally:
+        bar.close()
+    if barrier is not None:
+        barrier("jaxchair-sweep-computed")
+
+    # Assemble from memory or from the chunk files (all processes' work).
+    columns: dict[str, dict[str, list[np.ndarray]]] = {
+        c: {m: [] for m in METRIC_NAMES} for c in spec.controllers
+    }
+    total_chunk_seconds = 0.0
+    for controller, i in jobs:
+        lo, hi = bounds(i)
+        if (controller, i) in results:
+            metrics = results[(controller, i)]
+        else:
+            loaded = _load_chunk(_chunk_path(out_path, controller, i), hi - lo)
+            if loaded is None:
+                raise RuntimeError(
+                    f"chunk {controller}-{i} is missing after the sweep; rerun with --resume"
+                )
+            metrics, seconds = loaded
+            total_chunk_seconds += seconds
+        for name in METRIC_NAMES:
+            columns[controller][name].append(metrics[name])
+    if out_path is None:
+        total_chunk_seconds = compute_seconds
+    ds = to_dataset(
+        spec,
+        points,
+        {c: {m: np.concatenate(v) for m, v in cols.items()} for c, cols in columns.items()},
+        attrs={
+            "compute_seconds": total_chunk_seconds,
+            "wall_seconds_last_session": time.perf_counter() - started,
+            "compile_seconds": float(sum(engine.compile_seconds.values())),
+            "chunk_size": chunk_size,
+            "devices": f"{len(engine.devices)} x {engine.devices[0].platform}"
+            + (f" per process, {process_count} processes" if process_count > 1 else ""),
+        },
+    )
+    if out_path is not None and process_index == 0:
+        save_dataset(ds, out_path / DATASET_FILE)
+    return ds
+
+
+def to_dataset(
+    spec: SweepSpec,
+    points: dict[str, np.ndarray],
+    metrics: dict[str, dict[str, np.ndarray]],
+    attrs: dict[str, Any],
+) -> Any:
+    """Label the flat per-controller metrics: grid axes as dimensions, or a `sample` dimension."""
+    import xarray as xr
+
+    from . import __version__
+
+    def axis_attrs(name: str) -> dict[str, str]:
+        return {"units": UNITS.get(name, "1"), "long_name": LONG_NAMES.get(name, name)}
+
+    if spec.grid:
+        dims = ("controller", *[a.name for a in spec.grid])
+        shape = tuple(a.count for a in spec.grid)
+        coords: dict[str, Any] = {
+            a.name: (a.name, a.values(), axis_attrs(a.name)) for a in spec.grid
+        }
+    else:
+        dims = ("controller", "sample")
+        shape = (spec.samples,)
+        coords = {"sample": np.arange(spec.samples)}
+        coords.update({k: ("sample", v, axis_attrs(k)) for k, v in points.items()})
+    coords["controller"] = list(spec.controllers)
+    data_vars = {
+        name: (dims, np.stack([metrics[c][name].reshape(shape) for c in spec.controllers]))
+        for name in METRIC_NAMES
+    }
+    ds = xr.Dataset(data_vars, coords=coords)
+    for name in METRIC_NAMES:
+        ds[name].attrs["long_name"] = name
+    ds.attrs.update(
+        {
+            "title": "jaxchair sweep",
+            "spec": spec.to_json(),
+            "design": spec.design,
+            "models": json.dumps({c: DEFAULT_MODEL[c] for c in spec.controllers}),
+            "jaxchair_version": __version__,
+            "jax_version": jax.__version__,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            **attrs,
+        }
+    )
+    return ds
+
+
+def save_dataset(ds: Any, path: str | Path) -> None:
+    """Write a sweep dataset as NetCDF-4, atomically."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    ds.to_netcdf(tmp, engine="netcdf4")
+    os.replace(tmp, path)
+
+
+def load_dataset(path: str | Path) -> Any:
+    """Read a sweep dataset (a folder written by `run_sweep`, or the `.nc` itself)."""
+    import xarray as xr
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / DATASET_FILE
+    if not path.exists():
+        raise ValueError(f"no sweep dataset at {str(path)!r}")
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return ds.load()
+
+
+def spec_of(ds: Any) -> SweepSpec:
+    """The `SweepSpec` a dataset was computed from."""
+    return SweepSpec.from_dict(json.loads(ds.attrs["spec"]))

@@ -1,0 +1,385 @@
+"""Sweeps: the engine against single runs, designs, devices, processes, durability, maps."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+import jaxchair as jc
+from jaxchair._runner import run_scenario
+from jaxchair.cli import main
+
+SMALL = jc.SweepSpec(
+    controllers=("hsmc", "qsmc"),
+    grid=(jc.GridAxis("theta_b0", -0.3, 0.3, 3), jc.GridAxis("delta_m_b", -20.0, 20.0, 3)),
+    fixed={"omega_d": 10.0},
+    T=0.5,
+)
+CLI_GRID = ["--theta-b0", "-0.3:0.3:3", "--delta-m-b", "-20:20:2", "--omega-d", "10", "--T", "0.3"]
+
+
+def env_with(**extra: str) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[1]), env.get("PYTHONPATH", "")])
+    env.update(extra)
+    return env
+
+
+def cli(*argv: str, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "jaxchair", *argv],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env_with(**env),
+    )
+
+
+def assert_same_dataset(a: xr.Dataset, b: xr.Dataset) -> None:
+    assert list(a.data_vars) == list(b.data_vars)
+    for name in a.data_vars:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+    for name in a.coords:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def small_ds() -> xr.Dataset:
+    return jc.run_sweep(SMALL, progress=False)
+
+
+def test_dataset_is_labelled_with_spec_names(small_ds):
+    assert small_ds["balanced"].dims == ("controller", "theta_b0", "delta_m_b")
+    assert list(small_ds["controller"].values) == ["hsmc", "qsmc"]
+    np.testing.assert_allclose(small_ds["theta_b0"], [-0.3, 0.0, 0.3])
+    assert small_ds["delta_m_b"].attrs["units"] == "kg"
+    assert set(small_ds.data_vars) == set(jc.METRIC_NAMES)
+    assert jc.spec_of(small_ds) == SMALL
+    for key in ("jaxchair_version", "jax_version", "compute_seconds", "created"):
+        assert key in small_ds.attrs
+
+
+@pytest.mark.parametrize("controller", ["hsmc", "qsmc"])
+@pytest.mark.parametrize(("theta_b0", "delta_m_b"), [(-0.3, -20.0), (0.0, 20.0), (0.3, 0.0)])
+def test_sweep_point_equals_single_simulate(small_ds, controller, theta_b0, delta_m_b):
+    single = run_scenario(
+        controller=controller,
+        theta_b0=theta_b0,
+        omega_d=10.0,
+        delta_m_b=delta_m_b,
+        config=SMALL.sim_config,
+        record=False,
+    )
+    point = small_ds.sel(controller=controller, theta_b0=theta_b0, delta_m_b=delta_m_b)
+    for name in jc.METRIC_NAMES:
+        np.testing.assert_allclose(
+            point[name].values, single.metrics[name], rtol=1e-12, atol=0, err_msg=name
+        )
+
+
+def test_random_designs_are_reproducible_and_well_formed():
+    axes = (
+        jc.RandomAxis("theta_b0", "uniform", -0.5, 0.5),
+        jc.RandomAxis("delta_m_b", "normal", 0.0, 10.0),
+        jc.RandomAxis("omega_d", "lhs", 0.0, 20.0),
+    )
+    spec = jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=7, T=0.1)
+    a, b = jc.sample_points(spec), jc.sample_points(spec)
+    other = jc.sample_points(
+        jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=8, T=0.1)
+    )
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name])
+        assert not np.allclose(a[name], other[name])
+    assert a["theta_b0"].min() >= -0.5 and a["theta_b0"].max() <= 0.5
+    assert abs(a["delta_m_b"].std() - 10.0) < 1.5
+    # Latin hypercube: exactly one sample in each of the 400 strata.
+    strata = np.floor(a["omega_d"] / 20.0 * 400).astype(int)
+    assert sorted(strata) == list(range(400))
+
+
+def test_random_sweep_dataset_has_sample_dimension():
+    spec = jc.SweepSpec(
+        controllers=("hsmc",),
+        random=(jc.RandomAxis("theta_b0", "uniform", -0.2, 0.2),),
+        samples=6,
+        seed=1,
+        T=0.2,
+    )
+    ds = jc.run_sweep(spec, progress=False)
+    assert ds["fell"].dims == ("controller", "sample")
+    np.testing.assert_array_equal(ds["theta_b0"].values, jc.sample_points(spec)["theta_b0"])
+    first = run_scenario(
+        controller="hsmc", theta_b0=float(ds["theta_b0"][0]), config=spec.sim_config, record=False
+    )
+    assert float(ds["peak_abs_tau_w"][0, 0]) == pytest.approx(
+        first.metrics["peak_abs_tau_w"], rel=1e-12
+    )
+
+
+def test_gain_and_plant_parameter_axes():
+    spec = jc.SweepSpec(
+        controllers=("qsmc",),
+        grid=(jc.GridAxis("rho1", 0.1, 0.4, 2), jc.GridAxis("l", 0.25, 0.35, 2)),
+        T=0.3,
+    )
+    ds = jc.run_sweep(spec, progress=False)
+    # A plant parameter axis changes the plant only; the controller keeps Table 2.
+    plant = jc.TABLE_2.replace(l=0.35)
+    model, controller = jc.pendulum(), jc.qsmc()
+    scenario = jc.make_scenario(model, theta_b0=0.2, omega_d=20.0)
+    scenario = jc.Scenario(scenario.initial, plant, jc.TABLE_2, scenario.reference)
+    single = jc.simulate(
+        model, controller, scenario, jc.QSMCGains(rho1=0.4), config=spec.sim_config, record=False
+    )
+    got = ds.sel(controller="qsmc", rho1=0.4, l=0.35)
+    assert float(got["peak_abs_tau_w"]) == pytest.approx(
+        float(single.metrics.peak_abs_tau_w), rel=1e-12
+    )
+    assert float(ds["peak_abs_tau_w"].sel(controller="qsmc", rho1=0.1, l=0.25)) != float(
+        got["peak_abs_tau_w"]
+    )
+
+
+def test_diverging_scenario_is_marked_and_isolated():
+    spec = jc.SweepSpec(
+        controllers=("qsmc",), grid=(jc.GridAxis("rho1", 0.2, 1e200, 2),), T=0.2, chunk_size=2
+    )
+    ds = jc.run_sweep(spec, progress=False).sel(controller="qsmc")
+    bad, good = ds.sel(rho1=1e200), ds.sel(rho1=0.2)
+    assert bool(bad["fell"]) and bool(bad["diverged"])
+    for name in jc.METRIC_NAMES:
+        if name not in ("t_fall", "min_abs_det"):
+            assert np.isfinite(float(bad[name])), name
+            assert np.isfinite(float(good[name])), name
+    single = run_scenario(
+        controller="qsmc", gains=jc.QSMCGains(rho1=0.2), config=spec.sim_config, record=False
+    )
+    for name in jc.METRIC_NAMES:
+        np.testing.assert_allclose(
+            float(good[name]), single.metrics[name], rtol=1e-12, err_msg=name
+        )
+
+
+BAD_SPECS = [
+    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 0),)}, "count must be an integer >= 1"),
+    ({"grid": (jc.GridAxis("height", 0, 1, 3),)}, "unknown axis 'height'"),
+    ({"grid": (jc.GridAxis("theta_b0", 1, 0, 3),)}, "stop 0.0 < start 1.0"),
+    ({"grid": (jc.GridAxis("rho1", 0, 1, 3),)}, "a gain of only some"),
+    (
+        {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "params": {"mass": 1}},
+        "unknown physical parameter",
+    ),
+    (
+        {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "fixed": {"theta_b0": 0.1}},
+        "both swept and fixed",
+    ),
+    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "controllers": ("pid",)}, "unknown controller"),
+    ({}, "no axis to sweep"),
+    (
+        {"random": (jc.RandomAxis("theta_b0", "cauchy", 0, 1),), "samples": 3},
+        "unknown distribution",
+    ),
+    ({"random": (jc.RandomAxis("theta_b0", "uniform", 0, 1),), "samples": 0}, "samples must be"),
+    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "T": 0.0105, "dt": 0.001}, "whole number of dt"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "needle"), BAD_SPECS)
+def test_bad_spec_refused_before_compute(kwargs, needle):
+    with pytest.raises(ValueError, match=needle.replace("(", r"\(")):
+        jc.SweepSpec(**kwargs)
+
+
+def test_swept_values_out_of_range_refused():
+    spec = jc.SweepSpec(
+        controllers=("hsmc",), grid=(jc.GridAxis("delta_m_b", -60.0, 0.0, 3),), T=0.1
+    )
+    with pytest.raises(ValueError, match="PhysicalParams.m_b"):
+        jc.run_sweep(spec, progress=False)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--theta-b0", "-0.3:0.3:0"], "count must be"),
+        (["--theta-b0", "0.3:-0.3:3"], "stop -0.3 < start 0.3"),
+        (["--axis", "zeta=0:1:3"], "unknown axis 'zeta'"),
+        (["--theta-b0", "0:1"], "START:STOP:COUNT"),
+        (["--omega-d", "10"], "no axis to sweep"),
+        (["--theta-b0", "0:1:3", "--param", "m_b=-1"], "PhysicalParams.m_b"),
+        (["--theta-b0", "0:1:3", "--resume", "--overwrite"], "exclude each other"),
+        (["--theta-b0", "0:1:3", "--x", "omega_d"], "not a swept axis"),
+        (["--random", "theta_b0=uniform:0"], "NAME=DIST:A:B"),
+    ],
+)
+def test_sweep_cli_bad_input(capsys, tmp_path, argv, needle):
+    code = main(["sweep", "--out", str(tmp_path / "out"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_sweep_folder_rules_and_plot(capsys, tmp_path):
+    out = tmp_path / "sweep"
+    argv = ["sweep", *CLI_GRID, "--controllers", "hsmc", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    for name in (
+        "sweep.nc",
+        "run.json",
+        "stability_map.png",
+        "map_energy_w.png",
+        "map_max_abs_theta_p.png",
+        "summary.txt",
+    ):
+        assert (out / name).exists(), name
+    assert "hsmc: balanced" in capsys.readouterr().out
+    # The same folder: refused without --resume; a different spec refused without --overwrite.
+    assert main(argv) == 2
+    assert "already holds this sweep" in capsys.readouterr().err
+    assert main([*argv[:-1], "--T", "0.2", "--quiet"]) == 2
+    assert "holds a different sweep" in capsys.readouterr().err
+    assert main([*argv, "--resume"]) == 0
+    capsys.readouterr()
+    # Loading needs only xarray; plot redraws from the dataset without recomputing it.
+    ds = xr.open_dataset(out / "sweep.nc")
+    assert json.loads(ds.attrs["spec"])["T"] == 0.3
+    ds.close()
+    stamp = (out / "sweep.nc").stat().st_mtime_ns
+    (out / "stability_map.png").unlink()
+    assert main(["plot", str(out)]) == 0
+    assert (out / "stability_map.png").exists() and (out / "sweep.nc").stat().st_mtime_ns == stamp
+    assert main([*argv[:-1], "--T", "0.2", "--quiet", "--overwrite"]) == 0
+    assert json.loads((out / "run.json").read_text())["spec"]["T"] == 0.2
+
+
+def test_toml_spec(tmp_path):
+    path = tmp_path / "spec.toml"
+    path.write_text(
+        'controllers = ["qsmc"]\nT = 0.5\nprecision = "float32"\n'
+        "[grid]\ntheta_b0 = [-0.6, 0.6, 121]\ndelta_m_b = [-30, 40, 71]\n"
+        "[fixed]\nomega_d = 10.0\n[gains.qsmc]\nrho1 = 0.3\n"
+    )
+    spec = jc.load_spec_toml(path)
+    assert (
+        spec.controllers == ("qsmc",) and spec.n_points == 121 * 71 and spec.precision == "float32"
+    )
+    assert spec.grid[1] == jc.GridAxis("delta_m_b", -30, 40, 71)
+    assert spec.gains == {"qsmc": {"rho1": 0.3}} and spec.fixed == {"omega_d": 10.0}
+    path.write_text("[grid]\ntheta_b0 = [0, 1]\n")
+    with pytest.raises(ValueError, match=r"grid.theta_b0 must be \[start, stop, count\]"):
+        jc.load_spec_toml(path)
+
+
+def test_two_host_devices_give_identical_results(tmp_path):
+    """Sharding over 2 host devices is exact: with the same per-device batch shape the bits
+    agree. (XLA vectorizes different batch shapes differently, which moves the last bit, so
+    chunk 4 on one device agrees to 1e-12 with the same verdicts, not bit for bit.)"""
+    base = ["sweep", *CLI_GRID, "--quiet"]
+    two_devices = {"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    runs = {
+        "one_chunk2": cli(*base, "--chunk-size", "2", "--out", str(tmp_path / "a")),
+        "two_chunk4": cli(*base, "--chunk-size", "4", "--out", str(tmp_path / "b"), **two_devices),
+        "one_chunk4": cli(*base, "--chunk-size", "4", "--out", str(tmp_path / "c")),
+    }
+    for name, r in runs.items():
+        assert r.returncode == 0, f"{name}: {r.stderr}"
+    a, b, c = (jc.load_dataset(tmp_path / x) for x in "abc")
+    assert a.attrs["devices"] == "1 x cpu" and b.attrs["devices"] == "2 x cpu"
+    assert_same_dataset(a, b)
+    for name in jc.METRIC_NAMES:
+        if b[name].dtype == bool:
+            np.testing.assert_array_equal(b[name].values, c[name].values, err_msg=name)
+        else:
+            np.testing.assert_allclose(
+                b[name].values, c[name].values, rtol=1e-12, atol=1e-300, err_msg=name
+            )
+
+
+def test_resume_after_kill_equals_uninterrupted(tmp_path):
+    grid = [
+        "--theta-b0",
+        "-0.5:0.5:24",
+        "--delta-m-b",
+        "-10:10:2",
+        "--T",
+        "0.5",
+        "--controllers",
+        "qsmc",
+    ]
+    args = ["sweep", *grid, "--chunk-size", "2", "--quiet"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxchair", *args, "--out", str(killed)],
+        env=env_with(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    chunks = killed / "chunks"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and len(list(chunks.glob("*.npz"))) < 3:
+        time.sleep(0.002)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = len(list(chunks.glob("*.npz")))
+    assert 3 <= done < 150, f"the kill must land mid-run ({done} of 150 chunks)"
+    assert not (killed / "sweep.nc").exists()
+    resumed = cli(*args, "--out", str(killed), "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    full = cli(*args, "--out", str(tmp_path / "full"))
+    assert full.returncode == 0, full.stderr
+    assert_same_dataset(jc.load_dataset(killed), jc.load_dataset(tmp_path / "full"))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_with_jax_distributed_equal_one(tmp_path):
+    shared, single = tmp_path / "shared", tmp_path / "single"
+    base = ["sweep", *CLI_GRID, "--quiet", "--chunk-size", "2"]
+    port = free_port()
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaxchair",
+                *base,
+                "--out",
+                str(shared),
+                "--coordinator",
+                f"127.0.0.1:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ],
+            env=env_with(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
+    outputs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, outputs, strict=True):
+        assert p.returncode == 0, err[-2000:]
+    assert "hsmc: balanced" in outputs[0][0]  # process 0 reports and writes the result
+    r = cli(*base, "--out", str(single))
+    assert r.returncode == 0, r.stderr
+    a, b = jc.load_dataset(shared), jc.load_dataset(single)
+    assert "2 processes" in a.attrs["devices"]
+    assert_same_dataset(a, b)
