@@ -42,6 +42,7 @@ from ._params import (
     perturbed,
 )
 from ._plots import (
+    OUTCOMES,
     outcome_codes,
     plot_metric_map,
     plot_stability_map,
@@ -71,6 +72,7 @@ __all__ = [
     "DEFAULT_MODEL",
     "METRIC_NAMES",
     "MODELS",
+    "OUTCOMES",
     "PAPER_CASES",
     "PARAM_NAMES",
     "PARAM_UNITS",

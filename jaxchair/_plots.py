@@ -336,62 +336,88 @@ def _title(ds: Any) -> str:
     return f"Outcome after T = {spec.get('T', float('nan')):g} s" + (f" ({fixed})" if fixed else "")
 
 
+def _panel_norm(values: np.ndarray) -> tuple[Any, np.ndarray]:
+    """Colour scale of one panel (log when the values span more than three decades) and the
+    values to draw: on a log scale zeros are lifted to the smallest positive value, so that
+    blank keeps meaning "fell" only."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    finite = values[np.isfinite(values)]
+    positive = finite[finite > 0]
+    if positive.size and positive.max() > 1e3 * positive.min():
+        lo, hi = float(positive.min()), float(positive.max())
+        return LogNorm(vmin=lo, vmax=hi), np.where(
+            np.isfinite(values), np.maximum(values, lo), np.nan
+        )
+    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    return Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1.0), values
+
+
 def plot_metric_map(
-    ds: Any, metric: str, x: str | None = None, y: str | None = None, path: Path | None = None
+    ds: Any,
+    metric: str,
+    x: str | None = None,
+    y: str | None = None,
+    path: Path | None = None,
+    mask: str = "fell",
 ) -> Any:
-    """A metric over two inputs per controller, masked (blank) where the chair fell.
+    """A metric over two inputs per controller, blank where the chair fell.
 
-    Colour map `viridis` (monotonic in lightness, so it reads in greyscale); log scale
-    when the values span more than three decades.
+    Arguments:
+    - `ds`, `x`, `y`, `path`: as `plot_stability_map`.
+    - `metric`: a SPEC metric name, e.g. `"peak_abs_power_w"`.
+    - `mask`: `"fell"` (default) blanks fallen runs; `"unbalanced"` blanks every run that
+      is not `balanced` (the numbers of runs that ended well only).
+
+    Each panel has its own colour scale (`viridis`, monotonic in lightness, so it reads in
+    greyscale), logarithmic when its values span more than three decades. A panel whose
+    metric is zero everywhere (e.g. pendulum quantities of the conventional chair) says so.
     """
-    from matplotlib.colors import LogNorm
-
+    if mask not in ("fell", "unbalanced"):
+        raise ValueError(f"plot_metric_map: mask must be 'fell' or 'unbalanced', got {mask!r}")
     x, y = _map_axes(ds, x, y)
     controllers = list(ds["controller"].values)
     fig, axes = plt.subplots(
         1, len(controllers), figsize=(5.2 * len(controllers), 4.2), squeeze=False, sharey=True
     )
-    values = ds[metric].where(~ds["fell"])
+    keep = ~ds["fell"] if mask == "fell" else ds["balanced"]
+    values = ds[metric].where(keep)
     grid = "sample" not in ds.dims
-    finite = values.values[np.isfinite(values.values)]
-    positive = finite[finite > 0]
-    norm = None
-    if positive.size and positive.max() > 1e3 * positive.min():
-        norm = LogNorm(vmin=positive.min(), vmax=positive.max())
-    vmin, vmax = (
-        (float(finite.min()), float(finite.max())) if finite.size and norm is None else (None, None)
-    )
+    label = METRIC_LABELS.get(metric, metric)
     for ax, controller in zip(axes[0], controllers, strict=True):
         sel = values.sel(controller=controller)
         if grid and y is not None:
             others = [d for d in sel.dims if d not in (x, y)]
-            field = sel.median(others) if others else sel
-            mesh = ax.pcolormesh(
-                ds[x],
-                ds[y],
-                field.transpose(y, x),
-                cmap="viridis",
-                norm=norm,
-                vmin=vmin,
-                vmax=vmax,
-                shading="nearest",
-            )
-            ax.set_ylabel(_axis_label(ds, y))
-        elif y is not None:
-            mesh = ax.scatter(
-                ds[x], ds[y], c=sel, cmap="viridis", norm=norm, vmin=vmin, vmax=vmax, s=8
-            )
-            ax.set_ylabel(_axis_label(ds, y))
-        else:
-            mesh = ax.scatter(
-                ds[x], sel, c=sel, cmap="viridis", norm=norm, vmin=vmin, vmax=vmax, s=10
-            )
-            ax.set_ylabel(METRIC_LABELS.get(metric, metric))
+            sel = (sel.median(others) if others else sel).transpose(y, x)
+        raw = np.asarray(sel.values, dtype=float)
         ax.set_facecolor("#dddddd")
         ax.set_xlabel(_axis_label(ds, x))
+        ax.set_ylabel(_axis_label(ds, y) if y is not None else label)
         ax.set_title(f"{CONTROLLER_TITLES.get(controller, controller)}", fontsize=10)
-        fig.colorbar(mesh, ax=ax, label=METRIC_LABELS.get(metric, metric))
-    fig.suptitle(f"{METRIC_LABELS.get(metric, metric)}; grey: the chair fell", fontsize=10)
+        finite = raw[np.isfinite(raw)]
+        if finite.size and np.all(finite == 0):
+            ax.text(
+                0.5,
+                0.5,
+                f"{metric} = 0 everywhere\n(not applicable)",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+            )
+            ax.set_xlim(float(ds[x].min()), float(ds[x].max()))
+            if y is not None:
+                ax.set_ylim(float(ds[y].min()), float(ds[y].max()))
+            continue
+        norm, shown = _panel_norm(raw)
+        if grid and y is not None:
+            mesh = ax.pcolormesh(ds[x], ds[y], shown, cmap="viridis", norm=norm, shading="nearest")
+        elif y is not None:
+            mesh = ax.scatter(ds[x], ds[y], c=shown, cmap="viridis", norm=norm, s=8)
+        else:
+            mesh = ax.scatter(ds[x], shown, c=shown, cmap="viridis", norm=norm, s=10)
+        fig.colorbar(mesh, ax=ax, label=label)
+    blank = "the chair fell" if mask == "fell" else "not balanced"
+    fig.suptitle(f"{label}; grey: {blank}", fontsize=10)
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)

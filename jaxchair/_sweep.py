@@ -34,6 +34,8 @@ from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
 # step's temporaries), rounded up generously from XLA's memory analysis of the step.
 BYTES_PER_SCENARIO = 16 * 1024
 MAX_CHUNK = 16384  # more than this buys no throughput and makes progress coarse
+MIN_CHUNK_PER_DEVICE = 1024  # below this, per-op overhead of the scan starts to show
+PROGRESS_CHUNKS = 16  # aim for at least this many chunks per controller, for progress
 RUN_FILE = "run.json"
 DATASET_FILE = "sweep.nc"
 
@@ -145,13 +147,18 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
 
 
 def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
-    """Scenarios per compiled call: from the memory budget, a multiple of the device count."""
+    """Scenarios per compiled call, a multiple of the device count.
+
+    From the memory budget, at most `MAX_CHUNK`, and small enough that a large sweep has
+    about `PROGRESS_CHUNKS` chunks per controller (progress, and less lost to a crash),
+    but not below `MIN_CHUNK_PER_DEVICE` per device. `spec.chunk_size` overrides.
+    """
     if spec.chunk_size is not None:
         size = spec.chunk_size
     else:
-        size = min(
-            MAX_CHUNK, int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO), spec.n_points
-        )
+        budget = int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO)
+        progress = max(-(-spec.n_points // PROGRESS_CHUNKS), MIN_CHUNK_PER_DEVICE * n_devices)
+        size = min(MAX_CHUNK, budget, progress, spec.n_points)
     size = max(size, 1)
     return -(-size // n_devices) * n_devices
 
@@ -170,7 +177,8 @@ class _Engine:
         self._fns: dict[str, Any] = {}
         self.compile_seconds: dict[str, float] = {}
 
-    def _fn(self, controller: str):
+    def compile(self, controller: str):
+        """The compiled batch of `controller` (compiled on first call; timed separately)."""
         if controller not in self._fns:
             fn = jax.jit(batch_metrics_fn(self.spec, controller), out_shardings=self.sharding)
             example = {
@@ -195,7 +203,7 @@ class _Engine:
             )
             for k, v in points.items()
         }
-        metrics = self._fn(controller)(batch)
+        metrics = self.compile(controller)(batch)
         return {name: np.asarray(getattr(metrics, name))[:n] for name in METRIC_NAMES}
 
 
@@ -316,7 +324,9 @@ def run_sweep(
     - `devices`: JAX devices to shard each chunk over; default this process's local devices.
     """
     import xarray as xr  # noqa: F401 - fail early if missing
-    from tqdm.auto import tqdm
+
+    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
+    from tqdm import tqdm
 
     started = time.perf_counter()
     points = sample_points(spec)
@@ -337,7 +347,8 @@ def run_sweep(
             )
     n = spec.n_points
     n_chunks = -(-n // chunk_size)
-    jobs = [(c, i) for c in spec.controllers for i in range(n_chunks)]
+    # Controllers interleaved, so progress and ETA reflect the mix of fast and slow ones.
+    jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
     mine = jobs[process_index::process_count]
     engine = _Engine(spec, chunk_size, devices)
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
@@ -364,6 +375,8 @@ def run_sweep(
         smoothing=0.1,
     )
     try:
+        for controller in dict.fromkeys(c for c, _ in todo):
+            engine.compile(controller)  # compile time is reported apart from compute time
         for controller, i in todo:
             lo, hi = bounds(i)
             t0 = time.perf_counter()

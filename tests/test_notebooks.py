@@ -1,0 +1,105 @@
+"""The notebooks run from a fresh kernel (on a small grid injected into their parameters cell).
+
+nbclient, nbformat and ipykernel are test dependencies (pyproject's `[test]` extra): if one
+is missing these tests fail, they do not skip. The kernel is this interpreter's ipykernel,
+through a kernel spec written into a temporary `JUPYTER_PATH`, so a user-level `python3`
+kernel spec pointing at another Python cannot hijack the run. The notebook is executed as
+an in-memory copy, in a temporary working directory: nothing is written into notebooks/.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import ipykernel  # noqa: F401 - the kernel must be importable here, or the test fails
+import nbformat
+from nbclient import NotebookClient
+
+REPO = Path(__file__).resolve().parents[1]
+STABILITY = REPO / "notebooks" / "stability_regions.ipynb"
+SMALL_GRID = "N_THETA = 5\nN_MASS = 4\nT = 1.0"
+
+
+def _kernel_spec(root: Path) -> Path:
+    """A `python3` kernel spec for this interpreter, with the repository importable."""
+    spec_dir = root / "kernels" / "python3"
+    spec_dir.mkdir(parents=True)
+    pythonpath = os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p)
+    spec = {
+        "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
+        "display_name": "Python 3 (test)",
+        "language": "python",
+        "env": {"PYTHONPATH": pythonpath},
+    }
+    (spec_dir / "kernel.json").write_text(json.dumps(spec), encoding="utf-8")
+    return root
+
+
+def _with_parameters(nb: nbformat.NotebookNode, source: str) -> nbformat.NotebookNode:
+    """Replace the source of the one cell tagged `parameters` (papermill style)."""
+    tagged = [c for c in nb.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
+    assert len(tagged) == 1, "the notebook needs exactly one cell tagged 'parameters'"
+    assert "N_THETA" in tagged[0].source and "N_MASS" in tagged[0].source
+    tagged[0].source = source
+    return nb
+
+
+def _outputs(nb: nbformat.NotebookNode, needle: str) -> list[nbformat.NotebookNode]:
+    """The outputs of the code cell(s) whose source contains `needle`."""
+    cells = [c for c in nb.cells if c.cell_type == "code" and needle in c.source]
+    assert cells, f"no code cell contains {needle!r}"
+    return [o for c in cells for o in c.outputs]
+
+
+def _text(outputs: list[nbformat.NotebookNode]) -> str:
+    parts = []
+    for o in outputs:
+        if o.output_type == "stream":
+            parts.append(o.text)
+        elif o.output_type in ("execute_result", "display_data"):
+            parts.append(o.get("data", {}).get("text/plain", ""))
+    return "".join(parts)
+
+
+def test_stability_regions_notebook_runs(tmp_path, monkeypatch):
+    on_disk = STABILITY.read_bytes()
+    listing = sorted(p.name for p in STABILITY.parent.iterdir())
+    nb = _with_parameters(nbformat.reads(on_disk.decode("utf-8"), as_version=4), SMALL_GRID)
+    # A fresh notebook: drop any stored outputs, so everything checked below is from this run.
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            cell.outputs, cell.execution_count = [], None
+    monkeypatch.setenv("JUPYTER_PATH", str(_kernel_spec(tmp_path / "jupyter")))
+    workdir = tmp_path / "work"
+    workdir.mkdir()
+
+    client = NotebookClient(
+        nb,
+        timeout=600,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(workdir)}},
+    )
+    client.execute()  # raises CellExecutionError on the first failing cell
+
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    everything = _text(outputs)
+    # The injected small grid was used (5 x 4 scenarios), not the full one.
+    assert "20 scenarios per controller x 2 controllers, T = 1 s" in everything
+    # The stability map is shown inline as a PNG.
+    images = [o for o in _outputs(nb, "plot_stability_map(") if "image/png" in o.get("data", {})]
+    assert len(images) == 1
+    # One PNG per metric map.
+    maps = [o for o in _outputs(nb, "plot_metric_map(") if "image/png" in o.get("data", {})]
+    assert len(maps) == 3
+    # The summary lines and the numbers for the interpretation.
+    summary = _text(_outputs(nb, "sweep_summary_lines("))
+    assert "hsmc: balanced" in summary and "qsmc: balanced" in summary
+    assert "Case 2's point" in everything
+    assert "pendulum_overrun" in everything
+    # Executed in memory: the notebook on disk is untouched, nothing was written beside it.
+    assert STABILITY.read_bytes() == on_disk
+    assert sorted(p.name for p in STABILITY.parent.iterdir()) == listing
