@@ -1,42 +1,34 @@
-"""Closed-form inverses of the small (2×2, 3×3) matrices the models produce.
+"""Closed-form inverses of the small symmetric matrices the models produce, on scalars.
 
-Batched LAPACK calls are slow under `vmap` on CPU for matrices this small; the adjugate
-formulas are exact, differentiable and fuse with the surrounding elementwise code.
+The mass matrices are 2×2 and 3×3 and symmetric. Written element by element (adjugate
+over one reciprocal of the determinant) they compile to a few fused elementwise loops under
+`vmap`; stacked matrices with batched LAPACK calls or matrix products do not.
 """
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 from jax import Array
 
 
-def inverse_2x2(m: Array) -> Array:
-    """Inverse of a 2×2 matrix by its adjugate."""
-    a, b, c, d = m[0, 0], m[0, 1], m[1, 0], m[1, 1]
-    det = a * d - b * c
-    return jnp.stack([jnp.stack([d, -b]), jnp.stack([-c, a])]) / det
+def symmetric_inverse_2x2(m11: Array, m12: Array, m22: Array) -> tuple[Array, Array, Array]:
+    """(M⁻¹11, M⁻¹12, M⁻¹22) of the symmetric matrix [[m11, m12], [m12, m22]]."""
+    inv_det = 1.0 / (m11 * m22 - m12 * m12)
+    return m22 * inv_det, -m12 * inv_det, m11 * inv_det
 
 
-def inverse_3x3(m: Array) -> Array:
-    """Inverse of a 3×3 matrix by its adjugate (cofactors transposed)."""
-    a, b, c = m[0, 0], m[0, 1], m[0, 2]
-    d, e, f = m[1, 0], m[1, 1], m[1, 2]
-    g, h, i = m[2, 0], m[2, 1], m[2, 2]
-    co_a, co_b, co_c = e * i - f * h, -(d * i - f * g), d * h - e * g
-    det = a * co_a + b * co_b + c * co_c
-    adj = jnp.stack(
-        [
-            jnp.stack([co_a, -(b * i - c * h), b * f - c * e]),
-            jnp.stack([co_b, a * i - c * g, -(a * f - c * d)]),
-            jnp.stack([co_c, -(a * h - b * g), a * e - b * d]),
-        ]
+def symmetric_inverse_3x3(
+    m11: Array, m12: Array, m13: Array, m22: Array, m23: Array, m33: Array
+) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """(M⁻¹11, M⁻¹12, M⁻¹13, M⁻¹22, M⁻¹23, M⁻¹33) of a symmetric 3×3 matrix (adjugate)."""
+    c11 = m22 * m33 - m23 * m23
+    c12 = m13 * m23 - m12 * m33
+    c13 = m12 * m23 - m13 * m22
+    inv_det = 1.0 / (m11 * c11 + m12 * c12 + m13 * c13)
+    return (
+        c11 * inv_det,
+        c12 * inv_det,
+        c13 * inv_det,
+        (m11 * m33 - m13 * m13) * inv_det,
+        (m12 * m13 - m11 * m23) * inv_det,
+        (m11 * m22 - m12 * m12) * inv_det,
     )
-    return adj / det
-
-
-def small_inverse(m: Array) -> Array:
-    """Inverse of a 2×2 or 3×3 matrix in closed form."""
-    n = m.shape[-1]
-    if m.shape != (n, n) or n not in (2, 3):
-        raise ValueError(f"small_inverse: expected a 2x2 or 3x3 matrix, got shape {m.shape}")
-    return inverse_2x2(m) if n == 2 else inverse_3x3(m)

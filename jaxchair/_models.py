@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ._linalg import small_inverse
+from ._linalg import symmetric_inverse_2x2, symmetric_inverse_3x3
 from ._params import PhysicalParams
 from ._pytree import pytree_dataclass
 
@@ -41,6 +41,7 @@ class Model(NamedTuple):
     - `n_dof`, `n_inputs`: number of coordinates and of actuator torques.
     - `dynamics_terms(q, dq, params) -> (M, H, G)`: Eq. 2's matrices, closed form.
     - `generalized_force(torques, params) -> Q`: actuator torques mapped to Eq. 2's Q.
+    - `acceleration(q, dq, torques, params) -> q̈`: Eq. 7, solved in closed form.
     - `kinetic_energy(q, dq, params)`, `potential_energy(q, params)`: the paper's T, U.
     - `motor_reaction`: whether the wheel motor's reaction torque acts on the body.
     """
@@ -50,6 +51,7 @@ class Model(NamedTuple):
     n_inputs: int
     dynamics_terms: Callable[[Array, Array, PhysicalParams], tuple[Array, Array, Array]]
     generalized_force: Callable[[Array, PhysicalParams], Array]
+    acceleration: Callable[[Array, Array, Array, PhysicalParams], Array]
     kinetic_energy: Callable[[Array, Array, PhysicalParams], Array]
     potential_energy: Callable[[Array, PhysicalParams], Array]
     motor_reaction: bool = False
@@ -58,21 +60,35 @@ class Model(NamedTuple):
 # --- conventional (2-DOF), Section 3.1 ---------------------------------------------------
 
 
-def conventional_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
-    """M, H, G of the conventional wheelchair (Section 3.1), q = [θ_b, θ_w]."""
+class ConventionalCoefficients(NamedTuple):
+    """The nonzero entries of Section 3.1's M, H, G (H1 = G2 = 0), as scalars."""
+
+    m11: Array
+    m12: Array
+    m22: Array
+    h2: Array
+    g1: Array
+
+
+def conventional_coefficients(q: Array, dq: Array, p: PhysicalParams) -> ConventionalCoefficients:
+    """M, H, G entries of the conventional wheelchair (Section 3.1), q = [θ_b, θ_w]."""
     sin_b, cos_b = jnp.sin(q[0]), jnp.cos(q[0])
-    dtheta_b = dq[0]
-    m12 = p.m_b * p.r * p.l * cos_b
-    mass = jnp.stack(
-        [
-            jnp.stack([p.m_b * p.l**2 + p.J_b, m12]),
-            jnp.stack([m12, (2 * p.m_w + p.m_b) * p.r**2 + 2 * p.J_w]),
-        ]
+    return ConventionalCoefficients(
+        m11=p.m_b * p.l**2 + p.J_b,
+        m12=p.m_b * p.r * p.l * cos_b,
+        m22=(2 * p.m_w + p.m_b) * p.r**2 + 2 * p.J_w,
+        h2=-p.m_b * p.r * p.l * dq[0] ** 2 * sin_b,
+        g1=-p.m_b * p.g * p.l * sin_b,
     )
-    zero = jnp.zeros_like(sin_b)
-    coriolis = jnp.stack([zero, -p.m_b * p.r * p.l * dtheta_b**2 * sin_b])
-    gravity = jnp.stack([-p.m_b * p.g * p.l * sin_b, zero])
-    return mass, coriolis, gravity
+
+
+def conventional_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
+    """M, H, G of the conventional wheelchair (Section 3.1) as matrices."""
+    c = conventional_coefficients(q, dq, p)
+    zero = jnp.zeros_like(c.m12)
+    m11, m22 = c.m11 + zero, c.m22 + zero  # constants, broadcast for stacking
+    mass = jnp.stack([jnp.stack([m11, c.m12]), jnp.stack([c.m12, m22])])
+    return mass, jnp.stack([zero, c.h2]), jnp.stack([c.g1, zero])
 
 
 def conventional_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
@@ -96,8 +112,24 @@ def conventional_potential_energy(q: Array, p: PhysicalParams) -> Array:
 # --- pendulum (3-DOF), Section 3.2 and Appendix A ----------------------------------------
 
 
-def pendulum_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
-    """M, H, G of the wheelchair with the pendulum-like mass (Appendix A).
+class PendulumCoefficients(NamedTuple):
+    """The entries of Appendix A's M (symmetric), H and G (G2 = 0), as scalars."""
+
+    m11: Array
+    m12: Array
+    m13: Array
+    m22: Array
+    m23: Array
+    m33: Array
+    h1: Array
+    h2: Array
+    h3: Array
+    g1: Array
+    g3: Array
+
+
+def pendulum_coefficients(q: Array, dq: Array, p: PhysicalParams) -> PendulumCoefficients:
+    """M, H, G entries of the wheelchair with the pendulum-like mass (Appendix A).
 
     q = [θ_b, θ_w, θ_p], θ_p measured from link OP (relative to the body).
     """
@@ -109,32 +141,35 @@ def pendulum_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array
     dtheta_b, dtheta_p = dq[0], dq[2]
     m_b, m_p, m_w = p.m_b, p.m_p, p.m_w
     r, l, l_p, b, g = p.r, p.l, p.l_p, p.b, p.g
+    return PendulumCoefficients(
+        m11=m_b * l**2 + m_p * b**2 + m_p * l_p**2 - 2 * m_p * b * l_p * cos_p + p.J_b + p.J_p,
+        m12=m_b * r * l * cos_b + m_p * r * b * cos_b - m_p * r * l_p * cos_bp,
+        m13=m_p * l_p**2 - m_p * b * l_p * cos_p + p.J_p,
+        m22=(m_b + m_p + 2 * m_w) * r**2 + 2 * p.J_w,
+        m23=-m_p * r * l_p * cos_bp,
+        m33=m_p * l_p**2 + p.J_p,
+        h1=m_p * b * l_p * (dtheta_p**2 + 2 * dtheta_b * dtheta_p) * sin_p,
+        h2=-(m_b * l + m_p * b) * r * dtheta_b**2 * sin_b
+        + m_p * r * l_p * (dtheta_b + dtheta_p) ** 2 * sin_bp,
+        h3=-m_p * b * l_p * dtheta_b**2 * sin_p,
+        g1=-m_b * g * l * sin_b - m_p * g * b * sin_b + m_p * g * l_p * sin_bp,
+        g3=m_p * g * l_p * sin_bp,
+    )
 
-    m11 = m_b * l**2 + m_p * b**2 + m_p * l_p**2 - 2 * m_p * b * l_p * cos_p + p.J_b + p.J_p
-    m12 = m_b * r * l * cos_b + m_p * r * b * cos_b - m_p * r * l_p * cos_bp
-    m13 = m_p * l_p**2 - m_p * b * l_p * cos_p + p.J_p
-    m22 = (m_b + m_p + 2 * m_w) * r**2 + 2 * p.J_w
-    m23 = -m_p * r * l_p * cos_bp
-    m33 = m_p * l_p**2 + p.J_p
+
+def pendulum_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array, Array]:
+    """M, H, G of the wheelchair with the pendulum-like mass (Appendix A) as matrices."""
+    c = pendulum_coefficients(q, dq, p)
+    zero = jnp.zeros_like(c.m12)
+    m22, m33 = c.m22 + zero, c.m33 + zero  # constants, broadcast for stacking
     mass = jnp.stack(
-        [jnp.stack([m11, m12, m13]), jnp.stack([m12, m22, m23]), jnp.stack([m13, m23, m33])]
-    )
-    coriolis = jnp.stack(
         [
-            m_p * b * l_p * (dtheta_p**2 + 2 * dtheta_b * dtheta_p) * sin_p,
-            -(m_b * l + m_p * b) * r * dtheta_b**2 * sin_b
-            + m_p * r * l_p * (dtheta_b + dtheta_p) ** 2 * sin_bp,
-            -m_p * b * l_p * dtheta_b**2 * sin_p,
+            jnp.stack([c.m11, c.m12, c.m13]),
+            jnp.stack([c.m12, m22, c.m23]),
+            jnp.stack([c.m13, c.m23, m33]),
         ]
     )
-    gravity = jnp.stack(
-        [
-            -m_b * g * l * sin_b - m_p * g * b * sin_b + m_p * g * l_p * sin_bp,
-            jnp.zeros_like(sin_b),
-            m_p * g * l_p * sin_bp,
-        ]
-    )
-    return mass, coriolis, gravity
+    return mass, jnp.stack([c.h1, c.h2, c.h3]), jnp.stack([c.g1, zero, c.g3])
 
 
 def pendulum_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
@@ -186,12 +221,20 @@ def conventional(motor_reaction: bool = False) -> Model:
     def generalized_force(torques: Array, p: PhysicalParams) -> Array:
         return jnp.stack(_wheel_force(torques[0], motor_reaction))
 
+    def acceleration(q: Array, dq: Array, torques: Array, p: PhysicalParams) -> Array:
+        c = conventional_coefficients(q, dq, p)
+        q1, q2 = _wheel_force(torques[0], motor_reaction)
+        f1, f2 = q1 - c.g1, q2 - c.h2  # Q − H − G
+        i11, i12, i22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
+        return jnp.stack([i11 * f1 + i12 * f2, i12 * f1 + i22 * f2])
+
     return Model(
         name="conventional",
         n_dof=2,
         n_inputs=1,
         dynamics_terms=conventional_terms,
         generalized_force=generalized_force,
+        acceleration=acceleration,
         kinetic_energy=conventional_kinetic_energy,
         potential_energy=conventional_potential_energy,
         motor_reaction=motor_reaction,
@@ -210,12 +253,28 @@ def pendulum(motor_reaction: bool = False) -> Model:
     def generalized_force(torques: Array, p: PhysicalParams) -> Array:
         return jnp.stack(_wheel_force(torques[0], motor_reaction) + [torques[1]])
 
+    def acceleration(q: Array, dq: Array, torques: Array, p: PhysicalParams) -> Array:
+        c = pendulum_coefficients(q, dq, p)
+        q1, q2 = _wheel_force(torques[0], motor_reaction)
+        f1, f2, f3 = q1 - c.h1 - c.g1, q2 - c.h2, torques[1] - c.h3 - c.g3  # Q − H − G
+        i11, i12, i13, i22, i23, i33 = symmetric_inverse_3x3(
+            c.m11, c.m12, c.m13, c.m22, c.m23, c.m33
+        )
+        return jnp.stack(
+            [
+                i11 * f1 + i12 * f2 + i13 * f3,
+                i12 * f1 + i22 * f2 + i23 * f3,
+                i13 * f1 + i23 * f2 + i33 * f3,
+            ]
+        )
+
     return Model(
         name="pendulum",
         n_dof=3,
         n_inputs=2,
         dynamics_terms=pendulum_terms,
         generalized_force=generalized_force,
+        acceleration=acceleration,
         kinetic_energy=pendulum_kinetic_energy,
         potential_energy=pendulum_potential_energy,
         motor_reaction=motor_reaction,
@@ -235,10 +294,8 @@ def get_model(name: str, motor_reaction: bool = False) -> Model:
 def forward_dynamics(
     model: Model, state: ChairState, torques: Array, params: PhysicalParams
 ) -> Array:
-    """q̈ = M⁻¹(q) (Q − H − G) (Eq. 7)."""
-    mass, coriolis, gravity = model.dynamics_terms(state.q, state.dq, params)
-    force = model.generalized_force(torques, params) - coriolis - gravity
-    return small_inverse(mass) @ force
+    """q̈ = M⁻¹(q) (Q − H − G) (Eq. 7), in closed form (`model.acceleration`)."""
+    return model.acceleration(state.q, state.dq, torques, params)
 
 
 def total_energy(model: Model, state: ChairState, params: PhysicalParams) -> Array:

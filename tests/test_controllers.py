@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair._linalg import inverse_3x3
 
 from .helpers import random_params, random_states
 
@@ -109,7 +108,7 @@ def test_qsmc_matches_printed_eq_23():
         reference = jc.Reference(omega_d=omega)
         tau, diag = controller.control(state, t, reference, jc.TABLE_2, gains)
         mass, h, g = jc.pendulum_terms(q, dq, jc.TABLE_2)
-        inv = inverse_3x3(mass)
+        inv = jnp.linalg.inv(mass)  # LAPACK: independent of the closed forms
         hg = h + g
         s1, s2 = diag["sigma1"], diag["sigma2"]
         f1 = -gains.rho1 * s1 / (jnp.abs(s1) + gains.eps1) - gains.c1 * dq[0] + inv[0] @ hg

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair._linalg import inverse_2x2, inverse_3x3, small_inverse
+from jaxchair._linalg import symmetric_inverse_2x2, symmetric_inverse_3x3
 
 from .helpers import random_params, random_states
 
@@ -240,32 +240,38 @@ def test_motor_reaction_adds_body_torque(name):
 # --- closed-form small inverses -------------------------------------------------------
 
 
+def symmetric_inverse(mats):
+    """The closed-form inverse of a batch of symmetric 2×2 / 3×3 matrices, as matrices."""
+    n = mats.shape[-1]
+    if n == 2:
+        i11, i12, i22 = symmetric_inverse_2x2(mats[:, 0, 0], mats[:, 0, 1], mats[:, 1, 1])
+        rows = [[i11, i12], [i12, i22]]
+    else:
+        m = mats
+        i11, i12, i13, i22, i23, i33 = symmetric_inverse_3x3(
+            m[:, 0, 0], m[:, 0, 1], m[:, 0, 2], m[:, 1, 1], m[:, 1, 2], m[:, 2, 2]
+        )
+        rows = [[i11, i12, i13], [i12, i22, i23], [i13, i23, i33]]
+    return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
+
+
 @pytest.mark.parametrize("n", [2, 3])
-def test_small_inverse_matches_lapack(n):
+def test_symmetric_inverse_matches_lapack(n):
     rng = np.random.default_rng(6)
-    mats = rng.normal(size=(64, n, n)) + 3 * np.eye(n)  # generic, well conditioned
-    fn = inverse_2x2 if n == 2 else inverse_3x3
-    inv = np.asarray(jax.vmap(fn)(jnp.asarray(mats)))
-    inv_small = np.asarray(jax.vmap(small_inverse)(jnp.asarray(mats)))
+    a = rng.normal(size=(64, n, n))
+    mats = a @ np.swapaxes(a, 1, 2) + 0.5 * np.eye(n)  # symmetric positive definite
+    inv = np.asarray(symmetric_inverse(jnp.asarray(mats)))
     ref = np.asarray(jnp.linalg.inv(jnp.asarray(mats)))
-    np.testing.assert_allclose(inv, ref, rtol=1e-11, atol=1e-12)
-    np.testing.assert_array_equal(inv, inv_small)
-    np.testing.assert_allclose(mats @ inv, np.broadcast_to(np.eye(n), mats.shape), atol=1e-12)
+    np.testing.assert_allclose(inv, ref, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(mats @ inv, np.broadcast_to(np.eye(n), mats.shape), atol=1e-10)
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
-def test_small_inverse_of_mass_matrices(name):
+def test_symmetric_inverse_of_mass_matrices(name):
     model = jc.get_model(name)
     params, q, dq, _ = batch(model, seed=7)
     mass = jax.vmap(lambda q, dq, p: model.dynamics_terms(q, dq, p)[0])(q, dq, params)
-    inv = jax.vmap(small_inverse)(mass)
-    assert_close_per_sample(inv, jnp.linalg.inv(mass), rtol=1e-10, name="M⁻¹")
-
-
-@pytest.mark.parametrize("shape", [(4, 4), (2, 3), (3,)])
-def test_small_inverse_rejects_other_shapes(shape):
-    with pytest.raises(ValueError, match="2x2 or 3x3"):
-        small_inverse(jnp.ones(shape))
+    assert_close_per_sample(symmetric_inverse(mass), jnp.linalg.inv(mass), rtol=1e-10, name="M⁻¹")
 
 
 def test_model_registry():

@@ -8,8 +8,8 @@ from typing import Any
 import jax.numpy as jnp
 from jax import Array
 
-from .._linalg import inverse_2x2
-from .._models import ChairState, conventional_terms
+from .._linalg import symmetric_inverse_2x2
+from .._models import ChairState, conventional_coefficients
 from .._params import PhysicalParams, Reference, desired_at
 from .._pytree import check_fields, pytree_dataclass
 from ._base import Controller, register_controller, tracking_errors
@@ -64,26 +64,23 @@ def hsmc(switching: Callable[[Array], Array] = jnp.sign) -> Controller:
     ) -> tuple[Array, dict]:
         desired = desired_at(reference, t)
         e1, e2, e3, e4 = tracking_errors(state, desired)
-        mass, coriolis, gravity = conventional_terms(state.q, state.dq, nominal)
-        inv = inverse_2x2(mass)  # M⁻¹_ij is an element of M̂⁻¹ (SPEC)
-        hg = coriolis + gravity
+        c = conventional_coefficients(state.q, state.dq, nominal)
+        # M⁻¹_ij is an element of M̂⁻¹ (SPEC); H1 + G1 = G1 and H2 + G2 = H2 (Section 3.1).
+        inv11, inv12, inv22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
+        hg1, hg2 = c.g1, c.h2
         sigma1 = gains.c1 * e1 + e2  # Eq. 5
         sigma2 = gains.c2 * e3 + e4
         # Eq. 10: equivalent controls of each first-layer surface.
-        tau_w1 = (-gains.c1 * e2 + inv[0, 0] * hg[0] + inv[0, 1] * hg[1] + desired.ddtheta_b) / inv[
-            0, 1
-        ]
-        tau_w2 = (-gains.c2 * e4 + inv[1, 0] * hg[0] + inv[1, 1] * hg[1] + desired.ddtheta_w) / inv[
-            1, 1
-        ]
+        tau_w1 = (-gains.c1 * e2 + inv11 * hg1 + inv12 * hg2 + desired.ddtheta_b) / inv12
+        tau_w2 = (-gains.c2 * e4 + inv12 * hg1 + inv22 * hg2 + desired.ddtheta_w) / inv22
         sigma_s = gains.alpha * sigma1 + gains.beta * sigma2  # Eq. 12
         # Eq. 17, with its cross terms (α M⁻¹12 τ_w2, β M⁻¹22 τ_w1) as printed.
         tau_ws = (
             -gains.k1 * switching(sigma_s)
             - gains.k2 * sigma_s
-            - gains.alpha * inv[0, 1] * tau_w2
-            - gains.beta * inv[1, 1] * tau_w1
-        ) / (gains.alpha * inv[0, 1] + gains.beta * inv[1, 1])
+            - gains.alpha * inv12 * tau_w2
+            - gains.beta * inv22 * tau_w1
+        ) / (gains.alpha * inv12 + gains.beta * inv22)
         tau_w = tau_w1 + tau_w2 + tau_ws  # Eq. 11
         return jnp.stack([tau_w]), {"sigma1": sigma1, "sigma2": sigma2, "sigma_s": sigma_s}
 

@@ -7,8 +7,8 @@ from typing import Any
 import jax.numpy as jnp
 from jax import Array
 
-from .._linalg import inverse_3x3
-from .._models import ChairState, pendulum_terms
+from .._linalg import symmetric_inverse_3x3
+from .._models import ChairState, pendulum_coefficients
 from .._params import PhysicalParams, Reference, desired_at
 from .._pytree import check_fields, pytree_dataclass
 from ._base import Controller, register_controller, tracking_errors
@@ -64,24 +64,32 @@ def qsmc() -> Controller:
     ) -> tuple[Array, dict]:
         desired = desired_at(reference, t)
         e1, e2, e3, e4 = tracking_errors(state, desired)
-        mass, coriolis, gravity = pendulum_terms(state.q, state.dq, nominal)
-        inv = inverse_3x3(mass)  # M⁻¹_ij is an element of M̂⁻¹ (SPEC)
-        hg = coriolis + gravity
+        c = pendulum_coefficients(state.q, state.dq, nominal)
+        # M⁻¹_ij is an element of M̂⁻¹ (SPEC); M̂ is symmetric, so M⁻¹21 = M⁻¹12.
+        inv11, inv12, inv13, inv22, inv23, _ = symmetric_inverse_3x3(
+            c.m11, c.m12, c.m13, c.m22, c.m23, c.m33
+        )
+        hg1, hg2, hg3 = c.h1 + c.g1, c.h2, c.h3 + c.g3
         sigma1 = gains.c1 * e1 + e2  # Eq. 5
         sigma2 = gains.c2 * e3 + e4
         f1 = (
             -gains.rho1 * sigma1 / (jnp.abs(sigma1) + gains.eps1)  # Eq. 22
             - gains.c1 * e2
-            + inv[0] @ hg
+            + inv11 * hg1
+            + inv12 * hg2
+            + inv13 * hg3
             + desired.ddtheta_b
         )
         f2 = (
             -gains.rho2 * sigma2 / (jnp.abs(sigma2) + gains.eps2)
             - gains.c2 * e4
-            + inv[1] @ hg
+            + inv12 * hg1
+            + inv22 * hg2
+            + inv23 * hg3
             + desired.ddtheta_w
         )
-        a11, a12, a21, a22 = inv[0, 1], inv[0, 2], inv[1, 1], inv[1, 2]
+        # Eq. 23 as the 2×2 solve [[M⁻¹12, M⁻¹13], [M⁻¹22, M⁻¹23]] [τ_w, τ_p]ᵀ = [F1, F2]ᵀ.
+        a11, a12, a21, a22 = inv12, inv13, inv22, inv23
         det = a11 * a22 - a12 * a21
         singular = det == 0
         safe_det = jnp.where(singular, 1.0, det)
