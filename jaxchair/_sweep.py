@@ -33,9 +33,9 @@ from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
 # Working memory of one metrics-only scenario inside the compiled scan (carry plus the
 # step's temporaries), rounded up generously from XLA's memory analysis of the step.
 BYTES_PER_SCENARIO = 16 * 1024
-MAX_CHUNK = 16384  # more than this buys no throughput and makes progress coarse
-MIN_CHUNK_PER_DEVICE = 1024  # below this, per-op overhead of the scan starts to show
-PROGRESS_CHUNKS = 16  # aim for at least this many chunks per controller, for progress
+# Larger chunks run faster on CPU (QSMC on the 121 x 71 grid, one device: 7.6e5 steps/s at
+# 2148 per chunk, 1.0e6 at 8591); past this, progress and crash losses get too coarse.
+MAX_CHUNK = 16384
 RUN_FILE = "run.json"
 DATASET_FILE = "sweep.nc"
 
@@ -149,16 +149,17 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
 def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
     """Scenarios per compiled call, a multiple of the device count.
 
-    From the memory budget, at most `MAX_CHUNK`, and small enough that a large sweep has
-    about `PROGRESS_CHUNKS` chunks per controller (progress, and less lost to a crash),
-    but not below `MIN_CHUNK_PER_DEVICE` per device. `spec.chunk_size` overrides.
+    `spec.chunk_size` if given; otherwise as large as `MAX_CHUNK` and the memory budget
+    allow, with the points split evenly so the last chunk is not mostly padding (8591
+    points make one chunk of 8592 on two devices, not 8192 plus a padded 8192).
     """
     if spec.chunk_size is not None:
         size = spec.chunk_size
     else:
         budget = int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO)
-        progress = max(-(-spec.n_points // PROGRESS_CHUNKS), MIN_CHUNK_PER_DEVICE * n_devices)
-        size = min(MAX_CHUNK, budget, progress, spec.n_points)
+        target = max(1, min(MAX_CHUNK, budget))
+        n_chunks = -(-spec.n_points // target)
+        size = -(-spec.n_points // n_chunks)
     size = max(size, 1)
     return -(-size // n_devices) * n_devices
 

@@ -258,6 +258,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     sw.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument(
+        "--host-devices",
+        type=positive_int,
+        help="CPU cores to shard over as JAX host devices (default: all)",
+    )
     sw.add_argument("--x", help="map x axis (default the first axis)")
     sw.add_argument("--y", help="map y axis (default the second axis)")
     sw.add_argument(
@@ -268,6 +273,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--process-id", type=int, help="multi-process run: this process's index")
     sw.set_defaults(func=cmd_sweep)
+
+    be = sub.add_parser(
+        "bench",
+        help="throughput of the sweep engine vs NumPy and scipy baselines (table + JSON)",
+        description="Time jaxchair's sweep engine (PM + QSMC, metrics-only) against a vectorized "
+        "NumPy implementation and a per-scenario scipy solve_ivp loop, after checking all agree.",
+    )
+    be.add_argument("--quick", action="store_true", help="tiny batches and horizons (smoke run)")
+    be.add_argument(
+        "--out",
+        type=Path,
+        default=Path("jaxchair-results") / "bench.json",
+        help="JSON file (default jaxchair-results/bench.json)",
+    )
+    be.add_argument(
+        "--host-devices", type=positive_int, help="XLA host devices (default: the core count)"
+    )
+    be.set_defaults(func=cmd_bench)
 
     pl = sub.add_parser("plot", help="redraw a sweep's maps from its saved dataset (no recompute)")
     pl.add_argument("folder", type=Path, help="a sweep output folder (or its sweep.nc)")
@@ -539,6 +562,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from ._sweep import prepare_folder_check
 
     prepare_folder_check(args.out, spec, resume=args.resume, overwrite=args.overwrite)
+    use_cpu_cores(args.host_devices)
 
     def compute():
         from ._plots import sweep_summary_lines, write_sweep_figures
@@ -597,6 +621,44 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def use_cpu_cores(host_devices: int | None) -> None:
+    """Expose the CPU's cores as JAX host devices: `host_devices` if given, else what
+    XLA_FLAGS already says, else all cores.
+
+    JAX reads XLA_FLAGS when its backend starts, which in a jaxchair command happens after
+    this. On a GPU machine the flag only concerns the host platform and changes nothing.
+    """
+    import os
+
+    flag = "--xla_force_host_platform_device_count"
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    if host_devices is None and any(f.startswith(flag) for f in flags):
+        return
+    count = host_devices or os.cpu_count() or 1
+    kept = [f for f in flags if not f.startswith(flag)]
+    os.environ["XLA_FLAGS"] = " ".join([*kept, f"{flag}={count}"])
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    use_cpu_cores(args.host_devices)
+    _check_writable_target(args.out, "--out")
+
+    def compute():
+        from ._bench import run_bench
+
+        return run_bench(quick=args.quick, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+
+    def finish(result) -> None:
+        from ._bench import format_table
+
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        print(format_table(result))
+        print(f"\nwrote {args.out}")
+
+    return _computing(compute, finish)
+
+
 def _computing(compute, finish) -> int:
     """Run the compute stage; input has been validated, so errors here are real failures."""
     try:
@@ -639,6 +701,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         import jax
 
         jax.config.update("jax_enable_x64", True)  # entry points choose float64 unless asked
+        # (config only: the backend, and with it XLA_FLAGS, starts at the first computation)
         return args.func(args)
     except (UsageError, ValueError) as exc:
         message = " ".join(str(exc).split())

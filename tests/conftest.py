@@ -1,5 +1,18 @@
 """Shared test setup: float64 everywhere (SPEC: "float64 for reproduction")."""
 
+import os
+
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(autouse=True)
+def _keep_xla_flags(monkeypatch):
+    """CLI commands run in-process set XLA_FLAGS for the backend they would start; keep it
+    from leaking into later tests' subprocesses (monkeypatch restores it, or its absence)."""
+    original = os.environ.get("XLA_FLAGS")
+    monkeypatch.setenv("XLA_FLAGS", original or "")
+    if original is None:
+        monkeypatch.delenv("XLA_FLAGS")

@@ -215,3 +215,13 @@ def test_reproduce_short_horizon_writes_everything(capsys, tmp_path):
         assert claim in report
     # Case 2 is a robustness claim the simulation must judge, not echo.
     assert "Verdict: **does not hold**" in report
+
+
+def test_bench_quick_writes_table_and_json(capsys, tmp_path):
+    out = tmp_path / "bench.json"
+    code, printed, _ = run_cli(capsys, "bench", "--quick", "--out", str(out))
+    assert code == 0
+    result = json.loads(out.read_text())
+    assert result["settings"]["controller"] == "qsmc"
+    assert "scen-steps/s" in printed and "WRONG" not in printed
+    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 2

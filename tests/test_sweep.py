@@ -295,14 +295,16 @@ def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
 
 def test_two_host_devices_give_the_same_results(tmp_path):
     base = ["sweep", *CLI_GRID, "--quiet", "--chunk-size", "4"]
-    one = cli(*base, "--out", str(tmp_path / "a"))
+    one = cli(*base, "--out", str(tmp_path / "a"), "--host-devices", "1")
     two = cli(
         *base, "--out", str(tmp_path / "b"), XLA_FLAGS="--xla_force_host_platform_device_count=2"
     )
-    assert one.returncode == 0, one.stderr
-    assert two.returncode == 0, two.stderr
+    default = cli(*base, "--out", str(tmp_path / "c"))  # a sweep uses every core by default
+    for r in (one, two, default):
+        assert r.returncode == 0, r.stderr
     a, b = jc.load_dataset(tmp_path / "a"), jc.load_dataset(tmp_path / "b")
     assert a.attrs["devices"] == "1 x cpu" and b.attrs["devices"] == "2 x cpu"
+    assert jc.load_dataset(tmp_path / "c").attrs["devices"] == f"{os.cpu_count()} x cpu"
     assert_same_results(a, b)
 
 

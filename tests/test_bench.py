@@ -1,0 +1,167 @@
+"""The benchmark harness: the NumPy baseline gives the library's numbers, and the agreement
+check refuses an implementation that does not."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxchair as jc
+from jaxchair._bench import WRONG, compare_metrics, format_table, run_bench
+from jaxchair._bench_numpy import pendulum_terms_numpy, simulate_numpy, solve_ivp_integrator
+
+from .helpers import random_states
+
+CONFIG = jc.SimConfig(T=0.3)
+# The third scenario falls (at t = 0.248 s); the fourth is Case 1's inputs.
+THETA_B0 = np.array([0.2, -0.25, 1.3, 0.2])
+DELTA_M_B = np.array([-20.0, 10.0, 20.0, 0.0])
+OMEGA_D = np.array([10.0, 10.0, 10.0, 20.0])
+
+
+def library_metrics(controller: str, dtype=jnp.float64) -> dict[str, np.ndarray]:
+    model = jc.get_model(jc.DEFAULT_MODEL[controller])
+    ctrl = jc.get_controller(controller)
+
+    def one(theta_b0, delta_m_b, omega_d):
+        s = jc.make_scenario(
+            model, theta_b0=theta_b0, omega_d=omega_d, delta_m_b=delta_m_b, dtype=dtype
+        )
+        return jc.simulate(model, ctrl, s, config=CONFIG, record=False).metrics
+
+    m = jax.jit(jax.vmap(one))(*(jnp.asarray(v, dtype) for v in (THETA_B0, DELTA_M_B, OMEGA_D)))
+    return {name: np.asarray(getattr(m, name)) for name in jc.METRIC_NAMES}
+
+
+@pytest.fixture(scope="module")
+def reference() -> dict[str, np.ndarray]:
+    return library_metrics("qsmc")
+
+
+def test_numpy_baseline_gives_the_library_metrics(reference):
+    got = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, config=CONFIG)
+    assert set(got) == set(jc.METRIC_NAMES)
+    assert reference["fell"].tolist() == [False, False, True, False]
+    np.testing.assert_allclose(reference["t_fall"][2], 0.248, atol=1e-9)
+    for name in jc.METRIC_NAMES:
+        if reference[name].dtype == np.bool_:
+            np.testing.assert_array_equal(got[name], reference[name], err_msg=name)
+        else:
+            np.testing.assert_allclose(
+                got[name], reference[name], rtol=1e-10, atol=1e-12, equal_nan=True, err_msg=name
+            )
+    assert compare_metrics(got, reference, rtol=1e-9)["ok"]
+
+
+def test_numpy_hsmc_gives_the_library_metrics():
+    ref = library_metrics("hsmc")
+    got = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, controller="hsmc", config=CONFIG)
+    report = compare_metrics(got, ref, rtol=1e-9)
+    assert report["ok"], report["failures"]
+
+
+def test_numpy_baseline_keeps_float32(reference):
+    got = simulate_numpy(THETA_B0.astype(np.float32), DELTA_M_B, OMEGA_D, config=CONFIG)
+    for name, value in got.items():
+        assert value.dtype in (np.bool_, np.float32), (name, value.dtype)
+    report = compare_metrics(got, reference, rtol=1e-3)
+    assert report["ok"], report["failures"]
+    assert report["worst_scaled_error"] > 1e-9  # it really ran in float32
+
+
+def test_numpy_terms_are_appendix_a():
+    rng = np.random.default_rng(0)
+    q, dq = random_states(rng, 3, 16)
+    params = {"b": 0.1, "J_b": 0.3, "m_b": 60.0}
+    nominal = jc.TABLE_2.replace(**params)
+    full = {k: float(getattr(nominal, k)) for k in jc.PARAM_NAMES}
+    mass, h, g = pendulum_terms_numpy(q, dq, full)
+    want = jax.vmap(lambda a, b: jc.pendulum_terms(a, b, nominal))(jnp.asarray(q), jnp.asarray(dq))
+    for x, y in zip((mass, h, g), want, strict=True):
+        np.testing.assert_allclose(x, np.asarray(y), rtol=1e-12, atol=1e-12)
+
+
+def test_scipy_loop_agrees_with_rk4(reference):
+    config = jc.SimConfig(T=0.02)
+    rk4 = simulate_numpy(THETA_B0[:2], DELTA_M_B[:2], OMEGA_D[:2], config=config)
+    ivp = simulate_numpy(
+        THETA_B0[:2],
+        DELTA_M_B[:2],
+        OMEGA_D[:2],
+        config=config,
+        integrator=solve_ivp_integrator(1e-10, 1e-10),
+    )
+    report = compare_metrics(ivp, rk4, rtol=1e-6, names=("max_abs_theta_b", "peak_abs_tau_w"))
+    assert report["ok"], report["failures"]
+
+
+def test_agreement_check_catches_a_wrong_implementation(reference):
+    # 1% heavier pendulum in the plant only: a plausible slip in a hand-written baseline.
+    wrong = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, config=CONFIG, plant={"m_p": 15.6})
+    report = compare_metrics(wrong, reference, rtol=1e-9)
+    assert not report["ok"] and report["failures"]
+    assert report["worst_scaled_error"] > 1e-6
+    json.dumps(report, allow_nan=False)
+    # NaN pattern and booleans are compared too.
+    nan_moved = dict(reference, t_fall=np.where(reference["fell"], np.nan, 1.0))
+    assert not compare_metrics(nan_moved, reference, rtol=1.0)["ok"]
+    flipped = dict(reference, fell=~reference["fell"])
+    report = compare_metrics(flipped, reference, rtol=1.0)
+    assert not report["ok"] and report["bool_mismatches"]["fell"] == 4
+
+
+def _rows(result, impl):
+    return [r for r in result["results"] if r["impl"] == impl]
+
+
+def test_run_bench_quick_is_json_and_all_agree():
+    result = run_bench(quick=True)
+    text = json.dumps(result, allow_nan=False)
+    assert json.loads(text) == result
+    assert {
+        "schema",
+        "settings",
+        "machine",
+        "checks",
+        "results",
+        "ratios",
+        "flops",
+        "memory",
+        "targets",
+        "total_s",
+    } <= set(result)
+    assert {"cpu_model", "cpu_count", "jax", "jaxlib", "numpy", "XLA_FLAGS"} <= set(
+        result["machine"]
+    )
+    assert WRONG not in text
+    assert all(c["ok"] for c in result["checks"].values())
+    assert set(result["checks"]) == {
+        "jaxchair/float64",
+        "jaxchair/float32",
+        "numpy/float64",
+        "numpy/float32",
+        "scipy/float64",
+    }
+    assert result["checks"]["jaxchair/float64"]["reference_falls"] == 1
+    for impl in ("jaxchair", "numpy", "scipy"):
+        rows = _rows(result, impl)
+        assert rows and all(r["status"] == "ok" and r["steps_per_s"] > 0 for r in rows), impl
+    for r in _rows(result, "jaxchair"):
+        assert r["vs_numpy"] > 0 and r["vs_scipy"] > 0 and r["compile_s"] > 0
+    assert _rows(result, "diffrax")[0]["status"] in ("skipped", "ok")
+    assert result["flops"]["per_scenario_step"] > 100
+    table = format_table(result)
+    assert "jaxchair" in table and "numpy" in table and "scen-steps/s" in table
+
+
+def test_run_bench_refuses_to_time_a_wrong_implementation():
+    result = run_bench(quick=True, implementations=("numpy",), numpy_plant={"m_p": 15.6})
+    json.dumps(result, allow_nan=False)
+    assert not result["checks"]["numpy/float64"]["ok"]
+    rows = _rows(result, "numpy")
+    assert rows and all(r["status"] == WRONG and r["steps_per_s"] is None for r in rows)
+    assert WRONG in format_table(result)
