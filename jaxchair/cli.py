@@ -692,6 +692,27 @@ def attach_negative_values(argv: Sequence[str]) -> list[str]:
     return out
 
 
+def enable_compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache for this process; returns its folder.
+
+    A repeated command then loads its compiled rollouts instead of compiling them again.
+    Folder: `$JAXCHAIR_CACHE_DIR`, else `$XDG_CACHE_HOME/jaxchair/xla` (`~/.cache/...`);
+    `JAXCHAIR_NO_CACHE=1` turns it off. The cache holds executable code: keep it private.
+    """
+    import os
+
+    import jax
+
+    if os.environ.get("JAXCHAIR_NO_CACHE"):
+        return None
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    path = os.environ.get("JAXCHAIR_CACHE_DIR") or os.path.join(base, "jaxchair", "xla")
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # cache every compile
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `jaxchair` console script."""
     parser = build_parser()
@@ -702,6 +723,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         jax.config.update("jax_enable_x64", True)  # entry points choose float64 unless asked
         # (config only: the backend, and with it XLA_FLAGS, starts at the first computation)
+        enable_compilation_cache()
         return args.func(args)
     except (UsageError, ValueError) as exc:
         message = " ".join(str(exc).split())

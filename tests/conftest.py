@@ -1,11 +1,14 @@
 """Shared test setup: float64 everywhere (SPEC: "float64 for reproduction")."""
 
 import os
+import tempfile
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+# CLI runs (in-process and subprocesses) compile into a cache of this test session only.
+os.environ.setdefault("JAXCHAIR_CACHE_DIR", tempfile.mkdtemp(prefix="jaxchair-test-xla-"))
 
 
 @pytest.fixture(autouse=True)

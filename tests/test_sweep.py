@@ -385,3 +385,21 @@ def test_two_processes_with_jax_distributed_equal_one(tmp_path):
     a, b = jc.load_dataset(shared), jc.load_dataset(single)
     assert "2 processes" in a.attrs["devices"]
     assert_same_dataset(a, b)  # one device per process, same chunks: bit for bit
+
+
+def test_cli_uses_a_persistent_compilation_cache(tmp_path):
+    """Entry points keep compiled rollouts on disk (a repeated call loads them);
+    JAXCHAIR_NO_CACHE turns that off. Speed itself is measured in BENCHMARKS.md, not here."""
+    base = ["sweep", *CLI_GRID, "--controllers", "hsmc", "--quiet"]
+    cache = tmp_path / "xla"
+    first = cli(*base, "--out", str(tmp_path / "a"), JAXCHAIR_CACHE_DIR=str(cache))
+    assert first.returncode == 0, first.stderr
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries, "the first run stores its compiled programs"
+    again = cli(*base, "--out", str(tmp_path / "b"), JAXCHAIR_CACHE_DIR=str(cache))
+    assert again.returncode == 0, again.stderr
+    assert sorted(p.name for p in cache.iterdir()) == entries  # found, not compiled anew
+    off = tmp_path / "off"
+    r = cli(*base, "--out", str(tmp_path / "c"), JAXCHAIR_CACHE_DIR=str(off), JAXCHAIR_NO_CACHE="1")
+    assert r.returncode == 0, r.stderr
+    assert not off.exists()
