@@ -289,14 +289,6 @@ def prepare_folder(
 # -- the sweep --------------------------------------------------------------------------
 
 
-@dataclasses.dataclass
-class SweepProgress:
-    """What a progress display is told: scenarios done so far, and the total."""
-
-    done: int
-    total: int
-
-
 def run_sweep(
     spec: SweepSpec,
     out: str | Path | None = None,

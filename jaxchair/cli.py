@@ -601,10 +601,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         return ds
 
-    try:
-        return _computing(compute, lambda _: None)
-    except KeyboardInterrupt:  # pragma: no cover - _computing handles it
-        return 130
+    return _computing(compute, lambda _: None)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

@@ -225,3 +225,29 @@ def test_bench_quick_writes_table_and_json(capsys, tmp_path):
     assert result["settings"]["controller"] == "qsmc"
     assert "scen-steps/s" in printed and "WRONG" not in printed
     assert main(["bench", "--quick", "--out", str(tmp_path)]) == 2
+
+
+def test_gains_and_trajectory_files_round_trip(tmp_path):
+    from jaxchair._io import load_gains, load_trajectory_npz, save_gains
+
+    controller = jaxchair.qsmc()
+    gains = controller.make_gains(rho1=0.31, eps2=0.07)
+    save_gains(tmp_path / "g.json", controller, gains)
+    assert json.loads((tmp_path / "g.json").read_text())["controller"] == "qsmc"
+    assert load_gains(tmp_path / "g.json", controller) == gains
+    with pytest.raises(ValueError, match="is for controller 'qsmc', not 'hsmc'"):
+        load_gains(tmp_path / "g.json", jaxchair.hsmc())
+
+    model = jaxchair.pendulum()
+    result = jaxchair.simulate(
+        model, controller, jaxchair.make_scenario(model), gains, jaxchair.SimConfig(T=0.05)
+    )
+    from jaxchair._io import save_trajectory_npz
+
+    save_trajectory_npz(
+        tmp_path / "t.npz", result.trajectory, result.final_state, {"model": "pendulum"}
+    )
+    back = load_trajectory_npz(tmp_path / "t.npz")
+    np.testing.assert_array_equal(back["q"], np.asarray(result.trajectory["q"]))
+    np.testing.assert_array_equal(back["dq_final"], np.asarray(result.final_state.dq))
+    assert str(back["model"]) == "pendulum"
