@@ -7,7 +7,27 @@ over one reciprocal of the determinant) they compile to a few fused elementwise 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+import jax
 from jax import Array
+
+
+def fusion_barrier(pred: Any, fn: Callable[..., Any], *args: Any) -> Any:
+    """`fn(*args)`, computed behind a conditional XLA cannot see through.
+
+    XLA:CPU fuses a float64 sine or cosine into every consumer and so evaluates it several
+    times (43 sines per QSMC step where the source has 10). A conditional is a fusion
+    boundary: its result is computed once and read by all consumers. `pred` must be true
+    and, to keep the conditional, unbatched and not a compile-time constant (the scan's step
+    counter, `step >= 0`); `None` calls `fn` directly. Measured: 2.3x on the QSMC step.
+    """
+    if pred is None:
+        return fn(*args)
+    return jax.lax.cond(
+        pred, fn, lambda *a: jax.tree_util.tree_map(jax.numpy.zeros_like, fn(*a)), *args
+    )
 
 
 def symmetric_inverse_2x2(m11: Array, m12: Array, m22: Array) -> tuple[Array, Array, Array]:

@@ -41,7 +41,9 @@ class Model(NamedTuple):
     - `n_dof`, `n_inputs`: number of coordinates and of actuator torques.
     - `dynamics_terms(q, dq, params) -> (M, H, G)`: Eq. 2's matrices, closed form.
     - `generalized_force(torques, params) -> Q`: actuator torques mapped to Eq. 2's Q.
-    - `acceleration(q, dq, torques, params) -> q̈`: Eq. 7, solved in closed form.
+    - `acceleration(q, dq, torques, params, trig=None) -> q̈`: Eq. 7, solved in closed form;
+      `trig` optionally supplies `trig(q)` computed elsewhere (see `fusion_barrier`).
+    - `trig(q)`: the sines and cosines the model's terms need.
     - `kinetic_energy(q, dq, params)`, `potential_energy(q, params)`: the paper's T, U.
     - `motor_reaction`: whether the wheel motor's reaction torque acts on the body.
     """
@@ -51,7 +53,8 @@ class Model(NamedTuple):
     n_inputs: int
     dynamics_terms: Callable[[Array, Array, PhysicalParams], tuple[Array, Array, Array]]
     generalized_force: Callable[[Array, PhysicalParams], Array]
-    acceleration: Callable[[Array, Array, Array, PhysicalParams], Array]
+    acceleration: Callable[..., Array]
+    trig: Callable[[Array], tuple]
     kinetic_energy: Callable[[Array, Array, PhysicalParams], Array]
     potential_energy: Callable[[Array, PhysicalParams], Array]
     motor_reaction: bool = False
@@ -70,9 +73,16 @@ class ConventionalCoefficients(NamedTuple):
     g1: Array
 
 
-def conventional_coefficients(q: Array, dq: Array, p: PhysicalParams) -> ConventionalCoefficients:
+def conventional_trig(q: Array) -> tuple[Array, Array]:
+    """(sin θ_b, cos θ_b): the only transcendentals of the conventional model."""
+    return jnp.sin(q[0]), jnp.cos(q[0])
+
+
+def conventional_coefficients(
+    q: Array, dq: Array, p: PhysicalParams, trig: tuple | None = None
+) -> ConventionalCoefficients:
     """M, H, G entries of the conventional wheelchair (Section 3.1), q = [θ_b, θ_w]."""
-    sin_b, cos_b = jnp.sin(q[0]), jnp.cos(q[0])
+    sin_b, cos_b = conventional_trig(q) if trig is None else trig
     return ConventionalCoefficients(
         m11=p.m_b * p.l**2 + p.J_b,
         m12=p.m_b * p.r * p.l * cos_b,
@@ -128,13 +138,19 @@ class PendulumCoefficients(NamedTuple):
     g3: Array
 
 
-def pendulum_coefficients(q: Array, dq: Array, p: PhysicalParams) -> PendulumCoefficients:
+def pendulum_trig(q: Array) -> tuple[Array, Array, Array, Array]:
+    """(sin θ_b, cos θ_b, sin θ_p, cos θ_p): the only transcendentals of the pendulum model."""
+    return jnp.sin(q[0]), jnp.cos(q[0]), jnp.sin(q[2]), jnp.cos(q[2])
+
+
+def pendulum_coefficients(
+    q: Array, dq: Array, p: PhysicalParams, trig: tuple | None = None
+) -> PendulumCoefficients:
     """M, H, G entries of the wheelchair with the pendulum-like mass (Appendix A).
 
     q = [θ_b, θ_w, θ_p], θ_p measured from link OP (relative to the body).
     """
-    sin_b, cos_b = jnp.sin(q[0]), jnp.cos(q[0])
-    sin_p, cos_p = jnp.sin(q[2]), jnp.cos(q[2])
+    sin_b, cos_b, sin_p, cos_p = pendulum_trig(q) if trig is None else trig
     # Angle-sum identities: one sin/cos pair per angle, shared by every term.
     sin_bp = sin_b * cos_p + cos_b * sin_p
     cos_bp = cos_b * cos_p - sin_b * sin_p
@@ -221,8 +237,10 @@ def conventional(motor_reaction: bool = False) -> Model:
     def generalized_force(torques: Array, p: PhysicalParams) -> Array:
         return jnp.stack(_wheel_force(torques[0], motor_reaction))
 
-    def acceleration(q: Array, dq: Array, torques: Array, p: PhysicalParams) -> Array:
-        c = conventional_coefficients(q, dq, p)
+    def acceleration(
+        q: Array, dq: Array, torques: Array, p: PhysicalParams, trig: tuple | None = None
+    ) -> Array:
+        c = conventional_coefficients(q, dq, p, trig)
         q1, q2 = _wheel_force(torques[0], motor_reaction)
         f1, f2 = q1 - c.g1, q2 - c.h2  # Q − H − G
         i11, i12, i22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
@@ -235,6 +253,7 @@ def conventional(motor_reaction: bool = False) -> Model:
         dynamics_terms=conventional_terms,
         generalized_force=generalized_force,
         acceleration=acceleration,
+        trig=conventional_trig,
         kinetic_energy=conventional_kinetic_energy,
         potential_energy=conventional_potential_energy,
         motor_reaction=motor_reaction,
@@ -253,8 +272,10 @@ def pendulum(motor_reaction: bool = False) -> Model:
     def generalized_force(torques: Array, p: PhysicalParams) -> Array:
         return jnp.stack(_wheel_force(torques[0], motor_reaction) + [torques[1]])
 
-    def acceleration(q: Array, dq: Array, torques: Array, p: PhysicalParams) -> Array:
-        c = pendulum_coefficients(q, dq, p)
+    def acceleration(
+        q: Array, dq: Array, torques: Array, p: PhysicalParams, trig: tuple | None = None
+    ) -> Array:
+        c = pendulum_coefficients(q, dq, p, trig)
         q1, q2 = _wheel_force(torques[0], motor_reaction)
         f1, f2, f3 = q1 - c.h1 - c.g1, q2 - c.h2, torques[1] - c.h3 - c.g3  # Q − H − G
         i11, i12, i13, i22, i23, i33 = symmetric_inverse_3x3(
@@ -275,6 +296,7 @@ def pendulum(motor_reaction: bool = False) -> Model:
         dynamics_terms=pendulum_terms,
         generalized_force=generalized_force,
         acceleration=acceleration,
+        trig=pendulum_trig,
         kinetic_energy=pendulum_kinetic_energy,
         potential_energy=pendulum_potential_energy,
         motor_reaction=motor_reaction,

@@ -17,8 +17,9 @@ from jax import Array
 
 from ._config import SimConfig
 from ._controllers import Controller
+from ._linalg import fusion_barrier
 from ._metrics import Metrics, MetricsAccumulator, metrics_finalize, metrics_init, metrics_update
-from ._models import ChairState, Model, forward_dynamics
+from ._models import ChairState, Model
 from ._params import TABLE_2, PhysicalParams, Reference, perturbed
 from ._pytree import pytree_dataclass
 
@@ -110,12 +111,23 @@ def rk4_step(vector_field: Callable[[Any], Any], x: Any, dt: Any) -> Any:
 
 
 def plant_step(
-    model: Model, state: ChairState, torques: Array, params: PhysicalParams, dt: Any
+    model: Model,
+    state: ChairState,
+    torques: Array,
+    params: PhysicalParams,
+    dt: Any,
+    barrier: Any = None,
 ) -> ChairState:
-    """Advance the plant one RK4 step of `dt` with `torques` held constant."""
+    """Advance the plant one RK4 step of `dt` with `torques` held constant.
+
+    `barrier`: an unbatched, always-true traced boolean (the closed loop passes
+    `step >= 0`) behind which each stage's sines and cosines are computed once
+    (`fusion_barrier`); `None` computes them inline. Same numbers either way.
+    """
 
     def vector_field(x: ChairState) -> ChairState:
-        return ChairState(q=x.dq, dq=forward_dynamics(model, x, torques, params))
+        trig = fusion_barrier(barrier, model.trig, x.q)
+        return ChairState(q=x.dq, dq=model.acceleration(x.q, x.dq, torques, params, trig))
 
     return rk4_step(vector_field, state, dt)
 
@@ -188,7 +200,12 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
                 lambda: (carry.torques, carry.diagnostics),
             )
         next_state = plant_step(
-            model, state, torques, scenario.plant, jnp.asarray(config.dt, dtype)
+            model,
+            state,
+            torques,
+            scenario.plant,
+            jnp.asarray(config.dt, dtype),
+            barrier=carry.step >= 0,  # unbatched and not a constant: see fusion_barrier
         )
         omega_d = scenario.reference.omega_d
         acc, keep = metrics_update(

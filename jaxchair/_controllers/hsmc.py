@@ -8,8 +8,8 @@ from typing import Any
 import jax.numpy as jnp
 from jax import Array
 
-from .._linalg import symmetric_inverse_2x2
-from .._models import ChairState, conventional_coefficients
+from .._linalg import fusion_barrier, symmetric_inverse_2x2
+from .._models import ChairState, conventional_coefficients, conventional_trig
 from .._params import PhysicalParams, Reference, desired_at
 from .._pytree import check_fields, pytree_dataclass
 from ._base import Controller, register_controller, tracking_errors
@@ -64,7 +64,9 @@ def hsmc(switching: Callable[[Array], Array] = jnp.sign) -> Controller:
     ) -> tuple[Array, dict]:
         desired = desired_at(reference, t)
         e1, e2, e3, e4 = tracking_errors(state, desired)
-        c = conventional_coefficients(state.q, state.dq, nominal)
+        # t comes from the loop's step counter: an unbatched barrier for the trig.
+        trig = fusion_barrier(jnp.asarray(t) >= 0, conventional_trig, state.q)
+        c = conventional_coefficients(state.q, state.dq, nominal, trig)
         # M⁻¹_ij is an element of M̂⁻¹ (SPEC); H1 + G1 = G1 and H2 + G2 = H2 (Section 3.1).
         inv11, inv12, inv22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
         hg1, hg2 = c.g1, c.h2

@@ -7,8 +7,8 @@ from typing import Any
 import jax.numpy as jnp
 from jax import Array
 
-from .._linalg import symmetric_inverse_3x3
-from .._models import ChairState, pendulum_coefficients
+from .._linalg import fusion_barrier, symmetric_inverse_3x3
+from .._models import ChairState, pendulum_coefficients, pendulum_trig
 from .._params import PhysicalParams, Reference, desired_at
 from .._pytree import check_fields, pytree_dataclass
 from ._base import Controller, register_controller, tracking_errors
@@ -64,7 +64,9 @@ def qsmc() -> Controller:
     ) -> tuple[Array, dict]:
         desired = desired_at(reference, t)
         e1, e2, e3, e4 = tracking_errors(state, desired)
-        c = pendulum_coefficients(state.q, state.dq, nominal)
+        # t comes from the loop's step counter: an unbatched barrier for the trig.
+        trig = fusion_barrier(jnp.asarray(t) >= 0, pendulum_trig, state.q)
+        c = pendulum_coefficients(state.q, state.dq, nominal, trig)
         # M⁻¹_ij is an element of M̂⁻¹ (SPEC); M̂ is symmetric, so M⁻¹21 = M⁻¹12.
         inv11, inv12, inv13, inv22, inv23, _ = symmetric_inverse_3x3(
             c.m11, c.m12, c.m13, c.m22, c.m23, c.m33
