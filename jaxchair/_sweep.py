@@ -30,8 +30,10 @@ from ._params import PARAM_NAMES, TABLE_2
 from ._simulate import make_scenario, simulate
 from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
 
-# Working memory of one metrics-only scenario inside the compiled scan (carry plus the
-# step's temporaries), rounded up generously from XLA's memory analysis of the step.
+# Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario
+# (2.25 MiB at 16384, float64: `jaxchair bench`, "mem MiB"); the margin covers the inputs,
+# the 20 result arrays, their host copies and the chunk file. A 10^6-scenario sweep peaked
+# at 0.95 GB RSS (README).
 BYTES_PER_SCENARIO = 16 * 1024
 # Larger chunks run faster on CPU (QSMC on the 121 x 71 grid, one device: 7.6e5 steps/s at
 # 2148 per chunk, 1.0e6 at 8591); past this, progress and crash losses get too coarse.
