@@ -346,8 +346,9 @@ def run_sweep(
     jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
     mine = jobs[process_index::process_count]
     engine = _Engine(spec, chunk_size, devices)
-    results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
-    compute_seconds = 0.0
+    # Chunks this process holds (loaded on resume or just computed), with their compute
+    # seconds; assembly reads from disk only what other processes wrote.
+    results: dict[tuple[str, int], tuple[dict[str, np.ndarray], float]] = {}
 
     def bounds(i: int) -> tuple[int, int]:
         return i * chunk_size, min(n, (i + 1) * chunk_size)
@@ -358,7 +359,9 @@ def run_sweep(
         loaded = _load_chunk(_chunk_path(out_path, *job), hi - lo) if out_path is not None else None
         if loaded is None:
             todo.append(job)
-    done_count = sum(bounds(i)[1] - bounds(i)[0] for c, i in mine if (c, i) not in todo)
+        else:
+            results[job] = loaded
+    done_count = sum(bounds(i)[1] - bounds(i)[0] for _, i in results)
     bar = tqdm(
         total=sum(bounds(i)[1] - bounds(i)[0] for _, i in mine),
         initial=done_count,
@@ -377,11 +380,9 @@ def run_sweep(
             t0 = time.perf_counter()
             metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()})
             seconds = time.perf_counter() - t0
-            compute_seconds += seconds
             if out_path is not None:
                 _save_chunk(_chunk_path(out_path, controller, i), metrics, seconds)
-            else:
-                results[(controller, i)] = metrics
+            results[(controller, i)] = (metrics, seconds)
             bar.update(hi - lo)
     finally:
         bar.close()
@@ -395,20 +396,17 @@ def run_sweep(
     total_chunk_seconds = 0.0
     for controller, i in jobs:
         lo, hi = bounds(i)
-        if (controller, i) in results:
-            metrics = results[(controller, i)]
-        else:
-            loaded = _load_chunk(_chunk_path(out_path, controller, i), hi - lo)
-            if loaded is None:
+        held = results.get((controller, i))
+        if held is None:  # another process's chunk
+            held = _load_chunk(_chunk_path(out_path, controller, i), hi - lo)
+            if held is None:
                 raise RuntimeError(
                     f"chunk {controller}-{i} is missing after the sweep; rerun with --resume"
                 )
-            metrics, seconds = loaded
-            total_chunk_seconds += seconds
+        metrics, seconds = held
+        total_chunk_seconds += seconds
         for name in METRIC_NAMES:
             columns[controller][name].append(metrics[name])
-    if out_path is None:
-        total_chunk_seconds = compute_seconds
     ds = to_dataset(
         spec,
         points,
