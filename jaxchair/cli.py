@@ -347,8 +347,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     from ._config import SimConfig
     from ._controllers import get_controller
-    from ._io import load_gains, save_trajectory_npz, write_json
-    from ._params import PARAM_NAMES, TABLE_2
+    from ._io import gains_to_dict, load_gains, save_trajectory_npz, to_jsonable, write_json
+    from ._params import PARAM_NAMES, TABLE_2, perturbed
     from ._runner import resolve_pairing, run_scenario
     from ._simulate import PAPER_CASES
 
@@ -360,8 +360,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             inputs[key] = getattr(args, key)
     gains = load_gains(args.gains, controller) if args.gains else controller.default_gains
     if args.gain:
-        from ._io import gains_to_dict
-
         gains = controller.make_gains(**{**gains_to_dict(gains), **dict(args.gain)})
     for name, _ in args.param + args.plant_delta:
         if name not in PARAM_NAMES:
@@ -378,8 +376,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         theta_p_max=args.theta_p_max,
     )
     # The plant must be physical too: validate it before compiling anything.
-    from ._params import perturbed
-
     perturbed(
         nominal, **{**plant_deltas, "m_b": plant_deltas.get("m_b", 0.0) + inputs["delta_m_b"]}
     )
@@ -403,8 +399,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
 
     def report(result) -> None:
-        from ._io import gains_to_dict, to_jsonable
-
         doc = {
             "model": model,
             "controller": controller_name,
