@@ -25,9 +25,12 @@ def fusion_barrier(pred: Any, fn: Callable[..., Any], *args: Any) -> Any:
     """
     if pred is None:
         return fn(*args)
-    return jax.lax.cond(
-        pred, fn, lambda *a: jax.tree_util.tree_map(jax.numpy.zeros_like, fn(*a)), *args
-    )
+    shapes = jax.eval_shape(fn, *args)  # the never-taken branch only needs fn's output shapes
+
+    def never(*_: Any) -> Any:
+        return jax.tree_util.tree_map(lambda x: jax.numpy.zeros(x.shape, x.dtype), shapes)
+
+    return jax.lax.cond(pred, fn, never, *args)
 
 
 def symmetric_inverse_2x2(m11: Array, m12: Array, m22: Array) -> tuple[Array, Array, Array]:
