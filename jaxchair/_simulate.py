@@ -134,13 +134,18 @@ def plant_step(
 
 @pytree_dataclass
 class SimCarry:
-    """The scan carry: plant state, step index, held torques, and the metrics so far."""
+    """The scan carry: plant state, step index, held torques, and the metrics so far.
+
+    `control_gains` holds what the controller's `prepare` made of the gains at `init`
+    (`None` for controllers without one, which read the gains passed to `step`).
+    """
 
     state: ChairState
     step: Any
     torques: Any
     diagnostics: Any
     metrics: MetricsAccumulator
+    control_gains: Any = None
 
 
 class Simulator(NamedTuple):
@@ -178,6 +183,10 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
     def init(scenario: Scenario, gains: Any) -> SimCarry:
         state = scenario.initial
         t0 = jnp.zeros_like(state.q[0])
+        control_gains = None
+        if controller.prepare is not None:
+            control_gains = controller.prepare(scenario.nominal, scenario.reference, gains)
+            gains = control_gains
         torques, diagnostics = run_controller(state, t0, scenario, gains)
         return SimCarry(
             state=state,
@@ -185,9 +194,12 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             torques=torques,
             diagnostics=diagnostics,
             metrics=metrics_init(state, config),
+            control_gains=control_gains,
         )
 
     def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
+        if controller.prepare is not None:
+            gains = carry.control_gains
         state = carry.state
         dtype = state.q.dtype
         t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
@@ -231,6 +243,7 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             torques=torques,
             diagnostics=diagnostics,
             metrics=acc,
+            control_gains=carry.control_gains,
         )
         return new_carry, record
 

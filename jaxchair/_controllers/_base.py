@@ -36,6 +36,9 @@ class Controller(NamedTuple):
       a dict of scalars (sliding surfaces, determinants) recorded with trajectories.
     - `diagnostic_names`: the keys of `diagnostics`.
     - `options`: the factory's keyword arguments, for the record.
+    - `prepare(nominal, reference, gains) -> control_gains`: optional work done once per run
+      before the first control call (e.g. LQR's Riccati solve); `control` then receives its
+      result in place of `gains`. `None`: `control` receives `gains` as given.
     """
 
     name: str
@@ -44,6 +47,7 @@ class Controller(NamedTuple):
     control: ControlFn
     diagnostic_names: tuple[str, ...]
     options: dict = {}
+    prepare: Callable[[PhysicalParams, Reference, Any], Any] | None = None
 
     @property
     def default_gains(self) -> Any:
