@@ -49,6 +49,7 @@ from ._plots import (
     sweep_summary_lines,
     write_sweep_figures,
 )
+from ._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
 from ._simulate import (
     PAPER_CASES,
     Scenario,
@@ -64,6 +65,7 @@ from ._simulate import (
 )
 from ._sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
 from ._sweep_spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
+from ._variants import VARIANTS, Variant
 
 __version__ = "0.1.0"
 
@@ -126,4 +128,11 @@ __all__ = [
     "simulate",
     "smooth_sign",
     "total_energy",
+    "ACTUATOR_NAMES",
+    "NOISE_NAMES",
+    "VARIANTS",
+    "Actuators",
+    "Sensing",
+    "Variant",
+    "sensing_key",
 ]

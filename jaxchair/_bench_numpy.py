@@ -462,6 +462,7 @@ def simulate_numpy(
             "energy_w": acc["energy_w"],
             "energy_p": acc["energy_p"],
             "min_abs_det": np.where(np.isinf(acc["min_abs_det"]), np.nan, acc["min_abs_det"]),
+            "saturated_fraction": np.zeros_like(acc["energy_w"]),  # no torque limits here
         }
     assert tuple(out) == METRIC_NAMES
     return {k: np.asarray(v) for k, v in out.items()}

@@ -15,6 +15,10 @@ class SimConfig:
     - `dt`: RK4 step in seconds (default 1 ms).
     - `control_every`: the controller runs every this many steps and its torques are held
       in between (zero-order hold); 1 is a 1 kHz digital controller at dt = 1 ms.
+    - `delay_periods`: measurement delay in whole control periods: at each control instant
+      the controller reads the measurement taken `delay_periods` instants earlier (the
+      initial measurement until that many periods have passed). 0 (default): no delay.
+      Static, since it sets the size of the carried buffer of past measurements.
     - `theta_fall`: |θ_b| at which the chair has fallen (default π/2).
     - `theta_p_max`: the pendulum's allowed range, max |θ_p| (default π/2).
     - `balance_theta_b`, `balance_dtheta_b`: final |θ_b| and |θ̇_b| below which a run that
@@ -25,6 +29,7 @@ class SimConfig:
     T: float = 20.0
     dt: float = 1e-3
     control_every: int = 1
+    delay_periods: int = 0
     theta_fall: float = math.pi / 2
     theta_p_max: float = math.pi / 2
     balance_theta_b: float = 0.02
@@ -38,6 +43,14 @@ class SimConfig:
         if not isinstance(self.control_every, int) or self.control_every < 1:
             raise ValueError(
                 f"SimConfig.control_every: must be an integer >= 1, got {self.control_every!r}"
+            )
+        if (
+            isinstance(self.delay_periods, bool)
+            or not isinstance(self.delay_periods, int)
+            or self.delay_periods < 0
+        ):
+            raise ValueError(
+                f"SimConfig.delay_periods: must be an integer >= 0, got {self.delay_periods!r}"
             )
         steps = self.T / self.dt
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 1:

@@ -36,9 +36,13 @@ class Metrics:
     - `rms_speed_error`: RMS of θ̇_w − ω_d over the sample instants.
     - `settling_time`: last time |θ_b| exceeded `balance_theta_b`.
     - `peak_abs_tau_w`, `peak_abs_tau_p`, `peak_abs_power_w`, `peak_abs_power_p`: peaks of
-      the held torques and of P = τ θ̇ at the sample instants.
+      the held torques and of P = τ θ̇ at the sample instants. With actuator limits or lag
+      (`Actuators`) these are of the torque *applied* to the plant (after saturation and
+      lag), not of the controller's command.
     - `energy_w`, `energy_p`: ∫|P_w| dt, ∫|P_p| dt.
     - `min_abs_det`: smallest |det| of QSMC's decoupling matrix (NaN where not applicable).
+    - `saturated_fraction`: fraction of the control instants before a fall at which any
+      commanded torque exceeded its limit (`Actuators`); 0 without limits.
     """
 
     fell: Any
@@ -61,6 +65,7 @@ class Metrics:
     energy_w: Any
     energy_p: Any
     min_abs_det: Any
+    saturated_fraction: Any
 
 
 METRIC_NAMES: tuple[str, ...] = tuple(Metrics.__dataclass_fields__)
@@ -85,6 +90,8 @@ class MetricsAccumulator:
     energy_w: Any
     energy_p: Any
     min_abs_det: Any
+    n_control: Any
+    n_saturated: Any
 
 
 def _theta_p(state: ChairState) -> Array:
@@ -115,6 +122,8 @@ def metrics_init(state: ChairState, config: SimConfig) -> MetricsAccumulator:
         energy_w=zero,
         energy_p=zero,
         min_abs_det=zero + jnp.inf,
+        n_control=zero,
+        n_saturated=zero,
     )
 
 
@@ -127,8 +136,13 @@ def metrics_update(
     next_state: ChairState,
     omega_d: Array,
     config: SimConfig,
+    saturated: tuple[Array, Array] | None = None,
 ) -> tuple[MetricsAccumulator, Array]:
     """Fold one step (sample at `t`, held `torques`, result `next_state`) into `acc`.
+
+    `saturated`: `(control_instant, exceeded)` where the actuators have limits: whether
+    the controller ran at this step, and whether its command exceeded a limit. `None`:
+    no limits (the counters stay at zero, at no cost).
 
     Returns the new accumulator and `keep`: whether `next_state` is to be kept (false once
     the run has diverged, so the caller freezes it at its last finite state).
@@ -164,6 +178,12 @@ def metrics_update(
     visit = alive & finite
     det = diagnostics.get("decoupling_det")
     t_next = t + dt
+    n_control, n_saturated = acc.n_control, acc.n_saturated
+    if saturated is not None:
+        control_instant, exceeded = saturated
+        counted = alive & control_instant
+        n_control = jnp.where(counted, n_control + 1.0, n_control)
+        n_saturated = jnp.where(counted & exceeded, n_saturated + 1.0, n_saturated)
     new = MetricsAccumulator(
         alive=alive & ~fell_now,
         diverged=acc.diverged | (alive & ~finite),
@@ -192,6 +212,8 @@ def metrics_update(
         else jnp.where(
             alive & jnp.isfinite(det), jnp.minimum(acc.min_abs_det, jnp.abs(det)), acc.min_abs_det
         ),
+        n_control=n_control,
+        n_saturated=n_saturated,
     )
     return new, visit
 
@@ -231,6 +253,7 @@ def metrics_finalize(
         energy_w=acc.energy_w,
         energy_p=acc.energy_p,
         min_abs_det=jnp.where(jnp.isinf(acc.min_abs_det), jnp.nan, acc.min_abs_det),
+        saturated_fraction=acc.n_saturated / jnp.maximum(acc.n_control, 1.0),
     )
 
 

@@ -46,6 +46,11 @@ class Model(NamedTuple):
     - `trig(q)`: the sines and cosines the model's terms need.
     - `kinetic_energy(q, dq, params)`, `potential_energy(q, params)`: the paper's T, U.
     - `motor_reaction`: whether the wheel motor's reaction torque acts on the body.
+    - `friction_force(dq, params) -> Q_f`: the generalized force of the viscous friction
+      at the wheel axle and the pendulum joint (`PhysicalParams.b_w`, `b_p`; zero by
+      default). `acceleration` adds it to Q; `dynamics_terms` stays the paper's M, H, G
+      (friction is not part of the Lagrangian), and so do the paper's controllers, which
+      therefore do not compensate it.
     """
 
     name: str
@@ -58,6 +63,7 @@ class Model(NamedTuple):
     kinetic_energy: Callable[[Array, Array, PhysicalParams], Array]
     potential_energy: Callable[[Array, PhysicalParams], Array]
     motor_reaction: bool = False
+    friction_force: Callable[[Array, PhysicalParams], Array] | None = None
 
 
 # --- conventional (2-DOF), Section 3.1 ---------------------------------------------------
@@ -219,6 +225,25 @@ def pendulum_potential_energy(q: Array, p: PhysicalParams) -> Array:
 # --- generalized forces and model factories -----------------------------------------------
 
 
+def _axle_friction(dq: Array, p: PhysicalParams) -> tuple[Array, Array]:
+    # The axle turns at the wheels' velocity relative to the body, θ̇_w − θ̇_b: its virtual
+    # work −b_w (θ̇_w − θ̇_b)(δθ_w − δθ_b) gives Q_f = b_w (θ̇_w − θ̇_b) [1, −1] on [θ_b, θ_w].
+    torque = p.b_w * (dq[1] - dq[0])
+    return torque, -torque
+
+
+def conventional_friction(dq: Array, p: PhysicalParams) -> Array:
+    """Q_f of the conventional model: axle friction on θ̇_w − θ̇_b (`PhysicalParams.b_w`)."""
+    return jnp.stack(_axle_friction(dq, p))
+
+
+def pendulum_friction(dq: Array, p: PhysicalParams) -> Array:
+    """Q_f of the pendulum model: axle friction (`b_w`) and joint friction −b_p θ̇_p (θ_p is
+    already the joint's relative angle, so the body's reaction needs no term of its own)."""
+    return jnp.stack([*_axle_friction(dq, p), -p.b_p * dq[2]])
+
+
+
 def _wheel_force(tau_w: Array, motor_reaction: bool) -> list[Array]:
     # Without reaction (the paper): Q = [0, τ_w]. With it, the motor sits between body and
     # wheel, so the body receives −τ_w (SPEC, "motor reaction").
@@ -242,7 +267,8 @@ def conventional(motor_reaction: bool = False) -> Model:
     ) -> Array:
         c = conventional_coefficients(q, dq, p, trig)
         q1, q2 = _wheel_force(torques[0], motor_reaction)
-        f1, f2 = q1 - c.g1, q2 - c.h2  # Q − H − G
+        r1, r2 = _axle_friction(dq, p)
+        f1, f2 = q1 + r1 - c.g1, q2 + r2 - c.h2  # Q + Q_f − H − G
         i11, i12, i22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
         return jnp.stack([i11 * f1 + i12 * f2, i12 * f1 + i22 * f2])
 
@@ -257,6 +283,7 @@ def conventional(motor_reaction: bool = False) -> Model:
         kinetic_energy=conventional_kinetic_energy,
         potential_energy=conventional_potential_energy,
         motor_reaction=motor_reaction,
+        friction_force=conventional_friction,
     )
 
 
@@ -277,7 +304,10 @@ def pendulum(motor_reaction: bool = False) -> Model:
     ) -> Array:
         c = pendulum_coefficients(q, dq, p, trig)
         q1, q2 = _wheel_force(torques[0], motor_reaction)
-        f1, f2, f3 = q1 - c.h1 - c.g1, q2 - c.h2, torques[1] - c.h3 - c.g3  # Q − H − G
+        r1, r2 = _axle_friction(dq, p)
+        r3 = -p.b_p * dq[2]
+        # Q + Q_f − H − G
+        f1, f2, f3 = q1 + r1 - c.h1 - c.g1, q2 + r2 - c.h2, torques[1] + r3 - c.h3 - c.g3
         i11, i12, i13, i22, i23, i33 = symmetric_inverse_3x3(
             c.m11, c.m12, c.m13, c.m22, c.m23, c.m33
         )
@@ -300,6 +330,7 @@ def pendulum(motor_reaction: bool = False) -> Model:
         kinetic_energy=pendulum_kinetic_energy,
         potential_energy=pendulum_potential_energy,
         motor_reaction=motor_reaction,
+        friction_force=pendulum_friction,
     )
 
 
@@ -316,12 +347,13 @@ def get_model(name: str, motor_reaction: bool = False) -> Model:
 def forward_dynamics(
     model: Model, state: ChairState, torques: Array, params: PhysicalParams
 ) -> Array:
-    """q̈ = M⁻¹(q) (Q − H − G) (Eq. 7), in closed form (`model.acceleration`)."""
+    """q̈ = M⁻¹(q) (Q + Q_f − H − G) (Eq. 7, plus friction), in closed form
+    (`model.acceleration`)."""
     return model.acceleration(state.q, state.dq, torques, params)
 
 
 def total_energy(model: Model, state: ChairState, params: PhysicalParams) -> Array:
-    """T + U, conserved when no torque acts."""
+    """T + U, conserved when no torque and no friction acts."""
     return model.kinetic_energy(state.q, state.dq, params) + model.potential_energy(state.q, params)
 
 

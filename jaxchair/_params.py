@@ -23,6 +23,8 @@ _PARAM_RULES = {
     "l_p": "nonnegative",
     "b": "nonnegative",
     "g": "nonnegative",
+    "b_w": "nonnegative",
+    "b_p": "nonnegative",
 }
 
 PARAM_UNITS = {
@@ -37,6 +39,8 @@ PARAM_UNITS = {
     "l_p": "m",
     "b": "m",
     "g": "m/s^2",
+    "b_w": "N m s/rad",
+    "b_p": "N m s/rad",
 }
 
 
@@ -55,6 +59,12 @@ class PhysicalParams:
     - `l_p`: the paper's l', length of the pendulum rod.
     - `b`: distance from O to the pendulum joint P.
     - `g`: gravitational acceleration.
+    - `b_w`: viscous friction of the wheel axle (both wheels together), on the wheels'
+      velocity relative to the body, θ̇_w − θ̇_b: torque −b_w (θ̇_w − θ̇_b) on the wheels and
+      its reaction on the body. Not in the paper (default 0).
+    - `b_p`: viscous friction of the pendulum joint P, on θ̇_p (already relative to the
+      body): torque −b_p θ̇_p on the pendulum and its reaction on the body. Default 0.
+      (Not to be confused with `b`, Table 2's distance OP.)
 
     Any field may be a 1-D array (a batch, e.g. for `jax.vmap`); all batched fields share
     one shape. Non-physical values raise `ValueError` naming the field.
@@ -71,6 +81,8 @@ class PhysicalParams:
     l_p: Any = 0.2
     b: Any = 0.0
     g: Any = 9.81
+    b_w: Any = 0.0
+    b_p: Any = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self, _PARAM_RULES)

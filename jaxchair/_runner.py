@@ -15,6 +15,7 @@ from ._controllers import DEFAULT_MODEL, get_controller
 from ._metrics import metrics_to_python
 from ._models import get_model
 from ._params import TABLE_2, PhysicalParams
+from ._realism import Actuators, Sensing
 from ._simulate import make_scenario, simulate
 
 
@@ -69,12 +70,16 @@ def run_scenario(
     motor_reaction: bool = False,
     dtype: Any = jnp.float64,
     record: bool = True,
+    actuators: Actuators | None = None,
+    sensing: Sensing | None = None,
 ) -> RunResult:
     """Simulate one scenario by names and numbers; compiled once per (model, controller, config).
 
     Arguments mirror the CLI's `simulate`: pairing by name (default pairing filled in),
     SPEC's scenario inputs, the controller's gains pytree (default the paper's), the nominal
-    parameters, plant-only perturbations, static config, the motor-reaction option and dtype.
+    parameters, plant-only perturbations, static config (control period, delay), the
+    motor-reaction option, dtype, and the realism options `actuators` (torque limits, motor
+    lag) and `sensing` (measurement noise), both off by default.
     """
     model, controller = resolve_pairing(model, controller)
     model_fn, controller_fn, run = _compiled(model, controller, motor_reaction, config, record)
@@ -86,6 +91,8 @@ def run_scenario(
         nominal=nominal,
         plant_deltas=plant_deltas,
         dtype=dtype,
+        actuators=actuators,
+        sensing=sensing,
     )
     if gains is None:
         gains = controller_fn.default_gains

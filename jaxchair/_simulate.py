@@ -4,6 +4,10 @@ The simulator is an `(init, step)` pair (as in jax-md): `init(scenario)` builds 
 carry, `step(carry, scenario, gains)` advances one RK4 step of `dt`. `simulate` runs it in
 `lax.scan`, either recording the trajectory or carrying only the metrics. Nothing here is
 jitted or vmapped: callers apply `jax.jit` / `jax.vmap` at the edge (sweeps, CLI).
+
+Beyond the paper (all off by default, see `_realism`): a scenario's `actuators` (torque
+limits, motor lag) and `sensing` (measurement noise), and the config's control period and
+measurement delay.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from ._metrics import Metrics, MetricsAccumulator, metrics_finalize, metrics_ini
 from ._models import ChairState, Model
 from ._params import TABLE_2, PhysicalParams, Reference, perturbed
 from ._pytree import pytree_dataclass
+from ._realism import Actuators, Sensing, lag_path, measure, saturate
 
 
 @pytree_dataclass
@@ -33,12 +38,17 @@ class Scenario:
     - `plant`: the parameters the simulated chair really has.
     - `nominal`: the parameters the controller believes (SPEC: always Table 2 by default).
     - `reference`: the desired motion.
+    - `actuators`: torque limits and motor lag (`Actuators`); `None` (default): the
+      paper's unlimited, instant torque, and none of that code is compiled.
+    - `sensing`: measurement noise (`Sensing`); `None` (default): perfect feedback.
     """
 
     initial: ChairState
     plant: PhysicalParams
     nominal: PhysicalParams
     reference: Reference
+    actuators: Actuators | None = None
+    sensing: Sensing | None = None
 
 
 PAPER_CASES: dict[int, dict[str, float]] = {
@@ -49,10 +59,12 @@ PAPER_CASES: dict[int, dict[str, float]] = {
 
 
 def cast_floats(tree: Any, dtype: Any) -> Any:
-    """Cast every floating (or Python number) leaf of `tree` to `dtype`."""
+    """Cast every floating (or Python number) leaf of `tree` to `dtype` (keys and bools kept)."""
 
     def cast(x: Any) -> Any:
         if isinstance(x, (bool, jnp.bool_)) or (hasattr(x, "dtype") and x.dtype == jnp.bool_):
+            return x
+        if hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
             return x
         return jnp.asarray(x, dtype=dtype)
 
@@ -67,6 +79,8 @@ def make_scenario(
     nominal: PhysicalParams = TABLE_2,
     plant_deltas: dict[str, Any] | None = None,
     dtype: Any = None,
+    actuators: Actuators | None = None,
+    sensing: Sensing | None = None,
 ) -> Scenario:
     """A scenario in the paper's terms: all initial values zero but θ_b0 (SPEC).
 
@@ -76,8 +90,11 @@ def make_scenario(
     - `omega_d`: desired wheel speed (rad/s).
     - `delta_m_b`: body-mass uncertainty Δm_b (kg), plant only.
     - `nominal`: the controller's parameters (Table 2).
-    - `plant_deltas`: further additive plant-only perturbations, e.g. `{"l": 0.05}`.
+    - `plant_deltas`: further additive plant-only perturbations, e.g. `{"l": 0.05}` (a
+      taller rider) or `{"b_w": 0.2}` (axle friction the controller does not know of).
     - `dtype`: floating dtype of every leaf; default JAX's default float dtype.
+    - `actuators`: torque limits / motor lag (`Actuators`); default none (the paper).
+    - `sensing`: measurement noise (`Sensing`); default none (the paper).
 
     Arguments may be tracers, so this composes with `jax.vmap`.
     """
@@ -91,20 +108,28 @@ def make_scenario(
         plant=plant,
         nominal=nominal,
         reference=Reference(omega_d=omega_d),
+        actuators=actuators,
+        sensing=sensing,
     )
     return cast_floats(scenario, dtype)
 
 
 def rk4_step(vector_field: Callable[[Any], Any], x: Any, dt: Any) -> Any:
     """One classical Runge–Kutta step of `dx/dt = vector_field(x)` for a pytree `x`."""
+    return _rk4_staged(lambda x, _stage: vector_field(x), x, dt)
+
+
+def _rk4_staged(vector_field: Callable[[Any, int], Any], x: Any, dt: Any) -> Any:
+    """`rk4_step` of `vector_field(x, stage)`, stage 0 / 1 / 2 at the step's start, midpoint
+    and end (for inputs that vary over the step)."""
 
     def axpy(a: Any, k: Any) -> Any:
         return jax.tree_util.tree_map(lambda xi, ki: xi + a * ki, x, k)
 
-    k1 = vector_field(x)
-    k2 = vector_field(axpy(dt / 2, k1))
-    k3 = vector_field(axpy(dt / 2, k2))
-    k4 = vector_field(axpy(dt, k3))
+    k1 = vector_field(x, 0)
+    k2 = vector_field(axpy(dt / 2, k1), 1)
+    k3 = vector_field(axpy(dt / 2, k2), 1)
+    k4 = vector_field(axpy(dt, k3), 2)
     return jax.tree_util.tree_map(
         lambda xi, a, b, c, d: xi + dt / 6 * (a + 2 * b + 2 * c + d), x, k1, k2, k3, k4
     )
@@ -120,16 +145,20 @@ def plant_step(
 ) -> ChairState:
     """Advance the plant one RK4 step of `dt` with `torques` held constant.
 
+    `torques`: an array held over the step, or a tuple `(start, midpoint, end)` of the
+    torque at RK4's stage instants (a lagged motor's torque varies over the step).
+
     `barrier`: an unbatched, always-true traced boolean (the closed loop passes
     `step >= 0`) behind which each stage's sines and cosines are computed once
     (`fusion_barrier`); `None` computes them inline. Same numbers either way.
     """
+    stages = torques if isinstance(torques, tuple) else (torques, torques, torques)
 
-    def vector_field(x: ChairState) -> ChairState:
+    def vector_field(x: ChairState, stage: int) -> ChairState:
         trig = fusion_barrier(barrier, model.trig, x.q)
-        return ChairState(q=x.dq, dq=model.acceleration(x.q, x.dq, torques, params, trig))
+        return ChairState(q=x.dq, dq=model.acceleration(x.q, x.dq, stages[stage], params, trig))
 
-    return rk4_step(vector_field, state, dt)
+    return _rk4_staged(vector_field, state, dt)
 
 
 @pytree_dataclass
@@ -138,6 +167,10 @@ class SimCarry:
 
     `control_gains` holds what the controller's `prepare` made of the gains at `init`
     (`None` for controllers without one, which read the gains passed to `step`).
+    `torques` are the commanded torques held since the last control instant. The realism
+    options add (each `None` while its option is off): `applied`, the actuators' torque
+    at the step's start (motor lag); `seen`, the measurement the held command was computed
+    from; `history`, the ring buffer of the last `delay_periods` measurements.
     """
 
     state: ChairState
@@ -146,6 +179,9 @@ class SimCarry:
     diagnostics: Any
     metrics: MetricsAccumulator
     control_gains: Any = None
+    applied: Any = None
+    seen: Any = None
+    history: Any = None
 
 
 class Simulator(NamedTuple):
@@ -153,7 +189,9 @@ class Simulator(NamedTuple):
 
     - `init(scenario, gains) -> SimCarry`
     - `step(carry, scenario, gains) -> (carry, record)`, `record` a dict of this step's
-      sample (t, q, dq, tau, power, diagnostics, alive).
+      sample (t, q, dq, tau, power, diagnostics, alive; with actuators also `tau_cmd`, the
+      commanded torque; with noise or delay also `q_meas`, `dq_meas`, what the controller
+      read for the torque it holds).
     """
 
     init: Callable[[Scenario, Any], SimCarry]
@@ -173,28 +211,45 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
     """Build the `(init, step)` pair of `controller` driving `model` (SPEC, "Simulation").
 
     The controller runs at the start of every `config.control_every`-th step on the state
-    it sees there; its torques are held until it runs again (zero-order hold).
+    it sees there; its torques are held until it runs again (zero-order hold). What it sees
+    is the plant's state, unless the scenario has `sensing` (noise) or the config a
+    `delay_periods` (the measurement of that many control instants earlier). Scenario
+    `actuators` saturate the held command and lag it before it reaches the plant.
     """
     check_pairing(model, controller)
+    every, delay = config.control_every, config.delay_periods
 
     def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
         return controller.control(state, t, scenario.reference, scenario.nominal, gains)
 
+    def observes(scenario: Scenario) -> bool:  # static: does the controller see a measurement?
+        return scenario.sensing is not None or delay > 0
+
     def init(scenario: Scenario, gains: Any) -> SimCarry:
         state = scenario.initial
         t0 = jnp.zeros_like(state.q[0])
+        step0 = jnp.array(0, dtype=jnp.int32)
         control_gains = None
         if controller.prepare is not None:
             control_gains = controller.prepare(scenario.nominal, scenario.reference, gains)
             gains = control_gains
-        torques, diagnostics = run_controller(state, t0, scenario, gains)
+        seen = measure(state, scenario.sensing, step0)
+        torques, diagnostics = run_controller(seen, t0, scenario, gains)
+        history = None
+        if delay > 0:  # before `delay` periods have passed the controller sees x(0)'s reading
+            history = jax.tree_util.tree_map(
+                lambda x: jnp.broadcast_to(x, (delay, *x.shape)), seen
+            )
         return SimCarry(
             state=state,
-            step=jnp.array(0, dtype=jnp.int32),
+            step=step0,
             torques=torques,
             diagnostics=diagnostics,
             metrics=metrics_init(state, config),
             control_gains=control_gains,
+            applied=None if scenario.actuators is None else jnp.zeros_like(torques),
+            seen=seen if observes(scenario) else None,
+            history=history,
         )
 
     def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
@@ -203,25 +258,63 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         state = carry.state
         dtype = state.q.dtype
         t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
-        if config.control_every == 1:
-            torques, diagnostics = run_controller(state, t, scenario, gains)
+        dt = jnp.asarray(config.dt, dtype)
+
+        def control_now():
+            if not observes(scenario):
+                return (*run_controller(state, t, scenario, gains), None, None)
+            measured = measure(state, scenario.sensing, carry.step)
+            history = carry.history
+            seen = measured
+            if delay > 0:  # ring buffer: slot i holds the reading of control instant ≡ i
+                slot = (carry.step // every) % delay
+                seen = jax.tree_util.tree_map(lambda h: h[slot], history)
+                history = jax.tree_util.tree_map(
+                    lambda h, m: h.at[slot].set(m), history, measured
+                )
+            return (*run_controller(seen, t, scenario, gains), seen, history)
+
+        if every == 1:
+            torques, diagnostics, seen, history = control_now()
         else:
-            torques, diagnostics = jax.lax.cond(
-                carry.step % config.control_every == 0,
-                lambda: run_controller(state, t, scenario, gains),
-                lambda: (carry.torques, carry.diagnostics),
+            torques, diagnostics, seen, history = jax.lax.cond(
+                carry.step % every == 0,
+                control_now,
+                lambda: (carry.torques, carry.diagnostics, carry.seen, carry.history),
             )
+        # The barrier keeps XLA from fusing the controller's arithmetic with what follows
+        # it, which differs with and without actuators: "off" actuators (inf limits, zero
+        # lag) then reproduce the paper's loop bit for bit, not only to rounding.
+        torques = jax.lax.optimization_barrier(torques)
+        actuators = scenario.actuators
+        saturated, applied = None, None
+        if actuators is None:
+            drive, sample_torques = torques, torques
+        else:
+            target, exceeded = saturate(torques, actuators)
+            drive = jax.lax.optimization_barrier(lag_path(target, carry.applied, actuators, dt))
+            sample_torques, applied = drive[0], drive[2]
+            # Counted at control instants only (a held command is not a new sample).
+            saturated = (carry.step % every == 0, exceeded)
         next_state = plant_step(
             model,
             state,
-            torques,
+            drive,
             scenario.plant,
-            jnp.asarray(config.dt, dtype),
+            dt,
             barrier=carry.step >= 0,  # unbatched and not a constant: see fusion_barrier
         )
         omega_d = scenario.reference.omega_d
         acc, keep = metrics_update(
-            carry.metrics, t, state, torques, diagnostics, next_state, omega_d, config
+            carry.metrics,
+            t,
+            state,
+            sample_torques,
+            diagnostics,
+            next_state,
+            omega_d,
+            config,
+            saturated=saturated,
         )
         # A fallen run is frozen where it fell; a diverged one at its last finite state, so
         # NaN never enters the carry (or any other scenario's numbers under vmap).
@@ -232,11 +325,15 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             "t": t,
             "q": state.q,
             "dq": state.dq,
-            "tau": torques,
-            "power": torques * state.dq[1 : 1 + torques.shape[0]],
+            "tau": sample_torques,
+            "power": sample_torques * state.dq[1 : 1 + sample_torques.shape[0]],
             "alive": carry.metrics.alive,
             **diagnostics,
         }
+        if actuators is not None:
+            record["tau_cmd"] = torques
+        if seen is not None:
+            record["q_meas"], record["dq_meas"] = seen.q, seen.dq
         new_carry = SimCarry(
             state=frozen,
             step=carry.step + 1,
@@ -244,6 +341,9 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             diagnostics=diagnostics,
             metrics=acc,
             control_gains=carry.control_gains,
+            applied=applied,
+            seen=seen,
+            history=history,
         )
         return new_carry, record
 
@@ -255,7 +355,9 @@ class SimResult(NamedTuple):
 
     `trajectory` maps `t`, `q`, `dq`, `tau`, `power`, `alive` and the controller's
     diagnostics (e.g. `sigma1`) to arrays with one row per sample instant t_k = k dt,
-    k = 0..N−1; `final_state` is the state at T.
+    k = 0..N−1 (plus `tau_cmd`, `q_meas`, `dq_meas` where the realism options that make
+    them are on, see `Simulator`); `tau` is the torque applied to the plant at t_k.
+    `final_state` is the state at T.
     """
 
     metrics: Metrics
@@ -276,9 +378,11 @@ def simulate(
     Arguments:
     - `model`: the plant model, e.g. `pendulum()`.
     - `controller`: e.g. `qsmc()`; its `model` must match.
-    - `scenario`: initial state, plant and nominal parameters, reference (`make_scenario`).
+    - `scenario`: initial state, plant and nominal parameters, reference, and the
+      optional actuators and sensing (`make_scenario`).
     - `gains`: the controller's gains pytree; default the paper's.
-    - `config`: horizon, step, control period and outcome thresholds (static).
+    - `config`: horizon, step, control period, measurement delay and outcome thresholds
+      (static).
     - `record`: keep the trajectory (True) or only the metrics (False: no per-step storage).
     """
     if gains is None:

@@ -15,7 +15,8 @@ PAIRS = [("conventional", "hsmc"), ("pendulum", "qsmc")]
 def random_params(rng: np.random.Generator, n: int | None = None) -> jc.PhysicalParams:
     """Random physical parameters: positive masses/inertias/lengths, nonzero b and J_b.
 
-    With `n`, every field is a 1-D batch of length `n` (for `jax.vmap`).
+    With `n`, every field is a 1-D batch of length `n` (for `jax.vmap`). No friction
+    (`b_w = b_p = 0`, batched too): the paper's M, H, G are what these tests compare.
     """
     shape = () if n is None else (n,)
 
@@ -34,6 +35,8 @@ def random_params(rng: np.random.Generator, n: int | None = None) -> jc.Physical
         l_p=u(0.05, 0.5),
         b=u(0.05, 0.5),
         g=u(1.0, 20.0),
+        b_w=jnp.zeros(shape, dtype=jnp.float64),
+        b_p=jnp.zeros(shape, dtype=jnp.float64),
     )
 
 

@@ -10,7 +10,7 @@ import pytest
 import jaxchair as jc
 
 POSITIVE = ["m_w", "m_b", "m_p", "r"]
-NONNEGATIVE = ["J_w", "J_b", "J_p", "l", "l_p", "b", "g"]
+NONNEGATIVE = ["J_w", "J_b", "J_p", "l", "l_p", "b", "g", "b_w", "b_p"]
 
 
 def names(cls, field):
@@ -20,12 +20,12 @@ def names(cls, field):
 
 def test_param_names_and_defaults():
     assert jc.PARAM_NAMES == (
-        "m_w", "m_b", "m_p", "J_w", "J_b", "J_p", "r", "l", "l_p", "b", "g"
+        "m_w", "m_b", "m_p", "J_w", "J_b", "J_p", "r", "l", "l_p", "b", "g", "b_w", "b_p"
     )  # fmt: skip
     assert set(jc.PARAM_UNITS) == set(jc.PARAM_NAMES)
     table_2 = dict(
         m_w=16.0, m_b=48.0, m_p=15.45, J_w=0.64, J_b=0.0, J_p=0.19,
-        r=0.26, l=0.3, l_p=0.2, b=0.0, g=9.81,
+        r=0.26, l=0.3, l_p=0.2, b=0.0, g=9.81, b_w=0.0, b_p=0.0,
     )  # fmt: skip
     for name, value in table_2.items():
         assert getattr(jc.TABLE_2, name) == value, name
@@ -193,7 +193,7 @@ def test_unknown_names_rejected():
 
 def test_params_pytree_leaves():
     leaves = jax.tree_util.tree_leaves(jc.TABLE_2)
-    assert len(leaves) == 11
+    assert len(leaves) == len(jc.PARAM_NAMES) == 13
     assert leaves == [getattr(jc.TABLE_2, n) for n in jc.PARAM_NAMES]
     rebuilt = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(jc.TABLE_2), leaves)
     assert rebuilt == jc.TABLE_2
