@@ -27,8 +27,9 @@ from ._io import atomic_write_text, gains_to_dict
 from ._metrics import METRIC_NAMES
 from ._models import get_model
 from ._params import PARAM_NAMES, TABLE_2
+from ._realism import sensing_key
 from ._simulate import make_scenario, simulate
-from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
+from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec, realism_objects
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario
 # (2.25 MiB at 16384, float64: `jaxchair bench`, "mem MiB"); the margin covers the inputs,
@@ -40,6 +41,8 @@ BYTES_PER_SCENARIO = 16 * 1024
 MAX_CHUNK = 16384
 RUN_FILE = "run.json"
 DATASET_FILE = "sweep.nc"
+INDEX = "scenario_index"
+"""The batch input holding each scenario's flat index (its noise key), where noise is on."""
 
 
 class SweepFolderError(ValueError):
@@ -92,6 +95,7 @@ def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
     plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
     try:
         nominal.replace(**plant)
+        realism_objects({k: column(v) for k, v in values.items()}, True, True)
         for name in spec.controllers:
             controller = get_controller(name)
             swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}
@@ -111,8 +115,10 @@ def _dtype(spec: SweepSpec) -> Any:
 def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[str, Any]], Any]:
     """`points -> Metrics` for one controller: the vmapped metrics-only rollout (not jitted).
 
-    `points` maps each swept input name to an array of scenarios; everything else comes
-    from the spec (fixed values, nominal parameters, gains, config).
+    `points` maps each swept input name to an array of scenarios (and, where the spec has
+    noise, `scenario_index` to each scenario's flat index, which sets its noise key);
+    everything else comes from the spec (fixed values, nominal parameters, gains, config,
+    which realism options are compiled in).
     """
     controller = get_controller(controller_name)
     model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.motor_reaction)
@@ -121,9 +127,12 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
     config = spec.sim_config
     dtype = _dtype(spec)
     fixed = {**SCENARIO_DEFAULTS, **spec.fixed}
+    has_actuators, has_noise = spec.has_actuators, spec.has_noise
 
     def one(point: dict[str, Any]):
         values = {**fixed, **point}
+        key = sensing_key(spec.noise_seed, point[INDEX]) if has_noise else None
+        actuators, sensing = realism_objects(values, has_actuators, has_noise, key)
         scenario = make_scenario(
             model,
             theta_b0=values["theta_b0"],
@@ -131,6 +140,8 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
             delta_m_b=values["delta_m_b"],
             nominal=nominal,
             dtype=dtype,
+            actuators=actuators,
+            sensing=sensing,
         )
         plant = {k: values[k] for k in PARAM_NAMES if k in values}
         if "m_b" in plant:  # an absolute plant mass, plus any Δm_b
@@ -190,22 +201,32 @@ class _Engine:
                 )
                 for k in self.spec.axes
             }
+            if self.spec.has_noise:
+                example[INDEX] = jax.ShapeDtypeStruct(
+                    (self.chunk_size,), jnp.int32, sharding=self.sharding
+                )
             start = time.perf_counter()
             self._fns[controller] = fn.lower(example).compile()
             self.compile_seconds[controller] = time.perf_counter() - start
         return self._fns[controller]
 
-    def run(self, controller: str, points: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """Metrics of a chunk of `n <= chunk_size` scenarios (padded, then trimmed)."""
+    def run(
+        self, controller: str, points: dict[str, np.ndarray], start: int = 0
+    ) -> dict[str, np.ndarray]:
+        """Metrics of a chunk of `n <= chunk_size` scenarios (padded, then trimmed); `start`
+        is the flat index of its first scenario (noise keys)."""
         n = len(next(iter(points.values())))
         pad = self.chunk_size - n
         dtype = _dtype(self.spec)
-        batch = {
-            k: jax.device_put(
-                np.pad(np.asarray(v, dtype=dtype), (0, pad), mode="edge"), self.sharding
-            )
-            for k, v in points.items()
-        }
+        points = dict(points)
+        if self.spec.has_noise:
+            points[INDEX] = np.arange(start, start + n)
+
+        def put(k: str, v: np.ndarray) -> Any:
+            v = np.asarray(v, dtype=np.int32 if k == INDEX else dtype)
+            return jax.device_put(np.pad(v, (0, pad), mode="edge"), self.sharding)
+
+        batch = {k: put(k, v) for k, v in points.items()}
         metrics = self.compile(controller)(batch)
         return {name: np.asarray(getattr(metrics, name))[:n] for name in METRIC_NAMES}
 
@@ -378,7 +399,7 @@ def run_sweep(
         for controller, i in todo:
             lo, hi = bounds(i)
             t0 = time.perf_counter()
-            metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()})
+            metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()}, start=lo)
             seconds = time.perf_counter() - t0
             if out_path is not None:
                 _save_chunk(_chunk_path(out_path, controller, i), metrics, seconds)

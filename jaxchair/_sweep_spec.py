@@ -19,14 +19,31 @@ from ._config import SimConfig
 from ._controllers import DEFAULT_MODEL, get_controller
 from ._io import read_document
 from ._params import PARAM_NAMES, PARAM_UNITS, TABLE_2
+from ._realism import (
+    ACTUATOR_NAMES,
+    NOISE_NAMES,
+    REALISM_LONG_NAMES,
+    REALISM_UNITS,
+    Actuators,
+    Sensing,
+)
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
 SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
-UNITS = {"theta_b0": "rad", "omega_d": "rad/s", "delta_m_b": "kg", **PARAM_UNITS}
+REALISM_INPUTS = ACTUATOR_NAMES + NOISE_NAMES
+"""Per-scenario magnitudes of the realism options: actuator limits and lag, noise stds."""
+UNITS = {
+    "theta_b0": "rad",
+    "omega_d": "rad/s",
+    "delta_m_b": "kg",
+    **PARAM_UNITS,
+    **REALISM_UNITS,
+}
 LONG_NAMES = {
     "theta_b0": "initial pitch θ_b0",
     "omega_d": "desired wheel speed ω_d",
     "delta_m_b": "body-mass uncertainty Δm_b",
+    **REALISM_LONG_NAMES,
 }
 DISTRIBUTIONS = ("uniform", "normal", "lhs")
 PRECISIONS = ("float64", "float32")
@@ -66,10 +83,18 @@ class SweepSpec:
     - `random` + `samples` + `seed`: `RandomAxis` tuple for a Monte Carlo design.
     - `fixed`: values of inputs that are not swept. Axis and fixed names are SPEC's:
       `theta_b0`, `omega_d`, `delta_m_b`; a physical parameter name (the plant's value,
-      the controller keeps its nominal model); a gain name (for every swept controller).
+      the controller keeps its nominal model), e.g. `l` (rider height) with `delta_m_b`,
+      or the friction `b_w`, `b_p`; a realism magnitude: `tau_w_max`, `tau_p_max` (N·m),
+      `motor_lag` (s), `noise_theta_b`, `noise_theta_w`, `noise_theta_p`,
+      `noise_dtheta_b`, `noise_dtheta_w`, `noise_dtheta_p` (stds); a gain name (for every
+      swept controller). Actuators are compiled in only if a limit or the lag is named,
+      noise only if a noise std is swept or fixed nonzero.
     - `params`: nominal physical parameters (plant and controller), e.g. `{"b": 0.1}`.
     - `gains`: controller name -> gains not swept (the rest are the paper's).
-    - `T`, `dt`, `control_every`, `theta_fall`, `theta_p_max`: as in `SimConfig`.
+    - `T`, `dt`, `control_every`, `delay_periods`, `theta_fall`, `theta_p_max`: as in
+      `SimConfig`.
+    - `noise_seed`: scenario i's noise key is `sensing_key(noise_seed, i)` (i the flat
+      scenario index, the same for every controller).
     - `precision`: `"float64"` (default) or `"float32"`.
     - `motor_reaction`: the plant option of SPEC.
     - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
@@ -86,8 +111,10 @@ class SweepSpec:
     T: float = 20.0
     dt: float = 1e-3
     control_every: int = 1
+    delay_periods: int = 0
     theta_fall: float = math.pi / 2
     theta_p_max: float = math.pi / 2
+    noise_seed: int = 0
     precision: str = "float64"
     motor_reaction: bool = False
     chunk_size: int | None = None
@@ -112,12 +139,26 @@ class SweepSpec:
     def n_points(self) -> int:
         return int(np.prod([a.count for a in self.grid])) if self.grid else self.samples
 
+    def _named(self, names: tuple[str, ...]) -> list[str]:
+        return [n for n in names if n in self.axes or n in self.fixed]
+
+    @property
+    def has_actuators(self) -> bool:
+        """Whether the rollout models actuators (a limit or the lag is swept or fixed)."""
+        return bool(self._named(ACTUATOR_NAMES))
+
+    @property
+    def has_noise(self) -> bool:
+        """Whether the rollout draws noise (a std is swept, or fixed nonzero)."""
+        return any(n in self.axes or self.fixed.get(n, 0.0) != 0 for n in NOISE_NAMES)
+
     @property
     def sim_config(self) -> SimConfig:
         return SimConfig(
             T=self.T,
             dt=self.dt,
             control_every=self.control_every,
+            delay_periods=self.delay_periods,
             theta_fall=self.theta_fall,
             theta_p_max=self.theta_p_max,
         )
@@ -154,7 +195,26 @@ def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
     """Every name an axis or fixed value may take for these controllers."""
     gain_sets = [set(get_controller(c).gain_names) for c in controllers]
     common_gains = sorted(set.intersection(*gain_sets)) if gain_sets else []
-    return SCENARIO_INPUTS + PARAM_NAMES + tuple(common_gains)
+    return SCENARIO_INPUTS + PARAM_NAMES + REALISM_INPUTS + tuple(common_gains)
+
+
+def realism_objects(
+    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None
+) -> tuple[Actuators | None, Sensing | None]:
+    """`Actuators` / `Sensing` from sweep-style names (missing ones off), or `None` where
+    the option is off. `values` may hold tracers (inside the vmapped rollout)."""
+    act = None
+    if actuators:
+        act = Actuators(
+            tau_w_max=values.get("tau_w_max", math.inf),
+            tau_p_max=values.get("tau_p_max", math.inf),
+            lag=values.get("motor_lag", 0.0),
+        )
+    sensing = None
+    if noise:
+        stds = {n: values.get(n, 0.0) for n in NOISE_NAMES}
+        sensing = Sensing(**stds, key=0 if key is None else key)
+    return act, sensing
 
 
 def _validate(spec: SweepSpec) -> None:
@@ -221,6 +281,14 @@ def _validate(spec: SweepSpec) -> None:
         if name in seen:
             raise ValueError(f"sweep spec: {name!r} is both swept and fixed")
         _number(f"sweep spec: fixed {name!r}", value)
+    try:  # fixed realism magnitudes must be in range (limits, lag and stds >= 0)
+        realism_objects(spec.fixed, True, True)
+    except ValueError as exc:
+        raise ValueError(f"sweep spec: fixed: {exc}") from None
+    for name in ("delay_periods", "noise_seed"):
+        value = getattr(spec, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"sweep spec: {name} must be an integer >= 0, got {value!r}")
     nominal = TABLE_2.replace(
         **{k: _number(f"sweep spec: params {k!r}", v) for k, v in spec.params.items()}
     )
