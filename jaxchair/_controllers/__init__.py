@@ -18,6 +18,7 @@ for _info in pkgutil.iter_modules(__path__):
         importlib.import_module(f"{__name__}.{_info.name}")
 
 from .hsmc import HSMCGains, hsmc  # noqa: E402
+from .lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm  # noqa: E402
 from .qsmc import QSMCGains, qsmc  # noqa: E402
 
 __all__ = [
@@ -25,9 +26,13 @@ __all__ = [
     "DEFAULT_MODEL",
     "Controller",
     "HSMCGains",
+    "LQRConventionalGains",
+    "LQRPendulumGains",
     "QSMCGains",
     "get_controller",
     "hsmc",
+    "lqr_cm",
+    "lqr_pm",
     "qsmc",
     "register_controller",
     "smooth_sign",
