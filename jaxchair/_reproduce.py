@@ -20,8 +20,10 @@ from ._config import SimConfig
 from ._controllers import get_controller
 from ._io import atomic_write_text, gains_to_dict, save_trajectory_npz, write_json
 from ._plots import plot_case_figures, plot_overview
+from ._realism import Actuators, Sensing, sensing_key
 from ._runner import RunResult, run_scenario
 from ._simulate import PAPER_CASES
+from ._variants import VARIANTS, Variant
 
 PAIRS = (("conventional", "hsmc"), ("pendulum", "qsmc"))
 FIRST_FIGURE = {1: 2, 2: 12}
@@ -206,6 +208,51 @@ def _metrics_table(runs: dict[str, RunResult]) -> list[str]:
     return lines
 
 
+def get_variant(name: str) -> Variant:
+    """The variant `name` (see `VARIANTS`); unknown names raise, listing the choices."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}")
+    return VARIANTS[name]
+
+
+def _variant_settings(variant: Variant) -> str:
+    """A variant's settings in one line of Markdown."""
+    parts = []
+    defaults = Variant("", "").to_dict()
+    for key, value in variant.to_dict().items():
+        if key in ("name", "description") or value == defaults[key]:
+            continue
+        if isinstance(value, dict):
+            value = ", ".join(f"{k} = {v:g}" for k, v in value.items())
+        parts.append(f"`{key}` {value}")
+    return "; ".join(parts)
+
+
+def variant_options(variant: Variant | None, T: float, dt: float) -> tuple[SimConfig, dict]:
+    """The `SimConfig` and the further `run_scenario` keywords of a variant (None: the paper)."""
+    if variant is None:
+        return SimConfig(T=T, dt=dt), {}
+    config = SimConfig(
+        T=T, dt=dt, control_every=variant.control_every, delay_periods=variant.delay_periods
+    )
+    act = variant.actuators
+    options: dict[str, Any] = {
+        "plant_deltas": dict(variant.plant_deltas),
+        "motor_reaction": variant.motor_reaction,
+        "actuators": Actuators(
+            tau_w_max=act.get("tau_w_max", float("inf")),
+            tau_p_max=act.get("tau_p_max", float("inf")),
+            lag=act.get("motor_lag", 0.0),
+        )
+        if act
+        else None,
+        "sensing": Sensing(**variant.noise, key=sensing_key(variant.seed))
+        if variant.noise
+        else None,
+    }
+    return config, options
+
+
 def reproduce(
     out_dir: str | Path,
     cases: tuple[int, ...] = (1, 2),
@@ -213,6 +260,7 @@ def reproduce(
     dt: float = 1e-3,
     gains: dict[str, Any] | None = None,
     log: Callable[[str], None] = print,
+    variant: str | None = None,
 ) -> dict[str, Any]:
     """Re-run the paper's cases and write figures, `summary.json` and `report.md`.
 
@@ -222,12 +270,15 @@ def reproduce(
     - `T`, `dt`: horizon and RK4 step (SPEC: 20 s, 1 ms).
     - `gains`: controller name -> gains pytree; default the paper's gains.
     - `log`: where progress lines go.
+    - `variant`: a name of `VARIANTS` (e.g. `"saturated"`, `"realistic"`) to re-run the
+      cases on a less ideal chair, also written to `variant.json`; default the paper's.
 
     Returns the summary (case -> controller -> metrics).
     """
+    chosen = get_variant(variant) if variant is not None else None
+    config, options = variant_options(chosen, T, dt)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    config = SimConfig(T=T, dt=dt)
     gains = dict(gains or {})
     start = time.perf_counter()
     summary: dict[str, Any] = {}
@@ -235,8 +286,9 @@ def reproduce(
     report = [
         "# jaxchair reproduction of the paper's Section 5",
         "",
-        f"Settings: float64, classical RK4, dt = {dt:g} s, T = {T:g} s, controller at every step with "
-        "zero-order hold (SPEC). Plant uses m_b = m̂_b + Δm_b; controllers use the nominal Table 2 model.",
+        f"Settings: float64, classical RK4, dt = {dt:g} s, T = {T:g} s, controller "
+        + ("at every step" if config.control_every == 1 else f"every {config.control_every} steps")
+        + " with zero-order hold (SPEC). Plant uses m_b = m̂_b + Δm_b; controllers use the nominal Table 2 model.",
         "",
         "Gains: "
         + "; ".join(
@@ -247,13 +299,20 @@ def reproduce(
         "A claim about a chair that fell does not hold.",
         "",
     ]
+    if chosen is not None:
+        report[1:1] = [
+            "",
+            f"**Variant `{chosen.name}`** (beyond the paper): {chosen.description}. "
+            f"Settings: {_variant_settings(chosen)}. The paper's claims are judged on this chair.",
+        ]
+        write_json(out / "variant.json", chosen.to_dict())
     for case in cases:
         inputs = PAPER_CASES[case]
         runs: dict[str, RunResult] = {}
         for model, controller in PAIRS:
             log(f"case {case}: {model} + {controller} ...")
             runs[controller] = run_scenario(
-                model, controller, **inputs, gains=gains.get(controller), config=config
+                model, controller, **inputs, gains=gains.get(controller), config=config, **options
             )
             save_trajectory_npz(
                 out / f"case{case}" / f"{controller}.npz",
@@ -280,7 +339,7 @@ def reproduce(
             "",
         ]
         if case == 2:
-            report += _robustness_section(runs, inputs, gains, config, log)
+            report += _robustness_section(runs, inputs, gains, config, log, options)
     plot_overview(runs_by_case, out / "overview.png")
     write_json(out / "summary.json", summary)
     report += [
@@ -298,6 +357,7 @@ def _robustness_section(
     gains: dict[str, Any],
     config: SimConfig,
     log: Callable[[str], None],
+    options: dict[str, Any],
 ) -> list[str]:
     """Claim 8: Case 2 robustness, plus the mirror case Δm_b = −20 kg for context."""
     mirror_inputs = dict(inputs, delta_m_b=-inputs["delta_m_b"])
@@ -307,7 +367,12 @@ def _robustness_section(
             f"case 2 mirror (Δm_b = {mirror_inputs['delta_m_b']:+g} kg): {model} + {controller} ..."
         )
         mirror[controller] = run_scenario(
-            model, controller, **mirror_inputs, gains=gains.get(controller), config=config
+            model,
+            controller,
+            **mirror_inputs,
+            gains=gains.get(controller),
+            config=config,
+            **options,
         )
 
     def outcome(r: RunResult) -> str:

@@ -39,13 +39,28 @@ def finite_float(text: str) -> float:
     return value
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, low: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1: {text!r}")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be >= {low}: {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1)
+
+
+def nonnegative_int(text: str) -> int:
+    return _int_at_least(text, 0)
+
+
+def nonnegative_float(text: str) -> float:
+    value = finite_float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0: {text!r}")
     return value
 
 
@@ -61,6 +76,17 @@ def _add_sim_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt", type=finite_float, default=1e-3, help="RK4 step in s (default 0.001)")
 
 
+def _noise_name(name: str) -> str:
+    """`theta_b` or `noise_theta_b` -> `noise_theta_b` (a `Sensing` std's name)."""
+    from ._realism import NOISE_NAMES
+
+    full = name if name.startswith("noise_") else f"noise_{name}"
+    if full not in NOISE_NAMES:
+        states = ", ".join(n.removeprefix("noise_") for n in NOISE_NAMES)
+        raise UsageError(f"--noise: unknown state {name!r}; known: {states}")
+    return full
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxchair", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -73,8 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument(
         "--out",
         type=Path,
-        default=DEFAULT_REPRODUCE_DIR,
-        help=f"output folder (default {DEFAULT_REPRODUCE_DIR})",
+        help=f"output folder (default {DEFAULT_REPRODUCE_DIR}, with --variant NAME "
+        f"{DEFAULT_REPRODUCE_DIR}-NAME)",
+    )
+    from ._variants import VARIANTS
+
+    rep.add_argument(
+        "--variant",
+        choices=list(VARIANTS),
+        help="re-run on a less ideal chair: "
+        + "; ".join(f"{v.name}: {v.description}" for v in VARIANTS.values()),
     )
     rep.add_argument(
         "--case", choices=["1", "2", "all"], default="all", help="which case (default all)"
@@ -163,6 +197,35 @@ def build_parser() -> argparse.ArgumentParser:
         help="wheel motor reaction acts on the body (SPEC option)",
     )
     sim.add_argument(
+        "--tau-w-max", type=nonnegative_float, help="wheel torque limit |τ_w| in N·m (default none)"
+    )
+    sim.add_argument(
+        "--tau-p-max",
+        type=nonnegative_float,
+        help="pendulum torque limit |τ_p| in N·m (default none)",
+    )
+    sim.add_argument(
+        "--motor-lag",
+        type=nonnegative_float,
+        help="motor time constant T_m in s, first-order lag (default 0: none)",
+    )
+    sim.add_argument(
+        "--noise",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="STATE=STD",
+        help="measurement noise std on theta_b, theta_w, theta_p (rad) or dtheta_b, dtheta_w, "
+        "dtheta_p (rad/s) (repeatable; default none)",
+    )
+    sim.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed (default 0)")
+    sim.add_argument(
+        "--delay-periods",
+        type=nonnegative_int,
+        default=0,
+        help="measurement delay in control periods (default 0)",
+    )
+    sim.add_argument(
         "--precision",
         choices=["float64", "float32"],
         default="float64",
@@ -238,6 +301,28 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         default=None,
         help="wheel motor reaction on the body",
+    )
+    sw.add_argument(
+        "--tau-w-max", metavar="START:STOP:COUNT|VALUE", help="wheel torque limit (N·m)"
+    )
+    sw.add_argument(
+        "--tau-p-max", metavar="START:STOP:COUNT|VALUE", help="pendulum torque limit (N·m)"
+    )
+    sw.add_argument(
+        "--motor-lag", metavar="START:STOP:COUNT|VALUE", help="motor time constant T_m (s)"
+    )
+    sw.add_argument(
+        "--noise",
+        action="append",
+        default=[],
+        metavar="STATE=START:STOP:COUNT|STATE=STD",
+        help="measurement noise std on a state (theta_b, ..., dtheta_p) (repeatable)",
+    )
+    sw.add_argument("--noise-seed", type=nonnegative_int, help="noise seed (default 0)")
+    sw.add_argument(
+        "--delay-periods",
+        type=nonnegative_int,
+        help="measurement delay in control periods (default 0)",
     )
     sw.add_argument(
         "--chunk-size",
@@ -322,11 +407,19 @@ def _load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from ._config import SimConfig
-    from ._reproduce import reproduce
+    from ._reproduce import get_variant, reproduce, variant_options
 
     SimConfig(T=args.T, dt=args.dt)  # validate before any compute
+    if args.variant is not None:  # its control period must divide T too
+        variant_options(get_variant(args.variant), args.T, args.dt)
     gains = _load_gains_files(args.gains)
     cases = (1, 2) if args.case == "all" else (int(args.case),)
+    if args.out is None:  # a variant never writes into the paper's reproduction
+        args.out = (
+            DEFAULT_REPRODUCE_DIR
+            if args.variant is None
+            else DEFAULT_REPRODUCE_DIR.with_name(f"{DEFAULT_REPRODUCE_DIR.name}-{args.variant}")
+        )
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {str(args.out)!r} exists and is not a folder")
     start = time.perf_counter()
@@ -335,7 +428,15 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"[{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     return _computing(
-        lambda: reproduce(args.out, cases=cases, T=args.T, dt=args.dt, gains=gains, log=log),
+        lambda: reproduce(
+            args.out,
+            cases=cases,
+            T=args.T,
+            dt=args.dt,
+            gains=gains,
+            log=log,
+            variant=args.variant,
+        ),
         lambda _: print(
             f"wrote {args.out / 'report.md'}, {args.out / 'summary.json'} and figures in {args.out}/"
         ),
@@ -349,8 +450,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ._controllers import get_controller
     from ._io import gains_to_dict, load_gains, save_trajectory_npz, to_jsonable, write_json
     from ._params import PARAM_NAMES, TABLE_2, perturbed
+    from ._realism import ACTUATOR_NAMES, sensing_key
     from ._runner import resolve_pairing, run_scenario
     from ._simulate import PAPER_CASES
+    from ._sweep_spec import realism_objects
 
     model, controller_name = resolve_pairing(args.model, args.controller)
     controller = get_controller(controller_name)
@@ -372,8 +475,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         T=args.T,
         dt=args.dt,
         control_every=args.control_every,
+        delay_periods=args.delay_periods,
         theta_fall=args.theta_fall,
         theta_p_max=args.theta_p_max,
+    )
+    realism = {
+        "tau_w_max": args.tau_w_max,
+        "tau_p_max": args.tau_p_max,
+        "motor_lag": args.motor_lag,
+    }
+    realism = {k: v for k, v in realism.items() if v is not None}
+    noise = {_noise_name(name): std for name, std in args.noise}
+    realism.update(noise)
+    actuators, sensing = realism_objects(
+        realism,
+        actuators=any(k in realism for k in ACTUATOR_NAMES),
+        noise=any(v != 0 for v in noise.values()),
+        key=sensing_key(args.seed),
     )
     # The plant must be physical too: validate it before compiling anything.
     perturbed(
@@ -396,6 +514,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             motor_reaction=args.motor_reaction,
             dtype=dtype,
             record=args.out is not None,
+            actuators=actuators,
+            sensing=sensing,
         )
 
     def report(result) -> None:
@@ -410,10 +530,13 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                 "T": config.T,
                 "dt": config.dt,
                 "control_every": config.control_every,
+                "delay_periods": config.delay_periods,
                 "theta_fall": config.theta_fall,
                 "theta_p_max": config.theta_p_max,
                 "motor_reaction": args.motor_reaction,
                 "precision": args.precision,
+                **realism,
+                **({"seed": args.seed} if sensing is not None else {}),
             },
             "metrics": result.metrics,
         }
@@ -468,10 +591,18 @@ def build_sweep_spec(args: argparse.Namespace) -> Any:
         ("--theta-b0", "theta_b0"),
         ("--delta-m-b", "delta_m_b"),
         ("--omega-d", "omega_d"),
+        ("--tau-w-max", "tau_w_max"),
+        ("--tau-p-max", "tau_p_max"),
+        ("--motor-lag", "motor_lag"),
     ):
         value = getattr(args, name)
         if value is not None:
             _axis_value(flag, name, value, grid, fixed)
+    for text in args.noise:
+        name, sep, value = text.partition("=")
+        if not sep or not name:
+            raise UsageError(f"--noise: expected STATE=START:STOP:COUNT or STATE=STD, got {text!r}")
+        _axis_value("--noise", _noise_name(name.strip()), value, grid, fixed)
     for text in args.axis:
         name, sep, value = text.partition("=")
         if not sep or not name:
@@ -515,6 +646,8 @@ def build_sweep_spec(args: argparse.Namespace) -> Any:
         "T",
         "dt",
         "control_every",
+        "delay_periods",
+        "noise_seed",
         "theta_fall",
         "theta_p_max",
         "precision",
