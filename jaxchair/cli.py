@@ -302,15 +302,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="wheel motor reaction on the body",
     )
-    sw.add_argument(
-        "--tau-w-max", metavar="START:STOP:COUNT|VALUE", help="wheel torque limit (N·m)"
-    )
-    sw.add_argument(
-        "--tau-p-max", metavar="START:STOP:COUNT|VALUE", help="pendulum torque limit (N·m)"
-    )
-    sw.add_argument(
-        "--motor-lag", metavar="START:STOP:COUNT|VALUE", help="motor time constant T_m (s)"
-    )
+    for flag, what in (
+        ("--tau-w-max", "wheel torque limit (N·m)"),
+        ("--tau-p-max", "pendulum torque limit (N·m)"),
+        ("--motor-lag", "motor time constant T_m (s)"),
+    ):
+        sw.add_argument(flag, metavar="START:STOP:COUNT|VALUE", help=what)
     sw.add_argument(
         "--noise",
         action="append",
