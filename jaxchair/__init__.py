@@ -5,6 +5,13 @@ and `jax.vmap` at the edge. The library keeps the caller's dtype: enable float64
 `jax.config.update("jax_enable_x64", True)` for numbers quoted against SPEC.
 """
 
+from ._boundary import (
+    Transitions,
+    compare_to_sweep,
+    find_boundary,
+    locate_transitions,
+    sweep_transitions,
+)
 from ._config import SimConfig
 from ._controllers import (
     CONTROLLERS,
@@ -48,6 +55,8 @@ from ._params import (
 from ._plots import (
     OUTCOMES,
     outcome_codes,
+    plot_boundary,
+    plot_boundary_map,
     plot_metric_map,
     plot_stability_map,
     sweep_summary_lines,
@@ -101,11 +110,14 @@ __all__ = [
     "SimConfig",
     "SimResult",
     "Simulator",
+    "Transitions",
     "cast_floats",
     "closed_loop",
+    "compare_to_sweep",
     "conventional",
     "conventional_terms",
     "desired_at",
+    "find_boundary",
     "forward_dynamics",
     "get_controller",
     "get_model",
@@ -115,7 +127,10 @@ __all__ = [
     "lqr_pm",
     "load_dataset",
     "load_spec_toml",
+    "locate_transitions",
     "outcome_codes",
+    "plot_boundary",
+    "plot_boundary_map",
     "plot_metric_map",
     "plot_stability_map",
     "run_sweep",
@@ -123,6 +138,7 @@ __all__ = [
     "save_dataset",
     "spec_of",
     "sweep_summary_lines",
+    "sweep_transitions",
     "write_sweep_figures",
     "make_scenario",
     "metrics_to_python",

@@ -45,7 +45,7 @@ class Variant:
         return dataclasses.asdict(self)
 
 
-_SATURATED = {"tau_w_max": 50.0, "tau_p_max": 10.0}
+_SATURATED = {"tau_w_max": 60.0, "tau_p_max": 10.0}
 _LAGGED = {"motor_lag": 0.01}
 _NOISE = {
     "noise_theta_b": 0.002,
@@ -56,14 +56,14 @@ _NOISE = {
     "noise_dtheta_p": 0.05,
 }
 _DELAY = {"control_every": 5, "delay_periods": 1}
-_FRICTION = {"b_w": 0.2, "b_p": 0.05}
+_FRICTION = {"b_w": 0.05, "b_p": 0.02}
 
 VARIANTS: dict[str, Variant] = {
     v.name: v
     for v in (
         Variant(
             "saturated",
-            "torque limits |τ_w| ≤ 50 N·m, |τ_p| ≤ 10 N·m",
+            "torque limits |τ_w| ≤ 60 N·m, |τ_p| ≤ 10 N·m",
             actuators=_SATURATED,
         ),
         Variant("lagged", "first-order motor lag T_m = 10 ms", actuators=_LAGGED),
@@ -79,7 +79,7 @@ VARIANTS: dict[str, Variant] = {
         ),
         Variant(
             "friction",
-            "viscous friction b_w = 0.2 N·m·s/rad (axle), b_p = 0.05 (pendulum joint), plant only",
+            "viscous friction b_w = 0.05 N·m·s/rad (axle), b_p = 0.02 (pendulum joint), plant only",
             plant_deltas=_FRICTION,
         ),
         Variant(

@@ -383,7 +383,7 @@ def test_variants_name_options_every_command_has():
     config, options = variant_options(jc.VARIANTS["realistic"], 20.0, 1e-3)
     assert config.control_every == 5 and config.delay_periods == 1
     assert options["motor_reaction"] and options["plant_deltas"]["b_w"] > 0
-    assert float(options["actuators"].tau_w_max) == 50.0 and options["actuators"].lag > 0
+    assert float(options["actuators"].tau_w_max) == 60.0 and options["actuators"].lag > 0
     assert options["sensing"].noise_theta_b > 0
     assert variant_options(None, 20.0, 1e-3) == (jc.SimConfig(), {})
 
@@ -460,8 +460,8 @@ def test_reproduce_variant_writes_its_own_folder(capsys, tmp_path, monkeypatch):
     capsys.readouterr()
     folder = tmp_path / "jaxchair-results" / "reproduce-saturated"
     assert not (tmp_path / "jaxchair-results" / "reproduce").exists()
-    assert json.loads((folder / "variant.json").read_text())["actuators"]["tau_w_max"] == 50.0
+    assert json.loads((folder / "variant.json").read_text())["actuators"]["tau_w_max"] == 60.0
     assert "Variant `saturated`" in (folder / "report.md").read_text()
     summary = json.loads((folder / "summary.json").read_text())["1"]
     for metrics in summary.values():
-        assert metrics["peak_abs_tau_w"] <= 50.0 and metrics["saturated_fraction"] > 0
+        assert metrics["peak_abs_tau_w"] <= 60.0 and metrics["saturated_fraction"] > 0
