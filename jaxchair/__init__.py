@@ -29,6 +29,7 @@ from ._controllers import (
     register_controller,
     smooth_sign,
 )
+from ._io import gains_to_dict, load_gains, save_gains
 from ._metrics import METRIC_NAMES, Metrics, metrics_to_python
 from ._models import (
     MODELS,
@@ -59,6 +60,8 @@ from ._plots import (
     plot_boundary_map,
     plot_metric_map,
     plot_stability_map,
+    plot_tuning_history,
+    plot_tuning_maps,
     sweep_summary_lines,
     write_sweep_figures,
 )
@@ -78,11 +81,45 @@ from ._simulate import (
 )
 from ._sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
 from ._sweep_spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
+from ._tune import (
+    ScenarioBox,
+    TuneObjective,
+    TuneResult,
+    TuneSettings,
+    batch_value_and_grad,
+    cmaes_search,
+    cvar_risk,
+    default_optimizer,
+    mean_risk,
+    scenario_cost,
+    softmax_risk,
+    tune,
+)
+from ._tune_job import TuneJob, run_tune_job
 from ._variants import VARIANTS, Variant
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ScenarioBox",
+    "TuneJob",
+    "TuneObjective",
+    "TuneResult",
+    "TuneSettings",
+    "batch_value_and_grad",
+    "cmaes_search",
+    "cvar_risk",
+    "default_optimizer",
+    "mean_risk",
+    "run_tune_job",
+    "gains_to_dict",
+    "load_gains",
+    "save_gains",
+    "plot_tuning_history",
+    "plot_tuning_maps",
+    "scenario_cost",
+    "softmax_risk",
+    "tune",
     "CONTROLLERS",
     "DEFAULT_MODEL",
     "METRIC_NAMES",

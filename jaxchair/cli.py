@@ -374,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     be.set_defaults(func=cmd_bench)
 
+    _add_tune_parser(sub)
+
     pl = sub.add_parser("plot", help="redraw a sweep's maps from its saved dataset (no recompute)")
     pl.add_argument("folder", type=Path, help="a sweep output folder (or its sweep.nc)")
     pl.add_argument("--out", type=Path, help="where to write the pictures (default the folder)")
@@ -726,6 +728,224 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return ds
 
     return _computing(compute, lambda _: None)
+
+
+DEFAULT_TUNE_DIR = Path("jaxchair-results") / "tune"
+
+
+def _add_tune_parser(sub: Any) -> None:
+    tu = sub.add_parser(
+        "tune",
+        help="refine a controller's gains by gradient descent through the simulator",
+        description="Refine gains by gradient descent (Adam) on a robust objective over a box "
+        "of scenarios; compare with CMA-ES on the same budget; map paper, tuned and baseline "
+        "gains on a held-out grid. Writes gains.json (readable by --gains), histories, "
+        "maps, summary.json and report.md.",
+    )
+    tu.add_argument("--controller", default="qsmc", help="controller to tune (default qsmc)")
+    tu.add_argument(
+        "--theta-b0", default="-0.6:0.6", metavar="LOW:HIGH|VALUE", help="θ_b0 range (rad)"
+    )
+    tu.add_argument(
+        "--delta-m-b", default="-30:40", metavar="LOW:HIGH|VALUE", help="Δm_b range (kg)"
+    )
+    tu.add_argument(
+        "--omega-d", default="10", metavar="LOW:HIGH|VALUE", help="ω_d (rad/s, default 10)"
+    )
+    tu.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=LOW:HIGH",
+        help="a plant-only physical parameter range, e.g. l=0.25:0.35 (repeatable)",
+    )
+    tu.add_argument(
+        "--tau-w-max", type=finite_float, default=150.0, help="wheel motor limit (N·m, default 150)"
+    )
+    tu.add_argument(
+        "--tau-p-max",
+        type=finite_float,
+        default=50.0,
+        help="pendulum motor limit (N·m, default 50)",
+    )
+    tu.add_argument(
+        "--weight",
+        action="append",
+        default=[],
+        type=name_value,
+        metavar="NAME=VALUE",
+        help="an objective weight or scale, e.g. w_energy=0.05 (see TuneObjective; repeatable)",
+    )
+    tu.add_argument(
+        "--risk", default="mean", help="mean, cvar[:ALPHA] or softmax[:T] (default mean)"
+    )
+    tu.add_argument("--steps", type=positive_int, default=60, help="optimiser steps (default 60)")
+    tu.add_argument(
+        "--batch", type=positive_int, default=32, help="scenarios per step (default 32)"
+    )
+    tu.add_argument(
+        "--validation", type=positive_int, default=256, help="validation scenarios (default 256)"
+    )
+    tu.add_argument(
+        "--eval-every", type=positive_int, default=5, help="validate every N steps (default 5)"
+    )
+    tu.add_argument(
+        "--patience", type=int, default=0, help="stop after N validations without gain (0: never)"
+    )
+    tu.add_argument("--seed", type=int, default=0, help="root of every random key (default 0)")
+    tu.add_argument(
+        "--lr", type=finite_float, default=0.05, help="Adam's peak rate on log-gains (default 0.05)"
+    )
+    tu.add_argument(
+        "--clip", type=finite_float, default=1.0, help="gradient global-norm clip (default 1)"
+    )
+    tu.add_argument(
+        "--gains", type=Path, metavar="FILE", help="start from these gains (default the paper's)"
+    )
+    tu.add_argument("--tune", metavar="NAMES", help="comma-separated gains to tune (default all)")
+    tu.add_argument(
+        "--smooth-sign-width",
+        type=finite_float,
+        default=0.01,
+        help="width of tanh(s/w) standing in for sign() in training (HSMC; default 0.01)",
+    )
+    tu.add_argument(
+        "--T", type=finite_float, default=20.0, help="horizon of validation and held-out maps (s)"
+    )
+    tu.add_argument("--train-T", type=finite_float, help="training horizon (s, default --T)")
+    tu.add_argument("--dt", type=finite_float, default=1e-3, help="RK4 step in s (default 0.001)")
+    tu.add_argument(
+        "--baseline", default="cmaes", choices=["cmaes", "none"], help="gradient-free baseline"
+    )
+    tu.add_argument("--popsize", type=int, help="CMA-ES population (default pycma's)")
+    tu.add_argument(
+        "--heldout",
+        default="121x71",
+        metavar="NxM|none",
+        help="held-out grid over θ_b0 × Δm_b (default 121x71)",
+    )
+    tu.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_TUNE_DIR,
+        help=f"output folder (default {DEFAULT_TUNE_DIR})",
+    )
+    tu.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    tu.add_argument("--quiet", action="store_true", help="no progress bars")
+    tu.add_argument("--host-devices", type=positive_int, help="CPU cores to use (default all)")
+    tu.set_defaults(func=cmd_tune)
+
+
+def _range(flag: str, text: str) -> tuple[float, float] | float:
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            return finite_float(parts[0])
+        if len(parts) == 2:
+            return finite_float(parts[0]), finite_float(parts[1])
+    except argparse.ArgumentTypeError:
+        pass
+    raise UsageError(f"{flag}: expected LOW:HIGH or a single value, got {text!r}")
+
+
+def build_tune_job(args: argparse.Namespace) -> Any:
+    """The `TuneJob` a `jaxchair tune` command line asks for (validated)."""
+    import dataclasses
+
+    from ._controllers import get_controller
+    from ._io import gains_to_dict, load_gains
+    from ._tune import ScenarioBox, TuneObjective, TuneSettings
+    from ._tune_job import TuneJob
+
+    controller = get_controller(args.controller)
+    params = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--param: expected NAME=LOW:HIGH, got {item!r}")
+        params[name.strip()] = _range(f"--param {name}", value)
+    box = ScenarioBox(
+        theta_b0=_range("--theta-b0", args.theta_b0),
+        delta_m_b=_range("--delta-m-b", args.delta_m_b),
+        omega_d=_range("--omega-d", args.omega_d),
+        params=params,
+    )
+    known = {f.name for f in dataclasses.fields(TuneObjective)}
+    weights = dict(args.weight)
+    unknown = sorted(set(weights) - known)
+    if unknown:
+        raise UsageError(f"--weight: unknown {unknown}; known: {', '.join(sorted(known))}")
+    objective = TuneObjective(tau_w_max=args.tau_w_max, tau_p_max=args.tau_p_max, **weights)
+    settings = TuneSettings(
+        steps=args.steps,
+        batch=args.batch,
+        validation=args.validation,
+        eval_every=args.eval_every,
+        patience=args.patience,
+        seed=args.seed,
+    )
+    if args.heldout == "none":
+        heldout = (0, 0)
+    else:
+        match = re.fullmatch(r"(\d+)x(\d+)", args.heldout)
+        if not match or min(int(match[1]), int(match[2])) < 2:
+            raise UsageError(
+                f"--heldout: expected NxM with N, M >= 2, or none; got {args.heldout!r}"
+            )
+        heldout = (int(match[1]), int(match[2]))
+    gains = gains_to_dict(load_gains(args.gains, controller)) if args.gains else None
+    names = tuple(n.strip() for n in args.tune.split(",")) if args.tune else None
+    return TuneJob(
+        controller=args.controller,
+        box=box,
+        objective=objective,
+        settings=settings,
+        risk=args.risk,
+        learning_rate=args.lr,
+        clip_norm=args.clip,
+        gains=gains,
+        names=names,
+        smooth_sign_width=args.smooth_sign_width,
+        T=args.T,
+        train_T=args.train_T,
+        dt=args.dt,
+        baseline=args.baseline,
+        popsize=args.popsize,
+        heldout=heldout,
+    )
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from ._tune_job import check_out_folder, run_tune_job
+
+    job = build_tune_job(args)
+    check_out_folder(args.out, job, args.overwrite)
+    use_cpu_cores(args.host_devices)
+    start = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    def finish(summary: dict) -> None:
+        for label, m in summary["methods"].items():
+            held = m.get("heldout", {}).get("balanced_within_limits")
+            val = m.get("validation", {}).get("val_balanced_within_limits")
+            where = (
+                f"held-out {100 * held:.1f} %"
+                if held is not None
+                else f"validation {100 * val:.1f} %"
+            )
+            print(f"{label}: balanced within limits, {where}; gains {json.dumps(m['gains'])}")
+        print(
+            f"wrote {args.out / 'gains.json'}, {args.out / 'report.md'} and pictures in {args.out}/"
+        )
+
+    return _computing(
+        lambda: run_tune_job(
+            job, args.out, overwrite=args.overwrite, progress=not args.quiet, log=log
+        ),
+        finish,
+    )
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

@@ -1,0 +1,265 @@
+"""Gain refinement: gradients through the simulator, risk measures, the optimiser loop,
+the gradient-free baseline, and the `jaxchair tune` round trip into simulate and sweep."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxchair as jc
+from jaxchair import _tune as tune_lib
+from jaxchair._io import gains_to_dict
+from jaxchair.cli import main
+
+SHORT = jc.SimConfig(T=0.3)
+SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
+
+TRAINED = {
+    "qsmc": ("pendulum", {}),
+    "hsmc": ("conventional", {"switching": jc.smooth_sign(0.05)}),
+}
+
+
+def _cost_fn(controller_name: str, config: jc.SimConfig, checkpoint_every=None):
+    model_name, options = TRAINED[controller_name]
+    model = jc.get_model(model_name)
+    exact = jc.get_controller(controller_name)
+    trained = jc.get_controller(controller_name, **options)
+    names = exact.gain_names
+
+    def cost(log_values, scenario):
+        gains = tune_lib.gains_from_log(exact, exact.default_gains, names, log_values)
+        value, _ = tune_lib.scenario_cost(
+            model, trained, scenario, gains, tune_lib.TuneObjective(), config, checkpoint_every
+        )
+        return value
+
+    return model, exact, names, cost
+
+
+def _scenarios(model, n, seed=0, box=SMALL_BOX):
+    inputs = tune_lib.sample_box(jax.random.PRNGKey(seed), box, n, jnp.float64)
+    return tune_lib.scenarios_from_inputs(model, inputs, dtype=jnp.float64)
+
+
+@pytest.mark.parametrize("controller_name", ["qsmc", "hsmc"])
+def test_gradient_matches_central_differences(controller_name):
+    model, exact, names, cost = _cost_fn(controller_name, SHORT)
+    scenarios = _scenarios(model, 3)
+    run = jax.jit(tune_lib.batch_value_and_grad(cost, tune_lib.mean_risk()))
+    x = tune_lib.log_gains(exact, exact.default_gains, names)
+    out = run(x, scenarios)
+    assert int(out.n_dropped) == 0
+    h = 1e-5
+    for i, name in enumerate(names):
+        e = jnp.zeros_like(x).at[i].set(h)
+        fd = (run(x + e, scenarios).value - run(x - e, scenarios).value) / (2 * h)
+        np.testing.assert_allclose(out.grad[i], fd, rtol=1e-5, atol=1e-8, err_msg=name)
+
+
+def test_checkpoint_segments_do_not_change_the_gradient():
+    config = jc.SimConfig(T=0.06)
+    grads = []
+    for every in (1, None):  # one step per segment, and the default ≈ √N
+        model, exact, names, cost = _cost_fn("qsmc", config, every)
+        x = tune_lib.log_gains(exact, exact.default_gains, names)
+        scenario = jax.tree_util.tree_map(lambda a: a[0], _scenarios(model, 1))
+        grads.append(np.asarray(jax.grad(cost)(x, scenario)))
+    for g in grads[1:]:
+        np.testing.assert_allclose(g, grads[0], rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="divisor"):
+        tune_lib.scenario_cost(
+            model, exact, scenario, exact.default_gains, config=config, checkpoint_every=7
+        )
+
+
+def test_cost_and_metrics_agree_with_simulate():
+    model = jc.pendulum()
+    controller = jc.qsmc()
+    scenario = jc.make_scenario(model, theta_b0=0.2, omega_d=10.0)
+    config = jc.SimConfig(T=0.5)
+    _, metrics = jax.jit(
+        lambda s: tune_lib.scenario_cost(
+            model, controller, s, controller.default_gains, config=config
+        )
+    )(scenario)
+    reference = jax.jit(
+        lambda s: jc.simulate(model, controller, s, config=config, record=False).metrics
+    )(scenario)
+    for name in ("max_abs_theta_b", "peak_abs_tau_w", "peak_abs_tau_p", "final_dtheta_w"):
+        np.testing.assert_allclose(getattr(metrics, name), getattr(reference, name), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "risk, expected",
+    [
+        (tune_lib.mean_risk(), lambda c: c.mean()),
+        (tune_lib.cvar_risk(0.75), lambda c: np.sort(c)[-2:].mean()),
+        (tune_lib.cvar_risk(0.0), lambda c: c.mean()),
+        (tune_lib.softmax_risk(1e-3), lambda c: c.max()),
+    ],
+)
+def test_risk_measures(risk, expected):
+    costs = np.array([1.0, 5.0, 2.0, 9.0, 3.0, 4.0, 0.5, 7.0])
+    np.testing.assert_allclose(float(risk(jnp.asarray(costs))), expected(costs), rtol=1e-3)
+
+
+def test_softmax_risk_lies_between_mean_and_max():
+    costs = jnp.asarray([1.0, 5.0, 2.0, 9.0])
+    value = float(tune_lib.softmax_risk(2.0)(costs))
+    assert float(costs.mean()) < value < float(costs.max())
+
+
+@pytest.mark.parametrize(
+    "make", [lambda: tune_lib.cvar_risk(1.0), lambda: tune_lib.softmax_risk(0.0)]
+)
+def test_bad_risk_parameters_are_refused(make):
+    with pytest.raises(ValueError):
+        make()
+
+
+def test_nonfinite_scenarios_are_dropped_not_spread():
+    # Scenario i costs (i+1)·Σx², except scenario 2, whose cost is NaN.
+    def cost(x, i):
+        value = (i + 1.0) * jnp.sum(x**2)
+        return jnp.where(i == 2, jnp.nan, value)
+
+    run = jax.jit(tune_lib.batch_value_and_grad(cost, tune_lib.mean_risk()))
+    x = jnp.asarray([1.0, -2.0])
+    out = run(x, jnp.arange(4.0))
+    assert int(out.n_dropped) == 1
+    assert np.isnan(out.costs[2]) and np.all(np.isfinite(out.grad))
+    # Mean over 4 with the dropped one given the worst finite cost and no gradient.
+    finite = [1.0, 2.0, 4.0]
+    np.testing.assert_allclose(out.value, (sum(finite) + 4.0) * 5.0 / 4)
+    np.testing.assert_allclose(out.grad, sum(finite) * 2 * x / 4)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"w_fall": -1.0}, "w_fall"),
+        ({"tau_w_max": 0.0}, "tau_w_max"),
+        ({"w_energy": math.nan}, "w_energy"),
+    ],
+)
+def test_bad_objective_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        tune_lib.TuneObjective(**kwargs)
+
+
+def test_bad_boxes_and_gains_are_refused():
+    with pytest.raises(ValueError, match="theta_b0"):
+        tune_lib.ScenarioBox(theta_b0=(0.5, -0.5))
+    with pytest.raises(ValueError, match="unknown parameter"):
+        tune_lib.ScenarioBox(params={"height": (1.0, 2.0)})
+    controller = jc.qsmc()
+    with pytest.raises(ValueError, match="rho1"):
+        tune_lib.log_gains(controller, jc.QSMCGains(rho1=0.0), ("rho1",))
+
+
+def test_a_few_steps_reduce_the_objective_and_keep_validation():
+    model, controller = jc.pendulum(), jc.qsmc()
+    box = tune_lib.ScenarioBox(theta_b0=(0.1, 0.2), delta_m_b=(-5.0, 5.0), omega_d=10.0)
+    settings = tune_lib.TuneSettings(steps=3, batch=8, validation=8, eval_every=3, seed=3)
+    result = tune_lib.tune(
+        model,
+        controller,
+        box=box,
+        settings=settings,
+        optimizer=tune_lib.default_optimizer(0.05, settings.steps),
+        config=jc.SimConfig(T=1.0),
+    )
+    first, last = result.history[0], result.history[-1]
+    assert "val_objective" in first and "val_objective" in last
+    assert last["val_objective"] < first["val_objective"]
+    assert last["val_balanced_within_limits"] >= first["val_balanced_within_limits"]
+    assert result.scenario_steps == 3 * 8 * 1000
+    assert result.best["val_objective"] <= first["val_objective"]
+    assert result.gains == controller.make_gains(**result.best["gains"])
+
+
+def test_cmaes_baseline_respects_its_budget():
+    model, controller = jc.pendulum(), jc.qsmc()
+    settings = tune_lib.TuneSettings(batch=8, validation=4, eval_every=2)
+    config = jc.SimConfig(T=0.1)
+    budget = 3 * 6 * 8 * 100 + 50  # three generations of 6 candidates × 8 scenarios, and change
+    result = tune_lib.cmaes_search(
+        model,
+        controller,
+        budget=budget,
+        popsize=6,
+        settings=settings,
+        config=config,
+        box=SMALL_BOX,
+    )
+    assert result.scenario_steps == 3 * 6 * 8 * 100 <= budget
+    assert len([r for r in result.history if "objective" in r]) == 3
+    assert all(v > 0 for v in gains_to_dict(result.gains).values())
+    with pytest.raises(ValueError, match="less than one generation"):
+        tune_lib.cmaes_search(
+            model, controller, budget=10, popsize=6, settings=settings, config=config
+        )
+
+
+def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
+    out = tmp_path / "tuned"
+    argv = ["tune", "--T", "0.2", "--steps", "2", "--batch", "4", "--validation", "4"]
+    argv += ["--eval-every", "1", "--heldout", "3x3", "--popsize", "4", "--quiet"]
+    assert main([*argv, "--out", str(out)]) == 0
+    capsys.readouterr()
+    for name in ("gains.json", "history.json", "baseline_gains.json", "summary.json"):
+        assert (out / name).is_file(), name
+    assert (out / "heldout_maps.png").stat().st_size > 0
+    summary = json.loads((out / "summary.json").read_text())
+    gains = json.loads((out / "gains.json").read_text())
+    assert gains == {"controller": "qsmc", "gains": summary["methods"]["tuned"]["gains"]}
+    # A second run into the same folder is refused.
+    assert main([*argv, "--out", str(out)]) == 2
+    assert "already holds a tuning run" in capsys.readouterr().err
+
+    check = summary["check"]
+    args = ["simulate", "--gains", str(out / "gains.json"), "--T", "0.2"]
+    args += [f"--{k.replace('_', '-')}={v}" for k, v in check["inputs"].items()]
+    assert main(args) == 0
+    simulated = json.loads(capsys.readouterr().out)["metrics"]
+    for name, value in check["metrics"].items():
+        if isinstance(value, float):
+            np.testing.assert_allclose(simulated[name], value, rtol=1e-12, err_msg=name)
+        else:
+            assert simulated[name] == value, name
+
+    sweep_out = tmp_path / "sweep"
+    args = ["sweep", "--controllers", "qsmc", "--gains", str(out / "gains.json"), "--T", "0.2"]
+    args += ["--theta-b0=-0.6:0.6:3", "--delta-m-b=-30:40:3", "--omega-d", "10", "--quiet"]
+    assert main([*args, "--out", str(sweep_out)]) == 0
+    capsys.readouterr()
+    swept = jc.load_dataset(sweep_out / "sweep.nc")
+    heldout = jc.load_dataset(out / "heldout" / "tuned" / "sweep.nc")
+    for name in ("balanced", "peak_abs_tau_w", "max_abs_theta_b"):
+        np.testing.assert_array_equal(swept[name].values, heldout[name].values, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--theta-b0=0.6:-0.6"], "theta_b0"),
+        (["--theta-b0=a:b"], "--theta-b0"),
+        (["--weight", "w_nothing=1"], "unknown"),
+        (["--risk", "cvar:x"], "risk"),
+        (["--tune", "c9"], "c9"),
+        (["--heldout", "1x5"], "--heldout"),
+        (["--controller", "pid"], "pid"),
+        (["--lr", "0"], "learning_rate"),
+    ],
+)
+def test_tune_cli_refuses_bad_input(tmp_path, capsys, extra, message):
+    assert main(["tune", "--out", str(tmp_path / "x"), *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jaxchair: error:") and message in err and "\n" not in err
+    assert not (tmp_path / "x").exists()
