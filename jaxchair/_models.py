@@ -243,7 +243,6 @@ def pendulum_friction(dq: Array, p: PhysicalParams) -> Array:
     return jnp.stack([*_axle_friction(dq, p), -p.b_p * dq[2]])
 
 
-
 def _wheel_force(tau_w: Array, motor_reaction: bool) -> list[Array]:
     # Without reaction (the paper): Q = [0, τ_w]. With it, the motor sits between body and
     # wheel, so the body receives −τ_w (SPEC, "motor reaction").

@@ -153,9 +153,7 @@ class Sensing:
             if key < 0:
                 raise ValueError(f"Sensing.key: a seed must be an integer >= 0, got {key!r}")
             object.__setattr__(self, "key", sensing_key(int(key)))
-        elif not (
-            hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
-        ):
+        elif not (hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)):
             raise ValueError(f"Sensing.key: expected jax.random.key(...) or a seed, got {key!r}")
 
 

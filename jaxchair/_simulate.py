@@ -237,9 +237,7 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         torques, diagnostics = run_controller(seen, t0, scenario, gains)
         history = None
         if delay > 0:  # before `delay` periods have passed the controller sees x(0)'s reading
-            history = jax.tree_util.tree_map(
-                lambda x: jnp.broadcast_to(x, (delay, *x.shape)), seen
-            )
+            history = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (delay, *x.shape)), seen)
         return SimCarry(
             state=state,
             step=step0,
@@ -269,9 +267,7 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             if delay > 0:  # ring buffer: slot i holds the reading of control instant ≡ i
                 slot = (carry.step // every) % delay
                 seen = jax.tree_util.tree_map(lambda h: h[slot], history)
-                history = jax.tree_util.tree_map(
-                    lambda h, m: h.at[slot].set(m), history, measured
-                )
+                history = jax.tree_util.tree_map(lambda h, m: h.at[slot].set(m), history, measured)
             return (*run_controller(seen, t, scenario, gains), seen, history)
 
         if every == 1:
