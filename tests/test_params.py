@@ -184,7 +184,8 @@ def test_unknown_names_rejected():
         jc.get_controller("pid")
     with pytest.raises(ValueError, match="unicycle"):
         jc.get_model("unicycle")
-    assert jc.DEFAULT_MODEL == {"hsmc": "conventional", "qsmc": "pendulum"}
+    # The paper's pairings (other registered controllers, e.g. LQR, come on top).
+    assert {"hsmc": "conventional", "qsmc": "pendulum"}.items() <= jc.DEFAULT_MODEL.items()
     assert {"hsmc", "qsmc"} <= set(jc.CONTROLLERS)
 
 
