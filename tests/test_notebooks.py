@@ -103,3 +103,40 @@ def test_stability_regions_notebook_runs(tmp_path, monkeypatch):
     # Executed in memory: the notebook on disk is untouched, nothing was written beside it.
     assert STABILITY.read_bytes() == on_disk
     assert sorted(p.name for p in STABILITY.parent.iterdir()) == listing
+
+
+GAIN_REFINEMENT = REPO / "notebooks" / "gain_refinement.ipynb"
+SMALL_TUNE = (
+    "STEPS = 2\nBATCH = 4\nVALIDATION = 4\nEVAL_EVERY = 1\nT = 0.5\nN_THETA = 3\nN_MASS = 3"
+)
+
+
+def test_gain_refinement_notebook_runs(tmp_path, monkeypatch):
+    on_disk = GAIN_REFINEMENT.read_bytes()
+    nb = _with_parameters(nbformat.reads(on_disk.decode("utf-8"), as_version=4), SMALL_TUNE)
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            cell.outputs, cell.execution_count = [], None
+    monkeypatch.setenv("JUPYTER_PATH", str(_kernel_spec(tmp_path / "jupyter")))
+    client = NotebookClient(
+        nb,
+        timeout=600,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(GAIN_REFINEMENT.parent)}},
+    )
+    client.execute()
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    everything = _text(outputs)
+    assert "2 steps x 4 scenarios x 500 RK4 steps, validation 4" in everything
+    # The gradient check printed one row per gain, each with a small relative error.
+    rows = [line.split() for line in _text(_outputs(nb, "finite diff.")).splitlines()]
+    errors = [
+        float(r[-1]) for r in rows if r and r[0] in ("c1", "c2", "rho1", "rho2", "eps1", "eps2")
+    ]
+    assert len(errors) == 6 and max(errors) < 1e-4
+    assert "gradient (Adam)" in everything and "CMA-ES" in everything
+    maps = [o for o in _outputs(nb, "plot_tuning_maps(") if "image/png" in o.get("data", {})]
+    assert len(maps) == 1
+    # Executed in memory: the notebook on disk is untouched.
+    assert GAIN_REFINEMENT.read_bytes() == on_disk
