@@ -103,15 +103,16 @@ class TuneObjective:
     - `speed_scale`: wheel-speed error that costs 1 (rad/s).
     - `power_scale`: power that costs 1 (W): `w_energy · mean((P_w² + P_p²) / scale²)`.
     - `w_theta_b`, `w_speed`, `w_energy`: weights of tracking and energy.
-    - `w_torque`: weight of `mean(relu(|τ| / τ_max − 1)²)` over both motors.
+    - `w_torque`: weight of `mean(log1p(relu(|τ| / τ_max − 1)²))` over both motors: quadratic
+      just past a limit, logarithmic far past it (a run that throws thousands of N·m before
+      it falls should cost like a failure, not swamp the batch).
     - `w_fall`: weight of the smooth fall penalty `(|θ_b| / θ_fall)⁴` while upright and 1
       after a fall, so a run that falls later costs less and a tilt heading for the ground
       costs more before it gets there.
-    - `w_pendulum`: weight of the pendulum barrier (PM only): `v⁴` for `v = |θ_p| / θ_p_max`
-      inside the range, `1 + 4 ln v` outside (growing slowly, so a spinning pendulum does
-      not swamp the batch, but still with a gradient towards less spin), and at least 1
-      from the first time the pendulum leaves its range: SPEC counts such a run as not
-      balanced, so it costs about what a fall costs.
+    - `w_pendulum`: weight of the pendulum barrier `min((|θ_p| / θ_p_max)⁴, 1)` (PM only),
+      held at 1 from the first time the pendulum leaves its range: SPEC counts such a run
+      as not balanced. The default makes an overrun cost what a fall costs, so the tuner
+      cannot buy fewer falls with more overruns (or the reverse) and call it progress.
     - `w_terminal`: weight of `log1p((θ_b(T) / 0.02)² + (θ̇_b(T) / 0.05)²)`: SPEC's
       `balanced` test at the horizon, softened.
     - `theta_p_max`: the pendulum range (rad) used by `w_pendulum`.
@@ -125,9 +126,9 @@ class TuneObjective:
     w_theta_b: float = 1.0
     w_speed: float = 0.1
     w_energy: float = 0.01
-    w_torque: float = 10.0
+    w_torque: float = 50.0
     w_fall: float = 10.0
-    w_pendulum: float = 100.0
+    w_pendulum: float = 250.0
     w_terminal: float = 1.0
     theta_p_max: float = math.pi / 2
 
@@ -162,20 +163,17 @@ def running_cost(
         o.w_theta_b * (theta_b / o.theta_b_scale) ** 2
         + o.w_speed * (speed_error / o.speed_scale) ** 2
         + o.w_energy * jnp.sum((power / o.power_scale) ** 2)
-        + o.w_torque * jnp.sum(excess**2)
+        + o.w_torque * jnp.sum(jnp.log1p(excess**2))
         + o.w_fall * (jnp.abs(theta_b) / config.theta_fall) ** 4
     )
     if q.shape[0] == 3:
         # Like a fall: a smooth barrier inside the range, its full value once the pendulum
         # has left it (SPEC: such a run is not balanced, whatever it does afterwards).
-        v = jnp.abs(q[2]) / o.theta_p_max
-        outside = 1.0 + 4.0 * jnp.log(jnp.maximum(v, 1.0))  # C¹ continuation of v⁴ past 1
-        barrier = jnp.where(v <= 1.0, v**4, outside)
-        live = live + o.w_pendulum * jnp.where(overrun, jnp.maximum(barrier, 1.0), barrier)
+        barrier = jnp.minimum((q[2] / o.theta_p_max) ** 4, 1.0)
+        live = live + o.w_pendulum * jnp.where(overrun, 1.0, barrier)
     # After a fall the state is frozen (closed_loop): what remains costs what a fall costs,
     # the tracking and pendulum terms at the frozen state included.
     fallen = o.w_fall + o.w_theta_b * (config.theta_fall / o.theta_b_scale) ** 2
-    fallen = fallen + (o.w_pendulum if q.shape[0] == 3 else 0.0)
     return jnp.where(alive, live, fallen)
 
 
@@ -371,12 +369,18 @@ class BatchValue(NamedTuple):
 def batch_value_and_grad(
     cost_fn: Callable[[Array, Scenario], Array],
     risk: Callable[[Array], Array],
+    scenario_clip: float | None = None,
 ) -> Callable[[Array, Scenario], BatchValue]:
     """Aggregate per-scenario costs and gradients, dropping any that are not finite.
 
     Arguments:
     - `cost_fn(log_gains, scenario) -> cost`: one scenario's cost.
     - `risk`: per-scenario costs -> one number (`mean_risk()`, `cvar_risk()`, ...).
+    - `scenario_clip`: if set, each scenario's gradient is scaled down to at most this
+      many times the batch's median gradient norm before aggregation. Gradients through
+      a long rollout of a chaotic run (a spinning pendulum) can be orders of magnitude
+      larger than the rest and point anywhere; this keeps one of them from steering the
+      step. `None`: the exact gradient of `risk`.
 
     The gradient of `risk` is assembled as Σ_i ∂risk/∂J_i ∇J_i from per-scenario
     gradients (vmapped), so one scenario's NaN never reaches the others' sum.
@@ -393,7 +397,12 @@ def batch_value_and_grad(
         filled = jnp.where(finite, costs, jnp.where(n_finite > 0, worst, 0.0))
         value, weights = jax.value_and_grad(risk)(filled)
         weights = jnp.where(finite, weights, 0.0)
-        grad = jnp.sum(weights[:, None] * jnp.where(finite[:, None], grads, 0.0), axis=0)
+        grads = jnp.where(finite[:, None], grads, 0.0)
+        if scenario_clip is not None:
+            norms = jnp.linalg.norm(grads, axis=-1)
+            limit = scenario_clip * jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
+            grads = grads * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-300))[:, None]
+        grad = jnp.sum(weights[:, None] * grads, axis=0)
         return BatchValue(
             value=value,
             grad=grad,
@@ -447,6 +456,8 @@ class TuneSettings:
     - `patience`: stop after this many validations without improvement (0: never).
     - `seed`: the root of every key (training batches, validation batch, CMA-ES).
     - `checkpoint_every`: steps per `jax.checkpoint` segment (default ≈ √N).
+    - `scenario_clip`: per-scenario gradient clipping at this multiple of the batch's
+      median norm (see `batch_value_and_grad`); `None` for the plain gradient.
     """
 
     steps: int = 60
@@ -456,8 +467,13 @@ class TuneSettings:
     patience: int = 0
     seed: int = 0
     checkpoint_every: int | None = None
+    scenario_clip: float | None = 3.0
 
     def __post_init__(self) -> None:
+        if self.scenario_clip is not None and not self.scenario_clip > 0:
+            raise ValueError(
+                f"TuneSettings.scenario_clip: must be > 0 or None, got {self.scenario_clip!r}"
+            )
         for name in ("steps", "batch", "validation", "eval_every"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -654,7 +670,7 @@ def tune(
         )
         return c
 
-    value_and_grad = jax.jit(batch_value_and_grad(cost, risk))
+    value_and_grad = jax.jit(batch_value_and_grad(cost, risk, settings.scenario_clip))
 
     draw = _batch_sampler(model, box, settings.batch, nominal, dtype)
 
