@@ -145,7 +145,7 @@ class Sensing:
     key: Any = None
 
     def __post_init__(self) -> None:
-        check_fields(self, dict.fromkeys(NOISE_NAMES, "nonnegative"))
+        check_fields(self, _NOISE_RULES)
         key = self.key
         if key is None:
             key = 0
@@ -155,6 +155,25 @@ class Sensing:
             object.__setattr__(self, "key", sensing_key(int(key)))
         elif not (hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)):
             raise ValueError(f"Sensing.key: expected jax.random.key(...) or a seed, got {key!r}")
+
+
+_NOISE_RULES = dict.fromkeys(NOISE_NAMES, "nonnegative")
+
+
+def check_realism(values: dict[str, Any]) -> None:
+    """Validate realism magnitudes by their sweep names (`tau_w_max`, `motor_lag`,
+    `noise_theta_b`, ...; missing ones are off), as `Actuators` and `Sensing` would, without
+    making a PRNG key (which would start JAX's backend before a command has configured it).
+    """
+    Actuators(
+        tau_w_max=values.get("tau_w_max", math.inf),
+        tau_p_max=values.get("tau_p_max", math.inf),
+        lag=values.get("motor_lag", 0.0),
+    )
+    stds = object.__new__(Sensing)  # the fields only: no key
+    for name in NOISE_NAMES:
+        object.__setattr__(stds, name, values.get(name, 0.0))
+    check_fields(stds, _NOISE_RULES)
 
 
 def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:

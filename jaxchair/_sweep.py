@@ -27,7 +27,7 @@ from ._io import atomic_write_text, gains_to_dict
 from ._metrics import METRIC_NAMES
 from ._models import get_model
 from ._params import PARAM_NAMES, TABLE_2
-from ._realism import sensing_key
+from ._realism import check_realism, sensing_key
 from ._simulate import make_scenario, simulate
 from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec, realism_objects
 
@@ -95,7 +95,7 @@ def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
     plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
     try:
         nominal.replace(**plant)
-        realism_objects({k: column(v) for k, v in values.items()}, True, True)
+        check_realism({k: column(v) for k, v in values.items()})
         for name in spec.controllers:
             controller = get_controller(name)
             swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}

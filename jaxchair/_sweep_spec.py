@@ -26,6 +26,7 @@ from ._realism import (
     REALISM_UNITS,
     Actuators,
     Sensing,
+    check_realism,
 )
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
@@ -282,7 +283,7 @@ def _validate(spec: SweepSpec) -> None:
             raise ValueError(f"sweep spec: {name!r} is both swept and fixed")
         _number(f"sweep spec: fixed {name!r}", value)
     try:  # fixed realism magnitudes must be in range (limits, lag and stds >= 0)
-        realism_objects(spec.fixed, True, True)
+        check_realism(spec.fixed)
     except ValueError as exc:
         raise ValueError(f"sweep spec: fixed: {exc}") from None
     for name in ("delay_periods", "noise_seed"):

@@ -449,7 +449,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ._controllers import get_controller
     from ._io import gains_to_dict, load_gains, save_trajectory_npz, to_jsonable, write_json
     from ._params import PARAM_NAMES, TABLE_2, perturbed
-    from ._realism import ACTUATOR_NAMES, sensing_key
+    from ._realism import ACTUATOR_NAMES
     from ._runner import resolve_pairing, run_scenario
     from ._simulate import PAPER_CASES
     from ._sweep_spec import realism_objects
@@ -490,7 +490,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         realism,
         actuators=any(k in realism for k in ACTUATOR_NAMES),
         noise=any(v != 0 for v in noise.values()),
-        key=sensing_key(args.seed),
+        key=args.seed,  # a seed: the key is made only if there is noise
     )
     # The plant must be physical too: validate it before compiling anything.
     perturbed(

@@ -456,7 +456,8 @@ def test_sweep_cli_realism_axes(tmp_path):
 
 def test_reproduce_variant_writes_its_own_folder(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    assert main(["reproduce", "--variant", "saturated", "--case", "1", "--T", "0.2"]) == 0
+    # By 0.3 s both chairs have asked for more than 60 N·m (HSMC at 0.25 s, QSMC at once).
+    assert main(["reproduce", "--variant", "saturated", "--case", "1", "--T", "0.3"]) == 0
     capsys.readouterr()
     folder = tmp_path / "jaxchair-results" / "reproduce-saturated"
     assert not (tmp_path / "jaxchair-results" / "reproduce").exists()
