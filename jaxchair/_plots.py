@@ -556,7 +556,8 @@ def plot_boundary_map(
     for ax, controller in zip(fig.axes, controllers, strict=False):
         if controller in ds["controller"].values:
             plot_boundary(ax, ds, controller, x, y)
-            ax.legend(loc="upper right", fontsize=7)
+            if ax.get_legend_handles_labels()[0]:  # no transition found: nothing to label
+                ax.legend(loc="upper right", fontsize=7)
     if path is not None:
         fig.savefig(path, dpi=120)
     return fig
@@ -647,4 +648,107 @@ def plot_tuning_history(histories: dict[str, list[dict]], path: Path | None = No
     fig.tight_layout()
     if path is not None:
         fig.savefig(path, dpi=120)
+    return fig
+
+
+# --- comparison grids (experiments/comparison_study.py) -------------------------------------
+
+
+def limit_outcome_codes(ds: Any, tau_w_max: float, tau_p_max: float) -> Any:
+    """`TUNING_OUTCOMES` codes per scenario: 0 balanced within the torque limits (peak
+    |τ_w| ≤ `tau_w_max`, |τ_p| ≤ `tau_p_max`), 1 balanced over a limit, then
+    `outcome_codes` + 1 (upright not settled, pendulum overrun, fell, diverged)."""
+    over = (ds["peak_abs_tau_w"] > tau_w_max) | (ds["peak_abs_tau_p"] > tau_p_max)
+    codes = outcome_codes(ds) + 1
+    return codes.where(~(ds["balanced"] & ~over), 0)
+
+
+def plot_outcome_grid(
+    panels: dict[str, dict[str, Any]],
+    tau_w_max: float,
+    tau_p_max: float,
+    path: Path | None = None,
+    title: str | None = None,
+    missing: str = "not run",
+    panel_size: tuple[float, float] = (2.6, 2.2),
+    axis_labels: tuple[str, str] | None = None,
+) -> Any:
+    """Outcome maps in a grid of panels: rows × columns of one-controller sweeps.
+
+    Arguments:
+    - `panels`: row label -> column label -> a one-controller grid sweep over two inputs
+      (`run_sweep`, size-1 extra dimensions allowed), or `None` for a panel with no run
+      (drawn as a note saying `missing`). Every row should have the same columns.
+    - `tau_w_max`, `tau_p_max`: the torque limits (N·m) that split "balanced within
+      limits" from "balanced, over a torque limit" (`limit_outcome_codes`).
+    - `path`: where to save the PNG; `title`: the figure's title.
+    - `panel_size`: inches per panel (width, height).
+    - `axis_labels`: (x, y) axis labels; default the inputs' long names and units.
+
+    Each panel's title gives its balanced and balanced-within-limits fractions.
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+
+    rows = list(panels)
+    columns = list(dict.fromkeys(c for r in rows for c in panels[r]))
+    fig, axes = plt.subplots(
+        len(rows),
+        len(columns),
+        figsize=(panel_size[0] * len(columns) + 0.8, panel_size[1] * len(rows) + 1.0),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+    )
+    cmap = ListedColormap(TUNING_COLORS)
+    norm = BoundaryNorm(np.arange(-0.5, len(TUNING_OUTCOMES)), cmap.N)
+    labels = axis_labels
+    for i, row in enumerate(rows):
+        for j, column in enumerate(columns):
+            ax = axes[i, j]
+            ds = panels[row].get(column)
+            if i == 0:
+                ax.set_title(column, fontsize=10, fontweight="bold", pad=14)
+            if ds is None:
+                ax.text(0.5, 0.5, missing, transform=ax.transAxes, ha="center", va="center")
+                ax.set_facecolor("#eeeeee")
+                continue
+            ds = ds.isel(controller=0) if "controller" in ds.dims else ds
+            x, y = [d for d in ds["balanced"].dims if ds.sizes[d] > 1][:2]
+            extra = {d: 0 for d in ds["balanced"].dims if d not in (x, y)}
+            ds = ds.isel(extra)
+            codes = limit_outcome_codes(ds, tau_w_max, tau_p_max)
+            field = (ds[x].values, ds[y].values, codes.transpose(y, x).values)
+            ax.pcolormesh(*field, cmap=cmap, norm=norm, shading="nearest")
+            balanced = float(ds["balanced"].mean())
+            within = float((codes == 0).mean())
+            ax.text(
+                0.5,
+                1.02,
+                f"{balanced:.0%} balanced, {within:.0%} within limits",
+                transform=ax.transAxes,
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
+            labels = labels or (_axis_label(ds, x), _axis_label(ds, y))
+    for i, row in enumerate(rows):
+        axes[i, 0].set_ylabel(f"{row}\n{labels[1] if labels else ''}", fontsize=8)
+    for j in range(len(columns)):
+        axes[-1, j].set_xlabel(labels[0] if labels else "", fontsize=8)
+    handles = [
+        Patch(facecolor=c, edgecolor="0.5", label=n)
+        for c, n in zip(TUNING_COLORS, TUNING_OUTCOMES, strict=True)
+    ]
+    ncol = len(handles) if len(columns) >= 4 else 3
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    heading = (title + "\n" if title else "") + (
+        f"limits |τ_w| ≤ {tau_w_max:g} N·m, |τ_p| ≤ {tau_p_max:g} N·m"
+    )
+    fig.suptitle(heading, fontsize=10)
+    # tight_layout makes room for the suptitle itself, not for the legend
+    bottom = (0.45 if ncol == len(handles) else 0.65) / fig.get_size_inches()[1]
+    fig.tight_layout(rect=(0, bottom, 1, 1))
+    if path is not None:
+        fig.savefig(path, dpi=110)
     return fig

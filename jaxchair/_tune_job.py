@@ -63,6 +63,7 @@ class TuneJob:
     - `T`, `dt`: horizon and step of validation and held-out sweeps; `train_T` of training.
     - `baseline`: `"cmaes"` (same budget of simulated scenario-steps) or `"none"`.
     - `popsize`: CMA-ES candidates per generation (default pycma's).
+    - `baseline_batch`: scenarios each CMA-ES candidate is judged on per generation.
     - `heldout`: `(n_theta_b0, n_delta_m_b)` of the held-out grid over the box's θ_b0 and
       Δm_b ranges at the box's ω_d (its midpoint if a range); `(0, 0)` skips it.
     """
@@ -82,6 +83,7 @@ class TuneJob:
     dt: float = 1e-3
     baseline: str = "cmaes"
     popsize: int | None = None
+    baseline_batch: int = 8
     heldout: tuple[int, int] = (121, 71)
 
     def __post_init__(self) -> None:
@@ -101,6 +103,8 @@ class TuneJob:
         for name in ("learning_rate", "clip_norm", "smooth_sign_width"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
+        if self.baseline_batch < 1:
+            raise ValueError(f"baseline_batch: must be >= 1, got {self.baseline_batch!r}")
         if self.popsize is not None and self.popsize < 2:
             raise ValueError(f"popsize: must be >= 2, got {self.popsize!r}")
         if len(self.heldout) != 2 or any(n < 0 for n in self.heldout):
@@ -272,6 +276,7 @@ def run_tune_job(
             controller,
             budget=result.scenario_steps,
             popsize=job.popsize,
+            per_candidate=job.baseline_batch,
             on_record=saver("baseline_"),
             train_config=job.train_config,
             **common,

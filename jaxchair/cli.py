@@ -18,6 +18,7 @@ from typing import Any
 
 DEFAULT_REPRODUCE_DIR = Path("jaxchair-results") / "reproduce"
 DEFAULT_SWEEP_DIR = Path("jaxchair-results") / "sweep"
+DEFAULT_BOUNDARY_DIR = Path("jaxchair-results") / "boundary"
 
 
 class UsageError(Exception):
@@ -85,6 +86,98 @@ def _noise_name(name: str) -> str:
         states = ", ".join(n.removeprefix("noise_") for n in NOISE_NAMES)
         raise UsageError(f"--noise: unknown state {name!r}; known: {states}")
     return full
+
+
+def _add_sweep_inputs(p: argparse.ArgumentParser) -> None:
+    """The flags that define a sweep's spec (shared by `sweep` and `boundary`)."""
+    p.add_argument(
+        "--spec", type=Path, metavar="FILE.toml", help="sweep spec file; flags below override it"
+    )
+    p.add_argument("--controllers", help="comma-separated controllers (default hsmc,qsmc)")
+    p.add_argument("--theta-b0", metavar="START:STOP:COUNT|VALUE", help="initial pitch θ_b0 (rad)")
+    p.add_argument(
+        "--delta-m-b", metavar="START:STOP:COUNT|VALUE", help="body-mass uncertainty Δm_b (kg)"
+    )
+    p.add_argument(
+        "--omega-d", metavar="START:STOP:COUNT|VALUE", help="desired wheel speed ω_d (rad/s)"
+    )
+    p.add_argument(
+        "--axis",
+        action="append",
+        default=[],
+        metavar="NAME=START:STOP:COUNT|NAME=VALUE",
+        help="any other input: plant parameter (plant only) or gain (repeatable)",
+    )
+    p.add_argument(
+        "--random",
+        action="append",
+        default=[],
+        metavar="NAME=DIST:A:B",
+        help="random axis: uniform:LOW:HIGH, lhs:LOW:HIGH or normal:MEAN:STD (repeatable)",
+    )
+    p.add_argument("--samples", type=positive_int, help="number of random samples")
+    p.add_argument("--seed", type=int, help="seed of the random design (default 0)")
+    p.add_argument(
+        "--param",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="nominal physical parameter, plant and controller (repeatable)",
+    )
+    p.add_argument(
+        "--gains",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="gains JSON for a controller (repeatable)",
+    )
+    p.add_argument("--T", type=finite_float, help="horizon in s (default 20)")
+    p.add_argument("--dt", type=finite_float, help="RK4 step in s (default 0.001)")
+    p.add_argument(
+        "--control-every", type=positive_int, help="controller period in steps (default 1)"
+    )
+    p.add_argument("--theta-fall", type=finite_float, help="fall threshold in rad (default π/2)")
+    p.add_argument("--theta-p-max", type=finite_float, help="pendulum range in rad (default π/2)")
+    p.add_argument(
+        "--precision", choices=["float64", "float32"], help="floating precision (default float64)"
+    )
+    p.add_argument(
+        "--motor-reaction",
+        action="store_true",
+        default=None,
+        help="wheel motor reaction on the body",
+    )
+    for flag, what in (
+        ("--tau-w-max", "wheel torque limit (N·m)"),
+        ("--tau-p-max", "pendulum torque limit (N·m)"),
+        ("--motor-lag", "motor time constant T_m (s)"),
+    ):
+        p.add_argument(flag, metavar="START:STOP:COUNT|VALUE", help=what)
+    p.add_argument(
+        "--noise",
+        action="append",
+        default=[],
+        metavar="STATE=START:STOP:COUNT|STATE=STD",
+        help="measurement noise std on a state (theta_b, ..., dtheta_p) (repeatable)",
+    )
+    p.add_argument("--noise-seed", type=nonnegative_int, help="noise seed (default 0)")
+    p.add_argument(
+        "--delay-periods",
+        type=nonnegative_int,
+        help="measurement delay in control periods (default 0)",
+    )
+    p.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        help="scenarios per compiled call (default from the memory budget)",
+    )
+    p.add_argument(
+        "--memory-budget-mb",
+        type=finite_float,
+        help="working-memory budget for a chunk (default 1024)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -243,94 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Sweep scenario inputs, plant parameters or gains for one or more controllers. "
         "A value START:STOP:COUNT makes a grid axis, a single value a fixed input.",
     )
-    sw.add_argument(
-        "--spec", type=Path, metavar="FILE.toml", help="sweep spec file; flags below override it"
-    )
-    sw.add_argument("--controllers", help="comma-separated controllers (default hsmc,qsmc)")
-    sw.add_argument("--theta-b0", metavar="START:STOP:COUNT|VALUE", help="initial pitch θ_b0 (rad)")
-    sw.add_argument(
-        "--delta-m-b", metavar="START:STOP:COUNT|VALUE", help="body-mass uncertainty Δm_b (kg)"
-    )
-    sw.add_argument(
-        "--omega-d", metavar="START:STOP:COUNT|VALUE", help="desired wheel speed ω_d (rad/s)"
-    )
-    sw.add_argument(
-        "--axis",
-        action="append",
-        default=[],
-        metavar="NAME=START:STOP:COUNT|NAME=VALUE",
-        help="any other input: plant parameter (plant only) or gain (repeatable)",
-    )
-    sw.add_argument(
-        "--random",
-        action="append",
-        default=[],
-        metavar="NAME=DIST:A:B",
-        help="random axis: uniform:LOW:HIGH, lhs:LOW:HIGH or normal:MEAN:STD (repeatable)",
-    )
-    sw.add_argument("--samples", type=positive_int, help="number of random samples")
-    sw.add_argument("--seed", type=int, help="seed of the random design (default 0)")
-    sw.add_argument(
-        "--param",
-        type=name_value,
-        action="append",
-        default=[],
-        metavar="NAME=VALUE",
-        help="nominal physical parameter, plant and controller (repeatable)",
-    )
-    sw.add_argument(
-        "--gains",
-        type=Path,
-        action="append",
-        default=[],
-        metavar="FILE",
-        help="gains JSON for a controller (repeatable)",
-    )
-    sw.add_argument("--T", type=finite_float, help="horizon in s (default 20)")
-    sw.add_argument("--dt", type=finite_float, help="RK4 step in s (default 0.001)")
-    sw.add_argument(
-        "--control-every", type=positive_int, help="controller period in steps (default 1)"
-    )
-    sw.add_argument("--theta-fall", type=finite_float, help="fall threshold in rad (default π/2)")
-    sw.add_argument("--theta-p-max", type=finite_float, help="pendulum range in rad (default π/2)")
-    sw.add_argument(
-        "--precision", choices=["float64", "float32"], help="floating precision (default float64)"
-    )
-    sw.add_argument(
-        "--motor-reaction",
-        action="store_true",
-        default=None,
-        help="wheel motor reaction on the body",
-    )
-    for flag, what in (
-        ("--tau-w-max", "wheel torque limit (N·m)"),
-        ("--tau-p-max", "pendulum torque limit (N·m)"),
-        ("--motor-lag", "motor time constant T_m (s)"),
-    ):
-        sw.add_argument(flag, metavar="START:STOP:COUNT|VALUE", help=what)
-    sw.add_argument(
-        "--noise",
-        action="append",
-        default=[],
-        metavar="STATE=START:STOP:COUNT|STATE=STD",
-        help="measurement noise std on a state (theta_b, ..., dtheta_p) (repeatable)",
-    )
-    sw.add_argument("--noise-seed", type=nonnegative_int, help="noise seed (default 0)")
-    sw.add_argument(
-        "--delay-periods",
-        type=nonnegative_int,
-        help="measurement delay in control periods (default 0)",
-    )
-    sw.add_argument(
-        "--chunk-size",
-        type=positive_int,
-        help="scenarios per compiled call (default from the memory budget)",
-    )
-    sw.add_argument(
-        "--memory-budget-mb",
-        type=finite_float,
-        help="working-memory budget for a chunk (default 1024)",
-    )
+    _add_sweep_inputs(sw)
     sw.add_argument(
         "--out",
         type=Path,
@@ -373,6 +379,30 @@ def build_parser() -> argparse.ArgumentParser:
         "--host-devices", type=positive_int, help="XLA host devices (default: the core count)"
     )
     be.set_defaults(func=cmd_bench)
+
+    bo = sub.add_parser(
+        "boundary",
+        help="the balanced region's boundary by bisection along lines (far fewer runs than a grid)",
+        description="Find where `balanced` changes along one axis (--search) for every line "
+        "of the other grid axes: a coarse scan (the search axis's START:STOP:COUNT) brackets "
+        "each change, bisection narrows it to --tol. Takes the sweep flags.",
+    )
+    _add_sweep_inputs(bo)
+    bo.add_argument("--search", required=True, help="the axis to bisect along, e.g. delta_m_b")
+    bo.add_argument("--tol", type=finite_float, required=True, help="bisection tolerance")
+    bo.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_BOUNDARY_DIR,
+        help=f"output folder (default {DEFAULT_BOUNDARY_DIR})",
+    )
+    bo.add_argument("--quiet", action="store_true", help="no progress bar")
+    bo.add_argument(
+        "--host-devices",
+        type=positive_int,
+        help="CPU cores to shard over as JAX host devices (default: all)",
+    )
+    bo.set_defaults(func=cmd_boundary)
 
     _add_tune_parser(sub)
 
@@ -819,6 +849,12 @@ def _add_tune_parser(sub: Any) -> None:
     )
     tu.add_argument("--popsize", type=int, help="CMA-ES population (default pycma's)")
     tu.add_argument(
+        "--baseline-batch",
+        type=positive_int,
+        default=8,
+        help="scenarios per CMA-ES candidate and generation (default 8)",
+    )
+    tu.add_argument(
         "--heldout",
         default="121x71",
         metavar="NxM|none",
@@ -911,6 +947,7 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         dt=args.dt,
         baseline=args.baseline,
         popsize=args.popsize,
+        baseline_batch=args.baseline_batch,
         heldout=heldout,
     )
 
@@ -946,6 +983,43 @@ def cmd_tune(args: argparse.Namespace) -> int:
         ),
         finish,
     )
+
+
+def cmd_boundary(args: argparse.Namespace) -> int:
+    for flag in ("resume", "overwrite", "x", "y", "coordinator", "num_processes", "process_id"):
+        setattr(args, flag, getattr(args, flag, None))
+    spec = build_sweep_spec(args)
+    if args.search not in spec.axes:
+        raise UsageError(
+            f"--search {args.search!r} is not a swept axis; axes: {', '.join(spec.axes)}"
+        )
+    if not (math.isfinite(args.tol) and args.tol > 0):
+        raise UsageError(f"--tol must be a finite number > 0, got {args.tol!r}")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {str(args.out)!r} exists and is not a folder")
+    use_cpu_cores(args.host_devices)
+
+    def compute():
+        from ._boundary import find_boundary
+        from ._plots import plot_boundary_map
+        from ._sweep import save_dataset
+
+        start = time.perf_counter()
+        ds = find_boundary(spec, search=args.search, tol=args.tol, progress=not args.quiet)
+        args.out.mkdir(parents=True, exist_ok=True)
+        save_dataset(ds, args.out / "boundary.nc")
+        lines = [d for d in spec.axes if d != args.search]
+        if len(lines) == 1:
+            plot_boundary_map(ds, path=args.out / "boundary_map.png")
+        used, grid = ds.attrs["n_simulations"], ds.attrs["grid_equivalent_simulations"]
+        print(
+            f"{used} simulations instead of {grid} for a grid of spacing {args.tol:g} "
+            f"({grid / used:.1f}x fewer); wrote {args.out / 'boundary.nc'} "
+            f"({time.perf_counter() - start:.1f} s)"
+        )
+        return ds
+
+    return _computing(compute, lambda _: None)
 
 
 def cmd_plot(args: argparse.Namespace) -> int:

@@ -251,3 +251,28 @@ def test_gains_and_trajectory_files_round_trip(tmp_path):
     np.testing.assert_array_equal(back["q"], np.asarray(result.trajectory["q"]))
     np.testing.assert_array_equal(back["dq_final"], np.asarray(result.final_state.dq))
     assert str(back["model"]) == "pendulum"
+
+
+def test_boundary_command_writes_the_boundary_and_its_map(tmp_path, capsys):
+    out = tmp_path / "boundary"
+    args = ["boundary", "--controllers", "hsmc", "--theta-b0=0.0:0.4:3", "--delta-m-b=-30:40:8"]
+    args += ["--omega-d", "10", "--T", "5", "--search", "delta_m_b", "--tol", "1.0", "--quiet"]
+    code, stdout, _ = run_cli(capsys, *args, "--out", str(out))
+    assert code == 0
+    assert "simulations instead of" in stdout
+    ds = jaxchair.load_dataset(out / "boundary.nc")
+    assert ds.attrs["n_simulations"] < ds.attrs["grid_equivalent_simulations"]
+    assert (out / "boundary_map.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--search", "omega_d", "--tol", "1"], "--search"),
+        (["--search", "delta_m_b", "--tol", "0"], "--tol"),
+    ],
+)
+def test_boundary_command_refuses_bad_input(tmp_path, capsys, extra, message):
+    args = ["boundary", "--theta-b0=0:0.4:3", "--delta-m-b=-30:40:8", *extra]
+    code, _, err = run_cli(capsys, *args, "--out", str(tmp_path / "b"))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1

@@ -210,7 +210,8 @@ def test_cmaes_baseline_respects_its_budget():
 def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     out = tmp_path / "tuned"
     argv = ["tune", "--T", "0.2", "--steps", "2", "--batch", "4", "--validation", "4"]
-    argv += ["--eval-every", "1", "--heldout", "3x3", "--popsize", "4", "--quiet"]
+    argv += ["--eval-every", "1", "--heldout", "3x3", "--popsize", "4", "--baseline-batch", "1"]
+    argv += ["--quiet"]
     assert main([*argv, "--out", str(out)]) == 0
     capsys.readouterr()
     for name in ("gains.json", "history.json", "baseline_gains.json", "summary.json"):
