@@ -106,6 +106,8 @@ class TuneObjective:
     - `w_torque`: weight of `mean(log1p(relu(|τ| / τ_max − 1)²))` over both motors: quadratic
       just past a limit, logarithmic far past it (a run that throws thousands of N·m before
       it falls should cost like a failure, not swamp the batch).
+    - `w_peak_torque`: weight of the peak-torque term (`peak_torque_cost`), added once per
+      run: the limits judge the peak, which the time average above barely sees.
     - `w_fall`: weight of the smooth fall penalty `(|θ_b| / θ_fall)⁴` while upright and 1
       after a fall, so a run that falls later costs less and a tilt heading for the ground
       costs more before it gets there.
@@ -127,6 +129,7 @@ class TuneObjective:
     w_speed: float = 0.1
     w_energy: float = 0.01
     w_torque: float = 50.0
+    w_peak_torque: float = 30.0
     w_fall: float = 10.0
     w_pendulum: float = 250.0
     w_terminal: float = 1.0
@@ -236,8 +239,25 @@ def scenario_cost(
     terminal = jnp.log1p(
         (final.q[0] / config.balance_theta_b) ** 2 + (final.dq[0] / config.balance_dtheta_b) ** 2
     )
+    metrics = metrics_finalize(carry.metrics, final, omega_d, config)
     cost = total / config.n_steps + objective.w_terminal * terminal
-    return cost, metrics_finalize(carry.metrics, final, omega_d, config)
+    return cost + peak_torque_cost(metrics, objective), metrics
+
+
+def peak_torque_cost(metrics: Metrics, objective: TuneObjective) -> Array:
+    """`w_peak_torque · Σ log1p((relu(peak|τ| / τ_max − 1) / 0.05)²)` over both motors.
+
+    The limits are a verdict on the peak (a run counts as balanced within limits only if
+    no sample exceeds them), and a time average cannot see a 1 ms spike at t = 0; this
+    term can. 5 % over a limit costs 0.69 w, twice the limit 6 w. Zero for a run that fell.
+    """
+    o = objective
+    cost = jnp.log1p((jax.nn.relu(metrics.peak_abs_tau_w / o.tau_w_max - 1.0) / 0.05) ** 2)
+    # CM runs have no pendulum motor (peak 0); NaN would mean no sample at all.
+    over_p = jax.nn.relu(jnp.nan_to_num(metrics.peak_abs_tau_p) / o.tau_p_max - 1.0)
+    # Only for runs that stay up: a fall already costs what a failure costs, and the torque
+    # thrown while falling says nothing about the gains' torque demand when they work.
+    return jnp.where(metrics.fell, 0.0, o.w_peak_torque * (cost + jnp.log1p((over_p / 0.05) ** 2)))
 
 
 def within_limits(metrics: Metrics, objective: TuneObjective) -> Array:
