@@ -136,6 +136,7 @@ def test_gain_refinement_notebook_runs(tmp_path, monkeypatch):
     ]
     assert len(errors) == 6 and max(errors) < 1e-4
     assert "gradient (Adam)" in everything and "CMA-ES" in everything
+    assert "comes out ahead on the held-out grid" in everything
     maps = [o for o in _outputs(nb, "plot_tuning_maps(") if "image/png" in o.get("data", {})]
     assert len(maps) == 1
     # Executed in memory: the notebook on disk is untouched.
