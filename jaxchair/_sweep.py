@@ -177,6 +177,32 @@ def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
     return -(-size // n_devices) * n_devices
 
 
+SCAN_BLOCK = 4096
+"""Scenarios per device that the compiled rollout advances together. A larger chunk is cut
+into blocks of this size that one compiled call loops over (`lax.map`): measured on this
+2-core machine (QSMC, float64), a 16384-scenario chunk runs 1.8x faster as two blocks of
+4096 per core than as one batch of 8192 per core, with bitwise-equal metrics (the working
+set of one block stays in cache; 1024 and 2048 were slower than 4096)."""
+
+
+def blocked(fn: Callable[[dict[str, Any]], Any], n: int, n_devices: int) -> Callable:
+    """`fn` (vmapped over 1-D input columns of length `n`, sharded over `n_devices`) as a
+    loop over blocks of `SCAN_BLOCK` scenarios per device; `fn` itself if there is at most
+    one block per device or the blocks do not divide the chunk."""
+    per_device = n // n_devices
+    if n % n_devices or per_device <= SCAN_BLOCK or per_device % SCAN_BLOCK:
+        return fn
+    k = per_device // SCAN_BLOCK
+
+    def run(points: dict[str, Any]) -> Any:
+        # (n,) -> (k, devices, block): the looped axis is not the sharded one.
+        split = {a: v.reshape(n_devices, k, SCAN_BLOCK).swapaxes(0, 1) for a, v in points.items()}
+        out = jax.lax.map(jax.vmap(fn), split)
+        return jax.tree_util.tree_map(lambda v: v.swapaxes(0, 1).reshape(n), out)
+
+    return run
+
+
 class _Engine:
     """One compiled, sharded batch function per controller, built on first use."""
 
@@ -194,7 +220,12 @@ class _Engine:
     def compile(self, controller: str):
         """The compiled batch of `controller` (compiled on first call; timed separately)."""
         if controller not in self._fns:
-            fn = jax.jit(batch_metrics_fn(self.spec, controller), out_shardings=self.sharding)
+            fn = jax.jit(
+                blocked(
+                    batch_metrics_fn(self.spec, controller), self.chunk_size, len(self.devices)
+                ),
+                out_shardings=self.sharding,
+            )
             example = {
                 k: jax.ShapeDtypeStruct(
                     (self.chunk_size,), _dtype(self.spec), sharding=self.sharding

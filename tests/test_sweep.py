@@ -11,6 +11,8 @@ import sys
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import xarray as xr
@@ -403,3 +405,25 @@ def test_cli_uses_a_persistent_compilation_cache(tmp_path):
     r = cli(*base, "--out", str(tmp_path / "c"), JAXCHAIR_CACHE_DIR=str(off), JAXCHAIR_NO_CACHE="1")
     assert r.returncode == 0, r.stderr
     assert not off.exists()
+
+
+@pytest.mark.parametrize("n, blocks", [(16, 4), (16, 1), (12, 1)])
+def test_blocked_chunks_equal_one_batch_bit_for_bit(monkeypatch, n, blocks):
+    import jaxchair._sweep as sweep_mod
+
+    monkeypatch.setattr(sweep_mod, "SCAN_BLOCK", 4 if blocks > 1 else 64)
+    spec = jc.SweepSpec(
+        controllers=("qsmc",),
+        grid=(jc.GridAxis("theta_b0", -0.5, 0.5, n),),
+        fixed={"omega_d": 10.0, "delta_m_b": 5.0},
+        T=0.2,
+    )
+    fn = sweep_mod.batch_metrics_fn(spec, "qsmc")
+    looped = sweep_mod.blocked(fn, n, 1)
+    assert (looped is fn) == (blocks == 1)
+    points = {"theta_b0": jnp.linspace(-0.5, 0.5, n)}
+    plain, split = jax.jit(fn)(points), jax.jit(looped)(points)
+    for name in jc.METRIC_NAMES:
+        np.testing.assert_array_equal(
+            np.asarray(getattr(split, name)), np.asarray(getattr(plain, name)), err_msg=name
+        )
