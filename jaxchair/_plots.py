@@ -587,12 +587,8 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
     for ax, (label, ds) in zip(axes[0], datasets.items(), strict=True):
         ds = ds.isel(controller=0)
         x, y = _map_axes(ds, None, None)
-        over = (ds["peak_abs_tau_w"] > objective.tau_w_max) | (
-            ds["peak_abs_tau_p"] > objective.tau_p_max
-        )
-        codes = outcome_codes(ds) + 1
-        codes = codes.where(~(ds["balanced"] & ~over), 0)
-        within = float((ds["balanced"] & ~over).mean())
+        codes = limit_outcome_codes(ds, objective.tau_w_max, objective.tau_p_max)
+        within = float((codes == 0).mean())
         ax.pcolormesh(
             ds[x].values,
             ds[y].values,
