@@ -741,10 +741,12 @@ def plot_outcome_grid(
     heading = (title + "\n" if title else "") + (
         f"limits |τ_w| ≤ {tau_w_max:g} N·m, |τ_p| ≤ {tau_p_max:g} N·m"
     )
-    fig.suptitle(heading, fontsize=10)
-    # tight_layout makes room for the suptitle itself, not for the legend
-    bottom = (0.45 if ncol == len(handles) else 0.65) / fig.get_size_inches()[1]
-    fig.tight_layout(rect=(0, bottom, 1, 1))
+    # The heading and the legend as figure text, in room tight_layout leaves for them.
+    height = fig.get_size_inches()[1]
+    fig.text(0.5, 1 - 0.08 / height, heading, ha="center", va="top", fontsize=10)
+    top = 1 - (0.15 + 0.19 * (heading.count("\n") + 1)) / height
+    bottom = (0.45 if ncol == len(handles) else 0.65) / height
+    fig.tight_layout(rect=(0, bottom, 1, top))
     if path is not None:
         fig.savefig(path, dpi=110)
     return fig
