@@ -74,11 +74,12 @@ CONDITIONS: dict[str, dict[str, Any]] = {
 SCENARIO_GRID = {"theta_b0": (-0.6, 0.6), "delta_m_b": (-30.0, 40.0)}
 OMEGA_D = 10.0
 ONE_DEVICE = ("lqr_cm", "lqr_pm")
-"""Controllers swept on one host device. LQR's per-scenario Riccati solve calls LAPACK's
-batched SVD (`jnp.linalg.lstsq`), which jaxlib spreads over the CPU thread pool and waits
-for; with two host devices on two cores both device threads can end up waiting on tasks
-no thread is left to run (seen here: `lapack_dgesdd_ffi` in `ParallelBatchMap`, every
-thread asleep, the sweep hung). One device cannot starve the pool that way."""
+"""Controllers swept on one host device. LQR's Riccati solve used to call LAPACK's batched
+SVD (`jnp.linalg.lstsq`, `pinv`), which jaxlib spreads over the CPU thread pool; with two
+host devices on two cores this study's run once hung there (`lapack_dgesdd_ffi` in
+`ParallelBatchMap`). The library now solves those least-squares problems by LU instead
+(no SVD left; three 2-device LQR sweeps ran clean since), but the results below were made
+on one device, and it stays so for reproducibility."""
 FULL_GRID, QUICK_GRID = (25, 29), (3, 3)
 FULL_T, QUICK_T = 20.0, 4.0
 TUNED_FILE = "{controller}_tuned_gains.json"

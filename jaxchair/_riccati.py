@@ -84,7 +84,11 @@ def _care_primal(a: Array, b: Array, q: Array, r: Array) -> Array:
     eye = jnp.eye(n, dtype=a.dtype)
     lhs = jnp.concatenate([w[:n, n:], w[n:, n:] + eye], axis=0)
     rhs = -jnp.concatenate([w[:n, :n] + eye, w[n:, :n]], axis=0)
-    p = _symmetric(jnp.linalg.lstsq(lhs, rhs)[0])
+    # Least squares by the normal equations (an LU solve), not lstsq: lstsq is an SVD, and
+    # XLA:CPU runs LAPACK's SVD on a thread pool that two host devices on two cores can
+    # deadlock on (seen: sweeps of LQR hanging in dgesdd). The Kleinman steps below polish
+    # whatever the squared condition number costs.
+    p = _symmetric(jnp.linalg.solve(lhs.T @ lhs, lhs.T @ rhs))
     for _ in range(KLEINMAN_STEPS):
         p = _kleinman_step(a, b, q, r, p)
     return p

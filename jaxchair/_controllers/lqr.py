@@ -191,7 +191,9 @@ def linearize_upright(
     zero_u = jnp.zeros(model.n_inputs, dtype=dtype)
     free_acc = model.acceleration(q0, dq0, zero_u, params)
     acc_per_torque = jax.jacfwd(lambda u: model.acceleration(q0, dq0, u, params))(zero_u)
-    u0 = -jnp.linalg.pinv(acc_per_torque) @ free_acc
+    # Least squares by the normal equations (full column rank: each motor moves something),
+    # not pinv's SVD, which can deadlock XLA:CPU with several host devices (see _riccati).
+    u0 = -jnp.linalg.solve(acc_per_torque.T @ acc_per_torque, acc_per_torque.T @ free_acc)
     a, b = jax.jacfwd(vector_field, argnums=(0, 1))(x0, u0)
     return UprightLinearization(a, b, u0, free_acc + acc_per_torque @ u0)
 
