@@ -220,7 +220,12 @@ def plot_overview(runs_by_case: dict[int, dict[str, Any]], path: Path) -> Path:
 OUTCOMES = ("balanced", "upright, not settled", "pendulum overrun", "fell", "diverged")
 # Light to dark, so the categories read in greyscale too.
 OUTCOME_COLORS = ("#f7f7f7", "#fee08b", "#f46d43", "#8e0152", "#000000")
-CONTROLLER_TITLES = {"hsmc": "CM + HSMC", "qsmc": "PM + QSMC"}
+CONTROLLER_TITLES = {
+    "hsmc": "CM + HSMC",
+    "qsmc": "PM + QSMC",
+    "lqr_cm": "CM + LQR",
+    "lqr_pm": "PM + LQR",
+}
 METRIC_LABELS = {
     "peak_abs_power_w": "peak |P_w| (W)",
     "energy_w": "∫|P_w| dt (J)",

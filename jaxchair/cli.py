@@ -227,7 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["conventional", "pendulum"],
         help="plant model (default: the controller's)",
     )
-    sim.add_argument("--controller", help="hsmc or qsmc (default: the model's pairing; qsmc)")
+    sim.add_argument(
+        "--controller",
+        help="hsmc, qsmc, lqr_cm or lqr_pm (default: the model's pairing; qsmc)",
+    )
     sim.add_argument("--case", type=int, choices=[1, 2], help="start from the paper's case inputs")
     sim.add_argument(
         "--theta-b0", type=finite_float, help="initial pitch θ_b0 in rad (default 0.2)"
