@@ -39,7 +39,9 @@ from ._io import gains_to_dict
 from ._metrics import Metrics, metrics_finalize
 from ._models import Model
 from ._params import PARAM_NAMES, TABLE_2, PhysicalParams
+from ._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
 from ._simulate import Scenario, cast_floats, closed_loop, make_scenario
+from ._sweep_spec import realism_objects
 
 # --------------------------------------------------------------------------------------
 # Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.
@@ -80,6 +82,9 @@ def softmax_risk(temperature: float = 1.0) -> Callable[[Array], Array]:
     softmax.__name__ = f"softmax{temperature:g}"
     return softmax
 
+
+NOISE_INDEX = "noise_index"
+"""The input column `sample_box` adds when its box has noise: each scenario's key index."""
 
 RISKS: dict[str, Callable[..., Callable[[Array], Array]]] = {
     "mean": mean_risk,
@@ -280,14 +285,34 @@ class ScenarioBox:
     - `omega_d`: desired wheel speed (rad/s).
     - `params`: further plant-only physical parameters, name -> `(low, high)` or number,
       e.g. `{"l": (0.25, 0.35)}` (rider height); the controller keeps its nominal model.
+    - `realism`: fixed realism magnitudes by their sweep names (`tau_w_max`, `tau_p_max`:
+      real torque saturation; `motor_lag`; `noise_theta_b` … `noise_dtheta_p`: measurement
+      noise, drawn afresh for every scenario of every batch), e.g.
+      `{"tau_w_max": 150.0, "noise_theta_b": 0.002}`; empty: the paper's ideal chair.
     """
 
     theta_b0: tuple[float, float] | float = (-0.6, 0.6)
     delta_m_b: tuple[float, float] | float = (-30.0, 40.0)
     omega_d: tuple[float, float] | float = 10.0
     params: dict[str, tuple[float, float] | float] = dataclasses.field(default_factory=dict)
+    realism: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @property
+    def has_actuators(self) -> bool:
+        return any(k in ACTUATOR_NAMES for k in self.realism)
+
+    @property
+    def has_noise(self) -> bool:
+        return any(k in NOISE_NAMES for k in self.realism)
 
     def __post_init__(self) -> None:
+        unknown_realism = sorted(set(self.realism) - set(ACTUATOR_NAMES) - set(NOISE_NAMES))
+        if unknown_realism:
+            raise ValueError(
+                f"ScenarioBox.realism: unknown option(s) {unknown_realism}; known: "
+                f"{list(ACTUATOR_NAMES) + list(NOISE_NAMES)}"
+            )
+        check_realism(self.realism)
         unknown = sorted(set(self.params) - set(PARAM_NAMES))
         if unknown:
             raise ValueError(
@@ -317,21 +342,34 @@ def sample_box(key: Array, box: ScenarioBox, n: int, dtype: Any = None) -> dict[
     """`n` scenarios' inputs drawn uniformly from `box` (one column per input)."""
     dtype = jnp.result_type(float) if dtype is None else dtype
     ranges = box.ranges()
-    keys = jax.random.split(key, len(ranges))
-    return {
+    keys = jax.random.split(key, len(ranges) + 1)
+    columns = {
         name: jax.random.uniform(k, (n,), dtype, lo, hi)
-        for k, (name, (lo, hi)) in zip(keys, ranges.items(), strict=True)
+        for k, (name, (lo, hi)) in zip(keys[1:], ranges.items(), strict=True)
     }
+    if box.has_noise:  # each scenario's noise key: sensing_key(0, index), index drawn here
+        columns[NOISE_INDEX] = jax.random.randint(keys[0], (n,), 0, jnp.iinfo(jnp.int32).max)
+    return columns
 
 
 def scenarios_from_inputs(
-    model: Model, inputs: dict[str, Array], nominal: PhysicalParams = TABLE_2, dtype: Any = None
+    model: Model,
+    inputs: dict[str, Array],
+    nominal: PhysicalParams = TABLE_2,
+    dtype: Any = None,
+    realism: dict[str, float] | None = None,
 ) -> Scenario:
-    """A batch of scenarios (leading axis) from input columns (`sample_box`'s output)."""
+    """A batch of scenarios (leading axis) from input columns (`sample_box`'s output), with
+    the fixed realism magnitudes `realism` (a `ScenarioBox.realism`) on every scenario."""
     dtype = jnp.result_type(float) if dtype is None else dtype
+    realism = dict(realism or {})
+    has_actuators = any(k in ACTUATOR_NAMES for k in realism)
+    has_noise = any(k in NOISE_NAMES for k in realism)
 
     def one(values: dict[str, Array]) -> Scenario:
         plant = {k: v - getattr(nominal, k) for k, v in values.items() if k in PARAM_NAMES}
+        key = sensing_key(0, values[NOISE_INDEX]) if has_noise else None
+        actuators, sensing = realism_objects(realism, has_actuators, has_noise, key)
         return make_scenario(
             model,
             theta_b0=values["theta_b0"],
@@ -340,6 +378,8 @@ def scenarios_from_inputs(
             nominal=nominal,
             plant_deltas=plant,
             dtype=dtype,
+            actuators=actuators,
+            sensing=sensing,
         )
 
     return jax.vmap(one)(inputs)
@@ -539,7 +579,8 @@ def _batch_sampler(
     computation on the batch is then split between them by jit's sharding propagation."""
 
     def draw(key: Array) -> Scenario:
-        return scenarios_from_inputs(model, sample_box(key, box, n, dtype), nominal, dtype)
+        inputs = sample_box(key, box, n, dtype)
+        return scenarios_from_inputs(model, inputs, nominal, dtype, box.realism)
 
     return jax.jit(draw, out_shardings=_batch_sharding(n))
 

@@ -17,6 +17,7 @@ from ._config import SimConfig
 from ._controllers import DEFAULT_MODEL, get_controller, smooth_sign
 from ._io import gains_to_dict, save_gains, to_jsonable, write_json
 from ._models import get_model
+from ._sweep_spec import realism_objects
 from ._tune import (
     RISKS,
     ScenarioBox,
@@ -64,6 +65,9 @@ class TuneJob:
     - `baseline`: `"cmaes"` (same budget of simulated scenario-steps) or `"none"`.
     - `popsize`: CMA-ES candidates per generation (default pycma's).
     - `baseline_batch`: scenarios each CMA-ES candidate is judged on per generation.
+    - `control_every`, `delay_periods`, `motor_reaction`: the realism options that are not
+      per-scenario magnitudes (those live in `box.realism`); they hold in training,
+      validation and the held-out maps alike.
     - `heldout`: `(n_theta_b0, n_delta_m_b)` of the held-out grid over the box's θ_b0 and
       Δm_b ranges at the box's ω_d (its midpoint if a range); `(0, 0)` skips it.
     """
@@ -84,6 +88,9 @@ class TuneJob:
     baseline: str = "cmaes"
     popsize: int | None = None
     baseline_batch: int = 8
+    control_every: int = 1
+    delay_periods: int = 0
+    motor_reaction: bool = False
     heldout: tuple[int, int] = (121, 71)
 
     def __post_init__(self) -> None:
@@ -112,14 +119,22 @@ class TuneJob:
         self.config  # noqa: B018 - validates T and dt
         self.train_config  # noqa: B018
 
+    def _config(self, T: float) -> SimConfig:
+        return SimConfig(
+            T=T,
+            dt=self.dt,
+            theta_p_max=self.objective.theta_p_max,
+            control_every=self.control_every,
+            delay_periods=self.delay_periods,
+        )
+
     @property
     def config(self) -> SimConfig:
-        return SimConfig(T=self.T, dt=self.dt, theta_p_max=self.objective.theta_p_max)
+        return self._config(self.T)
 
     @property
     def train_config(self) -> SimConfig:
-        T = self.T if self.train_T is None else self.train_T
-        return SimConfig(T=T, dt=self.dt, theta_p_max=self.objective.theta_p_max)
+        return self._config(self.T if self.train_T is None else self.train_T)
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable(dataclasses.asdict(self))
@@ -132,6 +147,7 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
     n_theta, n_mass = job.heldout
     fixed = {"omega_d": 0.5 * sum(ranges["omega_d"])}
     fixed.update({k: 0.5 * (lo + hi) for k, (lo, hi) in ranges.items() if k in job.box.params})
+    fixed.update(job.box.realism)
     return SweepSpec(
         controllers=(job.controller,),
         grid=(
@@ -143,6 +159,9 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
         T=job.T,
         dt=job.dt,
         theta_p_max=job.objective.theta_p_max,
+        control_every=job.control_every,
+        delay_periods=job.delay_periods,
+        motor_reaction=job.motor_reaction,
     )
 
 
@@ -203,7 +222,7 @@ def run_tune_job(
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / JOB_FILE, job.to_dict())
     controller = get_controller(job.controller)
-    model = get_model(DEFAULT_MODEL[job.controller])
+    model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)
     train_controller = controller
     if "switching" in controller.options:
         train_controller = get_controller(
@@ -303,6 +322,10 @@ def run_tune_job(
     plot_tuning_history(histories, out / "objective.png")
     # A named scenario to check the gains file against later (`simulate --gains`).
     omega_lo, omega_hi = job.box.ranges()["omega_d"]
+    realism = job.box.realism
+    check_actuators, check_sensing = realism_objects(
+        realism, job.box.has_actuators, job.box.has_noise, 0
+    )
     check_inputs = {"theta_b0": 0.1, "omega_d": 0.5 * (omega_lo + omega_hi), "delta_m_b": 20.0}
     check = run_scenario(
         DEFAULT_MODEL[job.controller],
@@ -310,6 +333,9 @@ def run_tune_job(
         **check_inputs,
         gains=result.gains,
         config=job.config,
+        motor_reaction=job.motor_reaction,
+        actuators=check_actuators,
+        sensing=check_sensing,
         record=False,
     )
     summary = {

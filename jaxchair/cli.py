@@ -858,6 +858,26 @@ def _add_tune_parser(sub: Any) -> None:
         help="scenarios per CMA-ES candidate and generation (default 8)",
     )
     tu.add_argument(
+        "--saturate",
+        action="store_true",
+        help="clip the applied torques at --tau-w-max / --tau-p-max (real saturation) in "
+        "training, validation and maps; without it the limits judge the runs only",
+    )
+    tu.add_argument("--motor-lag", type=nonnegative_float, help="motor time constant T_m (s)")
+    tu.add_argument(
+        "--noise",
+        type=name_value,
+        action="append",
+        default=[],
+        metavar="STATE=STD",
+        help="measurement noise std on theta_b, ..., dtheta_p (repeatable; fresh per scenario)",
+    )
+    tu.add_argument("--control-every", type=positive_int, default=1, help="control period in dt")
+    tu.add_argument(
+        "--delay-periods", type=nonnegative_int, default=0, help="measurement delay (periods)"
+    )
+    tu.add_argument("--motor-reaction", action="store_true", help="motor reaction on the body")
+    tu.add_argument(
         "--heldout",
         default="121x71",
         metavar="NxM|none",
@@ -903,11 +923,17 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         if not sep:
             raise UsageError(f"--param: expected NAME=LOW:HIGH, got {item!r}")
         params[name.strip()] = _range(f"--param {name}", value)
+    realism = {_noise_name(name): std for name, std in args.noise}
+    if args.saturate:
+        realism.update(tau_w_max=args.tau_w_max, tau_p_max=args.tau_p_max)
+    if args.motor_lag is not None:
+        realism["motor_lag"] = args.motor_lag
     box = ScenarioBox(
         theta_b0=_range("--theta-b0", args.theta_b0),
         delta_m_b=_range("--delta-m-b", args.delta_m_b),
         omega_d=_range("--omega-d", args.omega_d),
         params=params,
+        realism=realism,
     )
     known = {f.name for f in dataclasses.fields(TuneObjective)}
     weights = dict(args.weight)
@@ -951,6 +977,9 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         baseline=args.baseline,
         popsize=args.popsize,
         baseline_batch=args.baseline_batch,
+        control_every=args.control_every,
+        delay_periods=args.delay_periods,
+        motor_reaction=args.motor_reaction,
         heldout=heldout,
     )
 

@@ -257,6 +257,8 @@ def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
         (["--heldout", "1x5"], "--heldout"),
         (["--controller", "pid"], "pid"),
         (["--lr", "0"], "learning_rate"),
+        (["--noise", "height=0.1"], "height"),
+        (["--motor-lag=-1"], "--motor-lag"),
     ],
 )
 def test_tune_cli_refuses_bad_input(tmp_path, capsys, extra, message):
@@ -264,3 +266,34 @@ def test_tune_cli_refuses_bad_input(tmp_path, capsys, extra, message):
     err = capsys.readouterr().err.strip()
     assert err.startswith("jaxchair: error:") and message in err and "\n" not in err
     assert not (tmp_path / "x").exists()
+
+
+def test_realism_options_reach_every_training_scenario():
+    model = jc.pendulum()
+    box = tune_lib.ScenarioBox(
+        theta_b0=(0.3, 0.6),
+        delta_m_b=(0.0, 10.0),
+        realism={"tau_w_max": 20.0, "tau_p_max": 5.0, "noise_theta_b": 0.01},
+    )
+    inputs = tune_lib.sample_box(jax.random.PRNGKey(0), box, 4, jnp.float64)
+    assert len(set(np.asarray(inputs[tune_lib.NOISE_INDEX]).tolist())) == 4  # own keys
+    scenarios = tune_lib.scenarios_from_inputs(
+        model, inputs, dtype=jnp.float64, realism=box.realism
+    )
+    np.testing.assert_array_equal(scenarios.actuators.tau_w_max, 20.0)
+    np.testing.assert_array_equal(scenarios.sensing.noise_theta_b, 0.01)
+    controller = jc.qsmc()
+    run = jax.jit(
+        jax.vmap(
+            lambda s: tune_lib.scenario_cost(
+                model, controller, s, controller.default_gains, config=jc.SimConfig(T=0.2)
+            )
+        )
+    )
+    costs, metrics = run(scenarios)
+    assert np.all(np.isfinite(costs))
+    assert np.all(np.asarray(metrics.peak_abs_tau_w) <= 20.0 + 1e-12)
+    assert np.all(np.asarray(metrics.peak_abs_tau_p) <= 5.0 + 1e-12)
+    assert np.all(np.asarray(metrics.saturated_fraction) > 0)
+    with pytest.raises(ValueError, match="unknown option"):
+        tune_lib.ScenarioBox(realism={"noise_height": 1.0})
