@@ -460,7 +460,8 @@ def batch_value_and_grad(
         grads = jnp.where(finite[:, None], grads, 0.0)
         if scenario_clip is not None:
             norms = jnp.linalg.norm(grads, axis=-1)
-            limit = scenario_clip * jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
+            median = jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
+            limit = jnp.where(n_finite > 0, scenario_clip * median, jnp.inf)  # none: no clip
             grads = grads * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-300))[:, None]
         grad = jnp.sum(weights[:, None] * grads, axis=0)
         return BatchValue(

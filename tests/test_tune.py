@@ -138,6 +138,11 @@ def test_nonfinite_scenarios_are_dropped_not_spread():
     finite = [1.0, 2.0, 4.0]
     np.testing.assert_allclose(out.value, (sum(finite) + 4.0) * 5.0 / 4)
     np.testing.assert_allclose(out.grad, sum(finite) * 2 * x / 4)
+    # With per-scenario clipping, and with nothing finite at all, the gradient stays finite.
+    clipped = jax.jit(tune_lib.batch_value_and_grad(cost, tune_lib.mean_risk(), 3.0))
+    np.testing.assert_allclose(clipped(x, jnp.arange(4.0)).grad, out.grad)
+    nothing = clipped(x, jnp.full(4, 2.0))
+    assert int(nothing.n_dropped) == 4 and np.all(np.asarray(nothing.grad) == 0.0)
 
 
 @pytest.mark.parametrize(
