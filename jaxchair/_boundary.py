@@ -291,6 +291,25 @@ def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
     }
 
 
+MIN_RELATIVE_TOL = 1e-9
+"""The finest `tol` is this fraction of the search range: past it the brackets approach
+the axis values' float resolution, and the grid it stands for outgrows any integer."""
+
+
+def check_boundary(spec: SweepSpec, search: str, tol: Any) -> tuple[GridAxis, float]:
+    """Refuse, before any compute, a boundary search `find_boundary` cannot do; returns the
+    search axis and `tol` as a float."""
+    axis = _search_axis(spec, search)
+    tol = _check_tol(tol)
+    span = axis.stop - axis.start
+    if tol < MIN_RELATIVE_TOL * span:
+        raise ValueError(
+            f"boundary: tol {tol:g} is finer than {MIN_RELATIVE_TOL:g} of the search range "
+            f"{span:g}; use tol >= {MIN_RELATIVE_TOL * span:g}"
+        )
+    return axis, tol
+
+
 def _search_axis(spec: SweepSpec, search: str) -> GridAxis:
     if not isinstance(spec, SweepSpec):
         raise ValueError(f"boundary: spec must be a SweepSpec, got {type(spec).__name__}")
@@ -348,8 +367,7 @@ def find_boundary(
     `grid_equivalent_simulations` (a grid of spacing `tol` along the same lines) and
     timings. Transitions narrower than the coarse spacing can be missed (module docstring).
     """
-    axis = _search_axis(spec, search)
-    tol = _check_tol(tol)
+    axis, tol = check_boundary(spec, search, tol)
     from tqdm import tqdm
 
     started = time.perf_counter()

@@ -5,6 +5,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from ._validate import integer, number
+
+MAX_STEPS = 10**8
+"""The most RK4 steps one run may take (T = 10^5 s at dt = 1 ms): past it, a mistyped T
+or dt would start a run of days, or a trajectory larger than memory."""
+
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
@@ -37,22 +43,17 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         for name in ("T", "dt", "theta_fall", "theta_p_max", "balance_theta_b", "balance_dtheta_b"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f"SimConfig.{name}: must be a finite number > 0, got {value!r}")
-        if not isinstance(self.control_every, int) or self.control_every < 1:
-            raise ValueError(
-                f"SimConfig.control_every: must be an integer >= 1, got {self.control_every!r}"
-            )
-        if (
-            isinstance(self.delay_periods, bool)
-            or not isinstance(self.delay_periods, int)
-            or self.delay_periods < 0
-        ):
-            raise ValueError(
-                f"SimConfig.delay_periods: must be an integer >= 0, got {self.delay_periods!r}"
-            )
+            value = number(f"SimConfig.{name}", getattr(self, name), positive=True)
+            object.__setattr__(self, name, value)  # NumPy scalars become plain floats
+        for name, low in (("control_every", 1), ("delay_periods", 0)):
+            value = integer(f"SimConfig.{name}", getattr(self, name), low=low)
+            object.__setattr__(self, name, value)
         steps = self.T / self.dt
+        if not steps <= MAX_STEPS:  # also catches inf (T = 1e300, dt = 1e-300)
+            raise ValueError(
+                f"SimConfig.T: T / dt = {self.T:g} / {self.dt:g} is {steps:.3g} steps; a run "
+                f"may have at most {MAX_STEPS:.0e}"
+            )
         if abs(steps - round(steps)) > 1e-6 * max(1.0, steps) or round(steps) < 1:
             raise ValueError(
                 f"SimConfig.T: {self.T} s is not a whole number of dt = {self.dt} s steps"
@@ -61,6 +62,14 @@ class SimConfig:
             raise ValueError(
                 f"SimConfig.control_every: {self.n_steps} steps are not a whole number of "
                 f"control periods of {self.control_every} steps"
+            )
+        periods = self.n_steps // self.control_every
+        if self.delay_periods > periods:
+            # The carried buffer holds delay_periods + 1 measurements: longer than the run
+            # it is only memory (and the controller would never see a fresh measurement).
+            raise ValueError(
+                f"SimConfig.delay_periods: {self.delay_periods} is longer than the run's "
+                f"{periods} control periods"
             )
 
     @property

@@ -17,6 +17,7 @@ import numpy as np
 
 from ._controllers import Controller
 from ._pytree import as_dict
+from ._validate import loads_json, numbers, string, table
 
 
 def to_jsonable(value: Any) -> Any:
@@ -62,14 +63,17 @@ def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) ->
     Arguments:
     - `path`: the file.
     - `what`: what it is, for messages ("gains file", "spec file").
-    - `parse`: text -> document (`json.loads`, `tomllib.loads`).
-    - `error`: the exception type(s) `parse` raises on malformed text.
+    - `parse`: text -> document (`loads_json`, `loads_toml`).
+    - `error`: the exception type(s) `parse` raises on malformed text, besides
+      `ValueError` (which covers JSON's decode errors and the nesting limits).
     """
     try:
         return parse(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"{what} {str(path)!r} does not exist") from None
-    except (OSError, UnicodeDecodeError, error) as exc:
+    except IsADirectoryError:
+        raise ValueError(f"{what} {str(path)!r} is a folder, not a file") from None
+    except (OSError, ValueError, RecursionError, error) as exc:
         raise ValueError(f"{what} {str(path)!r} is not readable: {exc}") from None
 
 
@@ -88,28 +92,30 @@ def read_gains_file(path: str | os.PathLike) -> tuple[Controller, Any]:
     Raises `ValueError` (naming the file) for unreadable JSON, a missing or unknown
     controller, unknown gain names or non-numeric values.
     """
+    data = read_document(path, "gains file", loads_json, ValueError)
+    try:
+        return parse_gains_document(data)
+    except ValueError as exc:
+        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+
+
+def parse_gains_document(data: Any) -> tuple[Controller, Any]:
+    """`{"controller": NAME, "gains": {...}}` -> (controller, validated gains).
+
+    Strict: a table with exactly those keys, gains that are numbers (not booleans or
+    strings) and names the controller knows. Missing gains take the paper's values.
+    """
     from ._controllers import get_controller
 
-    data = read_document(path, "gains file", json.loads, json.JSONDecodeError)
-    if not isinstance(data, dict) or not isinstance(data.get("gains"), dict):
-        raise ValueError(
-            f'gains file {str(path)!r}: expected {{"controller": ..., "gains": {{...}}}}'
-        )
-    name = data.get("controller")
-    if not isinstance(name, str):
-        raise ValueError(f"gains file {str(path)!r} names no controller")
-    try:
-        controller = get_controller(name)
-    except ValueError as exc:
-        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
-    values = data["gains"]
-    for gain, value in values.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"gains file {str(path)!r}: gain {gain!r} is not a number")
-    try:
-        return controller, controller.make_gains(**{k: float(v) for k, v in values.items()})
-    except ValueError as exc:
-        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+    data = table("gains document", data, known=("controller", "gains"))
+    for key in ("controller", "gains"):
+        if key not in data:
+            raise ValueError(
+                f'names no {key} (expected {{"controller": NAME, "gains": {{NAME: NUMBER}}}})'
+            )
+    controller = get_controller(string("controller", data["controller"]))
+    values = numbers("gains", data["gains"])
+    return controller, controller.make_gains(**values)
 
 
 def load_gains(path: str | os.PathLike, controller: Controller) -> Any:
@@ -147,3 +153,37 @@ def load_trajectory_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """Read a trajectory written by `save_trajectory_npz` (never unpickles)."""
     with np.load(path, allow_pickle=False) as data:
         return {k: data[k] for k in data.files}
+
+
+def check_writable(path: str | os.PathLike, what: str, *, folder: bool) -> None:
+    """Refuse, before any compute, an output path that cannot be written.
+
+    Arguments:
+    - `path`: the file or folder to be written (it may not exist yet).
+    - `what`: how the user named it, for the message (e.g. `"--out"`).
+    - `folder`: whether `path` is a folder (else a file).
+
+    Creates nothing: the nearest existing ancestor must be a folder in which a file can
+    really be created (a temporary one, removed at once), which also catches read-only
+    mounts and pseudo file systems like `/proc` that permission bits do not show.
+    """
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            raise ValueError(f"{what} {str(path)!r} exists and is not a folder")
+        if not folder and path.is_dir():
+            raise ValueError(f"{what} {str(path)!r} is a folder, expected a file")
+    probe = path if folder and path.is_dir() else path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{what} {str(path)!r}: {str(probe)!r} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".jaxchair-probe-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(
+            f"{what} {str(path)!r} cannot be written ({str(probe)!r}: {reason})"
+        ) from None

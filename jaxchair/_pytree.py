@@ -56,24 +56,31 @@ def check_fields(obj: Any, rules: dict[str, str]) -> None:
     shape (so that a batch of parameters can be vmapped). Raises `ValueError` naming the
     offending field.
     """
-    cls = type(obj).__name__
+    check_values(type(obj).__name__, {name: getattr(obj, name) for name in rules}, rules)
+
+
+def check_values(owner: str, values: dict[str, Any], rules: dict[str, str]) -> None:
+    """`check_fields` for plain values, e.g. a function's arguments (`owner`: its name)."""
+    cls = owner
     batch_shape: tuple[int, ...] | None = None
     batch_field = ""
     for name, rule in rules.items():
-        value = getattr(obj, name)
+        value = values[name]
         if not is_concrete(value):
             continue
         try:
             arr = np.asarray(value)
         except Exception as exc:  # noqa: BLE001 - anything unconvertible is a bad value
             raise ValueError(f"{cls}.{name}: not a number ({value!r})") from exc
-        if arr.dtype.kind not in "biuf":
+        if arr.dtype.kind not in "iuf":  # booleans are not numbers
             raise ValueError(f"{cls}.{name}: must be a real number, got {value!r}")
         if arr.ndim > 1:
             raise ValueError(
                 f"{cls}.{name}: must be a scalar or a 1-D batch, got shape {arr.shape}"
             )
         if arr.ndim == 1:
+            if arr.size == 0:
+                raise ValueError(f"{cls}.{name}: an empty batch")
             if batch_shape is None:
                 batch_shape, batch_field = arr.shape, name
             elif arr.shape != batch_shape:

@@ -26,7 +26,7 @@ from ._linalg import fusion_barrier
 from ._metrics import Metrics, MetricsAccumulator, metrics_finalize, metrics_init, metrics_update
 from ._models import ChairState, Model
 from ._params import TABLE_2, PhysicalParams, Reference, perturbed
-from ._pytree import pytree_dataclass
+from ._pytree import check_values, pytree_dataclass
 from ._realism import Actuators, Sensing, lag_path, measure, saturate
 
 
@@ -107,6 +107,11 @@ def make_scenario(
 
     Arguments may be tracers, so this composes with `jax.vmap`.
     """
+    check_values(
+        "make_scenario",
+        {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b},
+        dict.fromkeys(("theta_b0", "omega_d", "delta_m_b"), "finite"),
+    )
     dtype = jnp.result_type(float) if dtype is None else dtype
     deltas = dict(plant_deltas or {})
     deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b
@@ -213,6 +218,26 @@ def check_pairing(model: Model, controller: Controller) -> None:
         raise ValueError(
             f"controller {controller.name!r} is written for the {controller.model!r} model, "
             f"not {model.name!r}"
+        )
+
+
+def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains: Any) -> None:
+    """Refuse, naming the argument, gains or a scenario of the wrong kind for the run."""
+    check_pairing(model, controller)
+    if not isinstance(gains, controller.gains_type):
+        raise ValueError(
+            f"gains: controller {controller.name!r} takes {controller.gains_type.__name__}, "
+            f"got {type(gains).__name__}"
+        )
+    if not isinstance(scenario, Scenario):
+        raise ValueError(
+            f"scenario: expected a Scenario (make_scenario), got {type(scenario).__name__}"
+        )
+    n_dof = np.shape(scenario.initial.q)[-1:]
+    if n_dof != (model.n_dof,):
+        raise ValueError(
+            f"scenario: its state has {n_dof[0] if n_dof else 0} coordinates, the "
+            f"{model.name!r} model {model.n_dof}; make it with make_scenario(model, ...)"
         )
 
 
@@ -392,6 +417,7 @@ def simulate(
     """
     if gains is None:
         gains = controller.default_gains
+    check_run_inputs(model, controller, scenario, gains)
     gains = cast_floats(gains, scenario.initial.q.dtype)
     sim = closed_loop(model, controller, config)
 

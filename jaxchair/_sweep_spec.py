@@ -28,6 +28,7 @@ from ._realism import (
     Sensing,
     check_realism,
 )
+from ._validate import boolean, integer, loads_toml, number, numbers, sequence, string, table
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
 SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
@@ -47,6 +48,8 @@ LONG_NAMES = {
     **REALISM_LONG_NAMES,
 }
 DISTRIBUTIONS = ("uniform", "normal", "lhs")
+MAX_POINTS = 2**31 - 1
+"""The most scenarios a sweep may have: each one's flat index (its noise key) is an int32."""
 PRECISIONS = ("float64", "float32")
 
 
@@ -58,6 +61,18 @@ class GridAxis:
     start: float
     stop: float
     count: int
+
+    def __post_init__(self) -> None:
+        name = string("sweep spec: grid axis name", self.name)
+        where = f"sweep spec: axis {name!r}"
+        start, stop = number(f"{where} start", self.start), number(f"{where} stop", self.stop)
+        count = integer(f"{where} count", self.count, low=1, high=MAX_POINTS)
+        if stop < start:
+            raise ValueError(f"{where}: stop {stop} < start {start}")
+        if count == 1 and stop != start:
+            raise ValueError(f"{where}: count 1 needs start == stop")
+        for field, value in (("start", start), ("stop", stop), ("count", count)):
+            object.__setattr__(self, field, value)  # NumPy scalars become plain numbers
 
     def values(self) -> np.ndarray:
         return np.linspace(self.start, self.stop, self.count)
@@ -71,6 +86,18 @@ class RandomAxis:
     distribution: str
     a: float
     b: float
+
+    def __post_init__(self) -> None:
+        name = string("sweep spec: random axis name", self.name)
+        where = f"sweep spec: axis {name!r}"
+        dist = string(f"{where} distribution", self.distribution, DISTRIBUTIONS)
+        a, b = number(f"{where} a", self.a), number(f"{where} b", self.b)
+        if dist == "normal" and not b > 0:
+            raise ValueError(f"{where}: normal std must be > 0, got {b}")
+        if dist != "normal" and not b > a:
+            raise ValueError(f"{where}: high {b} must be > low {a}")
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,20 +203,38 @@ class SweepSpec:
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> SweepSpec:
-        d = dict(d)
-        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
-        if unknown:
-            raise ValueError(f"sweep spec: unknown setting(s) {sorted(unknown)}")
-        d["grid"] = tuple(GridAxis(**a) for a in d.get("grid", ()))
-        d["random"] = tuple(RandomAxis(**a) for a in d.get("random", ()))
+    def from_dict(cls, d: Any) -> SweepSpec:
+        """A spec from plain data (JSON, TOML via `read_spec_toml`), checked strictly."""
+        d = table("sweep spec", d, known=[f.name for f in dataclasses.fields(cls)])
+        d["grid"] = tuple(
+            GridAxis(**table(f"sweep spec: grid[{i}]", a, known=GRID_KEYS))
+            if set(a) >= set(GRID_KEYS)
+            else _missing(f"grid[{i}]", GRID_KEYS, a)
+            for i, a in enumerate(_tables("grid", d.get("grid", ())))
+        )
+        d["random"] = tuple(
+            RandomAxis(**table(f"sweep spec: random[{i}]", a, known=RANDOM_KEYS))
+            if set(a) >= set(RANDOM_KEYS)
+            else _missing(f"random[{i}]", RANDOM_KEYS, a)
+            for i, a in enumerate(_tables("random", d.get("random", ())))
+        )
+        if "controllers" in d:
+            d["controllers"] = tuple(sequence("sweep spec: controllers", d["controllers"]))
         return cls(**d)
 
 
-def _number(where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{where}: must be a finite number, got {value!r}")
-    return float(value)
+GRID_KEYS = ("name", "start", "stop", "count")
+RANDOM_KEYS = ("name", "distribution", "a", "b")
+
+
+def _tables(field: str, value: Any) -> list[dict[str, Any]]:
+    items = sequence(f"sweep spec: {field}", value)
+    return [table(f"sweep spec: {field}[{i}]", a) for i, a in enumerate(items)]
+
+
+def _missing(where: str, keys: tuple[str, ...], given: dict[str, Any]) -> Any:
+    missing = [k for k in keys if k not in given]
+    raise ValueError(f"sweep spec: {where}: missing {', '.join(missing)}")
 
 
 def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
@@ -218,12 +263,48 @@ def realism_objects(
     return act, sensing
 
 
+def _normalise(spec: SweepSpec) -> None:
+    """Check every field's type, and store plain Python values (hashable, JSON-exact)."""
+
+    def put(name: str, value: Any) -> None:
+        object.__setattr__(spec, name, value)
+
+    put("controllers", tuple(string("sweep spec: controllers", c) for c in spec.controllers))
+    for field, kind in (("grid", GridAxis), ("random", RandomAxis)):
+        for i, axis in enumerate(getattr(spec, field)):
+            if not isinstance(axis, kind):
+                raise ValueError(
+                    f"sweep spec: {field}[{i}]: expected a {kind.__name__}, got {axis!r}"
+                )
+    for name in ("samples", "seed", "noise_seed", "control_every", "delay_periods"):
+        low = 1 if name == "control_every" else 0
+        put(name, integer(f"sweep spec: {name}", getattr(spec, name), low=low))
+    for name in ("T", "dt", "theta_fall", "theta_p_max"):
+        put(name, number(f"sweep spec: {name}", getattr(spec, name), positive=True))
+    put(
+        "memory_budget_mb",
+        number("sweep spec: memory_budget_mb", spec.memory_budget_mb, positive=True),
+    )
+    put("fixed", numbers("sweep spec: fixed", spec.fixed))
+    put("params", numbers("sweep spec: params", spec.params))
+    put(
+        "gains",
+        {
+            c: numbers(f"sweep spec: gains.{c}", g)
+            for c, g in table("sweep spec: gains", spec.gains).items()
+        },
+    )
+    put("precision", string("sweep spec: precision", spec.precision, PRECISIONS))
+    put("motor_reaction", boolean("sweep spec: motor_reaction", spec.motor_reaction))
+    if spec.chunk_size is not None:
+        put("chunk_size", integer("sweep spec: chunk_size", spec.chunk_size, low=1))
+
+
 def _validate(spec: SweepSpec) -> None:
+    _normalise(spec)
     if not spec.controllers:
         raise ValueError("sweep spec: controllers: at least one controller is needed")
     for name in spec.controllers:
-        if not isinstance(name, str):
-            raise ValueError(f"sweep spec: controllers: {name!r} is not a name")
         get_controller(name)  # unknown names raise, naming the choices
         DEFAULT_MODEL[name]
     if len(set(spec.controllers)) != len(spec.controllers):
@@ -235,7 +316,6 @@ def _validate(spec: SweepSpec) -> None:
     known = known_inputs(spec.controllers)
     seen: set[str] = set()
     for axis in spec.grid + spec.random:
-        where = f"axis {axis.name!r}"
         if axis.name not in known:
             all_gains = {g for c in spec.controllers for g in get_controller(c).gain_names}
             hint = (
@@ -249,50 +329,29 @@ def _validate(spec: SweepSpec) -> None:
         if axis.name in seen:
             raise ValueError(f"sweep spec: axis {axis.name!r} given twice")
         seen.add(axis.name)
-        if isinstance(axis, GridAxis):
-            start, stop = _number(f"{where} start", axis.start), _number(f"{where} stop", axis.stop)
-            if isinstance(axis.count, bool) or not isinstance(axis.count, int) or axis.count < 1:
-                raise ValueError(
-                    f"sweep spec: {where}: count must be an integer >= 1, got {axis.count!r}"
-                )
-            if stop < start:
-                raise ValueError(f"sweep spec: {where}: stop {stop} < start {start}")
-            if axis.count == 1 and stop != start:
-                raise ValueError(f"sweep spec: {where}: count 1 needs start == stop")
-        else:
-            a, b = _number(f"{where} a", axis.a), _number(f"{where} b", axis.b)
-            if axis.distribution not in DISTRIBUTIONS:
-                raise ValueError(
-                    f"sweep spec: {where}: unknown distribution {axis.distribution!r}; choose one of {DISTRIBUTIONS}"
-                )
-            if axis.distribution == "normal" and not b > 0:
-                raise ValueError(f"sweep spec: {where}: normal std must be > 0, got {b}")
-            if axis.distribution != "normal" and not b > a:
-                raise ValueError(f"sweep spec: {where}: high {b} must be > low {a}")
     if {"m_b", "delta_m_b"} <= seen:
         raise ValueError("sweep spec: sweep m_b or delta_m_b, not both")
-    if spec.random:
-        if isinstance(spec.samples, bool) or not isinstance(spec.samples, int) or spec.samples < 1:
-            raise ValueError(f"sweep spec: samples must be an integer >= 1, got {spec.samples!r}")
-        if isinstance(spec.seed, bool) or not isinstance(spec.seed, int) or spec.seed < 0:
-            raise ValueError(f"sweep spec: seed must be an integer >= 0, got {spec.seed!r}")
-    for name, value in spec.fixed.items():
+    if spec.grid:
+        n = math.prod(a.count for a in spec.grid)  # Python ints: no overflow
+        if n > MAX_POINTS:
+            counts = " x ".join(str(a.count) for a in spec.grid)
+            raise ValueError(
+                f"sweep spec: the grid has {counts} = {n:.3g} points; at most {MAX_POINTS:.3g}"
+            )
+    elif not 1 <= spec.samples <= MAX_POINTS:
+        raise ValueError(
+            f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"
+        )
+    for name in spec.fixed:
         if name not in known:
             raise ValueError(f"sweep spec: unknown fixed input {name!r}; known: {', '.join(known)}")
         if name in seen:
             raise ValueError(f"sweep spec: {name!r} is both swept and fixed")
-        _number(f"sweep spec: fixed {name!r}", value)
     try:  # fixed realism magnitudes must be in range (limits, lag and stds >= 0)
         check_realism(spec.fixed)
     except ValueError as exc:
         raise ValueError(f"sweep spec: fixed: {exc}") from None
-    for name in ("delay_periods", "noise_seed"):
-        value = getattr(spec, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"sweep spec: {name} must be an integer >= 0, got {value!r}")
-    nominal = TABLE_2.replace(
-        **{k: _number(f"sweep spec: params {k!r}", v) for k, v in spec.params.items()}
-    )
+    nominal = TABLE_2.replace(**spec.params)
     for controller, values in spec.gains.items():
         if controller not in spec.controllers:
             raise ValueError(f"sweep spec: gains given for {controller!r}, which is not swept")
@@ -302,53 +361,53 @@ def _validate(spec: SweepSpec) -> None:
     plant = nominal.replace(**plant_fixed)
     if "delta_m_b" in spec.fixed:
         plant.replace(m_b=plant.m_b + spec.fixed["delta_m_b"])
-    if spec.precision not in PRECISIONS:
-        raise ValueError(
-            f"sweep spec: precision must be one of {PRECISIONS}, got {spec.precision!r}"
-        )
-    if spec.chunk_size is not None and (
-        isinstance(spec.chunk_size, bool)
-        or not isinstance(spec.chunk_size, int)
-        or spec.chunk_size < 1
-    ):
-        raise ValueError(f"sweep spec: chunk_size must be an integer >= 1, got {spec.chunk_size!r}")
-    if not _number("sweep spec: memory_budget_mb", spec.memory_budget_mb) > 0:
-        raise ValueError("sweep spec: memory_budget_mb must be > 0")
-    spec.sim_config  # noqa: B018 - validates T, dt, control_every, thresholds
+    spec.sim_config  # noqa: B018 - validates T, dt, control_every, delay, thresholds
 
 
 def read_spec_toml(path: str | Path) -> dict[str, Any]:
-    """A TOML sweep spec as the dict `SweepSpec.from_dict` takes (not yet validated).
+    """A TOML sweep spec as the dict `SweepSpec.from_dict` takes (types checked there).
 
     Layout: top-level settings (`controllers`, `T`, `dt`, `precision`, ...), a `[grid]`
     table `name = [start, stop, count]`, or a `[random]` table with `samples`, `seed` and
     `name = {distribution = "uniform", low = .., high = ..}` (normal: `mean`, `std`),
     `[fixed]`, `[params]` and `[gains.CONTROLLER]` tables. See `experiments/*.toml`.
+    `samples` and `seed` may also stand at the top level, but not in both places.
     """
-    doc = dict(read_document(path, "spec file", tomllib.loads, tomllib.TOMLDecodeError))
-    grid = doc.pop("grid", {})
-    random = dict(doc.pop("random", {}))
+    doc = dict(read_document(path, "spec file", loads_toml, tomllib.TOMLDecodeError))
+    try:
+        return _toml_layout(doc)
+    except ValueError as exc:
+        raise ValueError(f"spec file {str(path)!r}: {exc}") from None
+
+
+def _toml_layout(doc: dict[str, Any]) -> dict[str, Any]:
+    grid = table("grid", doc.pop("grid", {}))
+    random = table("random", doc.pop("random", {}))
+    for key in ("grid", "random"):
+        if key in doc:
+            raise ValueError(f"{key} is a table of axes")
     doc["grid"] = []
     for name, value in grid.items():
         if not (isinstance(value, list) and len(value) == 3):
-            raise ValueError(f"spec file: grid.{name} must be [start, stop, count], got {value!r}")
+            raise ValueError(f"grid.{name} must be [start, stop, count], got {value!r}")
         doc["grid"].append({"name": name, "start": value[0], "stop": value[1], "count": value[2]})
-    doc["samples"] = random.pop("samples", 0)
-    doc["seed"] = random.pop("seed", 0)
+    for key in ("samples", "seed"):
+        if key in random:
+            if key in doc:
+                raise ValueError(f"{key} is given both at the top level and in [random]")
+            doc[key] = random.pop(key)
     doc["random"] = []
     for name, value in random.items():
-        if not isinstance(value, dict) or "distribution" not in value:
-            raise ValueError(f"spec file: random.{name} must be a table with a distribution")
-        dist = value["distribution"]
+        value = table(f"random.{name}", value)
+        dist = string(f"random.{name}.distribution", value.get("distribution"), DISTRIBUTIONS)
         keys = ("mean", "std") if dist == "normal" else ("low", "high")
+        table(f"random.{name}", value, known=("distribution", *keys))
         missing = [k for k in keys if k not in value]
         if missing:
-            raise ValueError(f"spec file: random.{name} ({dist}) needs {missing}")
+            raise ValueError(f"random.{name} ({dist}) needs {', '.join(missing)}")
         doc["random"].append(
             {"name": name, "distribution": dist, "a": value[keys[0]], "b": value[keys[1]]}
         )
-    if "controllers" in doc:
-        doc["controllers"] = tuple(doc["controllers"])
     return doc
 
 

@@ -42,6 +42,7 @@ from ._params import PARAM_NAMES, TABLE_2, PhysicalParams
 from ._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
 from ._simulate import Scenario, cast_floats, closed_loop, make_scenario
 from ._sweep_spec import realism_objects
+from ._validate import number
 
 # --------------------------------------------------------------------------------------
 # Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.
@@ -318,23 +319,39 @@ class ScenarioBox:
             raise ValueError(
                 f"ScenarioBox.params: unknown parameter(s) {unknown}; known: {list(PARAM_NAMES)}"
             )
-        for name, value in self.ranges().items():
+        ranges = self.ranges()
+        for name, value in ranges.items():
             lo, hi = value
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"ScenarioBox.{name}: need finite low <= high, got {value!r}")
+        # The plant at the box's corners must be physical, as `sweep` and `simulate` demand:
+        # every parameter rule is a lower bound, so the low corner decides (m_b: its own low
+        # value, or the nominal one, plus the lowest Δm_b).
+        low = {k: ranges[k][0] for k in self.params}
+        low["m_b"] = low.get("m_b", TABLE_2.m_b) + ranges["delta_m_b"][0]
+        try:
+            TABLE_2.replace(**low)
+            TABLE_2.replace(**{k: ranges[k][1] for k in self.params})
+        except ValueError as exc:
+            raise ValueError(
+                f"ScenarioBox: the plant at the box's corner is not physical: {exc}"
+            ) from None
 
     def ranges(self) -> dict[str, tuple[float, float]]:
         """Every input as a `(low, high)` pair (a fixed value is `(v, v)`)."""
 
-        def pair(v: Any) -> tuple[float, float]:
-            if isinstance(v, (int, float)):
-                return float(v), float(v)
-            lo, hi = v
-            return float(lo), float(hi)
+        def pair(name: str, v: Any) -> tuple[float, float]:
+            if not isinstance(v, (tuple, list)):
+                v = number(f"ScenarioBox.{name}", v)
+                return v, v
+            if len(v) != 2:
+                raise ValueError(f"ScenarioBox.{name}: expected (low, high) or a number, got {v!r}")
+            return number(f"ScenarioBox.{name} low", v[0]), number(f"ScenarioBox.{name} high", v[1])
 
-        out = {"theta_b0": pair(self.theta_b0), "delta_m_b": pair(self.delta_m_b)}
-        out["omega_d"] = pair(self.omega_d)
-        out.update({k: pair(v) for k, v in self.params.items()})
+        out = {"theta_b0": pair("theta_b0", self.theta_b0)}
+        out["delta_m_b"] = pair("delta_m_b", self.delta_m_b)
+        out["omega_d"] = pair("omega_d", self.omega_d)
+        out.update({k: pair(k, v) for k, v in self.params.items()})
         return out
 
 

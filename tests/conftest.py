@@ -5,12 +5,18 @@ import tempfile
 
 import jax
 import pytest
+from hypothesis import HealthCheck, settings
 
 from jaxchair.cli import use_wide_vectors
 
 jax.config.update("jax_enable_x64", True)
 # The vector width the CLI compiles for (before JAX's backend starts; bits are the same).
 use_wide_vectors()
+# Property-based tests: a small budget by default (CI), more with HYPOTHESIS_PROFILE=long.
+_common = {"deadline": None, "suppress_health_check": [HealthCheck.function_scoped_fixture]}
+settings.register_profile("ci", max_examples=60, **_common)
+settings.register_profile("long", max_examples=3000, **_common)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 # CLI runs (in-process and subprocesses) compile into a cache of this test session only.
 os.environ.setdefault("JAXCHAIR_CACHE_DIR", tempfile.mkdtemp(prefix="jaxchair-test-xla-"))
 

@@ -82,7 +82,7 @@ def test_bad_arguments_exit_2_with_one_line(capsys, argv, needle):
         ("missing", ["simulate", "--gains", "{missing}"], "does not exist"),
         ("bad_json", ["simulate", "--gains", "{bad_json}"], "is not readable"),
         ("hsmc", ["simulate", "--gains", "{hsmc}"], "is for controller 'hsmc', not 'qsmc'"),
-        ("bad_value", ["simulate", "--gains", "{bad_value}"], "is not a number"),
+        ("bad_value", ["simulate", "--gains", "{bad_value}"], "c1: must be a number"),
         ("no_controller", ["reproduce", "--gains", "{no_controller}"], "names no controller"),
     ],
 )

@@ -358,8 +358,8 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
     [
         ({"fixed": {"tau_w_max": -1.0}}, "Actuators.tau_w_max"),
         ({"fixed": {"noise_dtheta_b": -0.1}}, "Sensing.noise_dtheta_b"),
-        ({"delay_periods": 1.5}, "delay_periods must be an integer"),
-        ({"noise_seed": -1}, "noise_seed must be an integer"),
+        ({"delay_periods": 1.5}, "delay_periods: must be an integer"),
+        ({"noise_seed": -1}, "noise_seed: must be an integer"),
         ({"T": 0.3, "control_every": 7}, "control periods"),
     ],
 )

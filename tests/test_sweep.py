@@ -174,33 +174,42 @@ def test_diverging_scenario_is_marked_and_isolated():
 
 
 BAD_SPECS = [
-    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 0),)}, "count must be an integer >= 1"),
-    ({"grid": (jc.GridAxis("height", 0, 1, 3),)}, "unknown axis 'height'"),
-    ({"grid": (jc.GridAxis("theta_b0", 1, 0, 3),)}, "stop 0.0 < start 1.0"),
-    ({"grid": (jc.GridAxis("rho1", 0, 1, 3),)}, "a gain of only some"),
+    (lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 0),)}, "count: must be an integer in"),
+    (lambda: {"grid": (jc.GridAxis("height", 0, 1, 3),)}, "unknown axis 'height'"),
+    (lambda: {"grid": (jc.GridAxis("theta_b0", 1, 0, 3),)}, "stop 0.0 < start 1.0"),
+    (lambda: {"grid": (jc.GridAxis("rho1", 0, 1, 3),)}, "a gain of only some"),
     (
-        {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "params": {"mass": 1}},
+        lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "params": {"mass": 1}},
         "unknown physical parameter",
     ),
     (
-        {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "fixed": {"theta_b0": 0.1}},
+        lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "fixed": {"theta_b0": 0.1}},
         "both swept and fixed",
     ),
-    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "controllers": ("pid",)}, "unknown controller"),
-    ({}, "no axis to sweep"),
     (
-        {"random": (jc.RandomAxis("theta_b0", "cauchy", 0, 1),), "samples": 3},
-        "unknown distribution",
+        lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "controllers": ("pid",)},
+        "unknown controller",
     ),
-    ({"random": (jc.RandomAxis("theta_b0", "uniform", 0, 1),), "samples": 0}, "samples must be"),
-    ({"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "T": 0.0105, "dt": 0.001}, "whole number of dt"),
+    (lambda: {}, "no axis to sweep"),
+    (
+        lambda: {"random": (jc.RandomAxis("theta_b0", "cauchy", 0, 1),), "samples": 3},
+        "distribution: must be one of",
+    ),
+    (
+        lambda: {"random": (jc.RandomAxis("theta_b0", "uniform", 0, 1),), "samples": 0},
+        "samples must be",
+    ),
+    (
+        lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "T": 0.0105, "dt": 0.001},
+        "whole number of dt",
+    ),
 ]
 
 
 @pytest.mark.parametrize(("kwargs", "needle"), BAD_SPECS)
 def test_bad_spec_refused_before_compute(kwargs, needle):
     with pytest.raises(ValueError, match=needle.replace("(", r"\(")):
-        jc.SweepSpec(**kwargs)
+        jc.SweepSpec(**kwargs())
 
 
 def test_swept_values_out_of_range_refused():
@@ -214,7 +223,7 @@ def test_swept_values_out_of_range_refused():
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
-        (["--theta-b0", "-0.3:0.3:0"], "count must be"),
+        (["--theta-b0", "-0.3:0.3:0"], "count: must be"),
         (["--theta-b0", "0.3:-0.3:3"], "stop -0.3 < start 0.3"),
         (["--axis", "zeta=0:1:3"], "unknown axis 'zeta'"),
         (["--theta-b0", "0:1"], "START:STOP:COUNT"),
