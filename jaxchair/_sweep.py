@@ -9,10 +9,9 @@ axis (or `sample`), a `controller` dimension and every SPEC metric as a variable
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
-import os
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -29,6 +28,26 @@ from ._models import get_model
 from ._params import PARAM_NAMES, TABLE_2
 from ._realism import check_realism, sensing_key
 from ._simulate import make_scenario, simulate
+from ._store import (
+    ChunkRejected,
+    FolderError,
+    FolderLock,
+    atomic_path,
+    check_folder,
+    chunk_identity,
+    chunk_name,
+    clean,
+    damaged,
+    fingerprint,
+    probe_lock,
+    read_chunk,
+    read_run_file,
+    run_file_body,
+    sweep_inventory,
+    warn,
+    warn_all,
+    write_chunk,
+)
 from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec, realism_objects
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario
@@ -45,8 +64,9 @@ INDEX = "scenario_index"
 """The batch input holding each scenario's flat index (its noise key), where noise is on."""
 
 
-class SweepFolderError(ValueError):
-    """An output folder that holds another (or an unfinished) run."""
+SweepFolderError = FolderError
+"""An output folder that holds another (or an unfinished, damaged, foreign or locked) run:
+a `ValueError`, so the CLI reports it in one line."""
 
 
 # -- points ---------------------------------------------------------------------------
@@ -162,12 +182,15 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
 def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
     """Scenarios per compiled call, a multiple of the device count.
 
-    `spec.chunk_size` if given; otherwise as large as `MAX_CHUNK` and the memory budget
-    allow, with the points split evenly so the last chunk is not mostly padding (8591
-    points make one chunk of 8592 on two devices, not 8192 plus a padded 8192).
+    `spec.chunk_size` if given (at most the scenario count); otherwise as large as
+    `MAX_CHUNK` and the memory budget allow, with the points split evenly so the last chunk
+    is not mostly padding (8591 points make one chunk of 8592 on two devices, not 8192 plus
+    a padded 8192).
     """
     if spec.chunk_size is not None:
-        size = spec.chunk_size
+        # Never more than the sweep: a 5-scenario sweep asked for chunks of 10^8 would
+        # allocate (and pad) 10^8 scenarios.
+        size = min(spec.chunk_size, spec.n_points)
     else:
         budget = int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO)
         target = max(1, min(MAX_CHUNK, budget))
@@ -291,79 +314,126 @@ class _Engine:
 
 # -- durable folder ---------------------------------------------------------------------
 
+SWEEP_FORMAT = "jaxchair-sweep"
+CHUNKS = "chunks"
+MAX_DEVICE_PADDING = 1024
+"""A stored chunk size is at most the scenario count plus this much padding (the device
+multiple): anything larger is not one `default_chunk_size` gives."""
+_HINT = "use --overwrite to start the sweep again"
+
 
 def _chunk_path(out: Path, controller: str, index: int) -> Path:
-    return out / "chunks" / f"{controller}-{index:06d}.npz"
+    return out / CHUNKS / chunk_name(controller, index)
 
 
-def _save_chunk(path: Path, metrics: dict[str, np.ndarray], seconds: float) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, compute_seconds=np.asarray(seconds), **metrics)
-    os.replace(tmp, path)  # atomic: a chunk file is complete or absent
+def _chunk_arrays(spec: SweepSpec, n: int) -> dict[str, tuple[tuple[int, ...], tuple[Any, ...]]]:
+    """The arrays a chunk of `n` scenarios holds: metrics (bool or the sweep's float type)."""
+    dtypes = (np.bool_, _float_dtype(spec))
+    return {**{m: ((n,), dtypes) for m in METRIC_NAMES}, "compute_seconds": ((), (np.float64,))}
 
 
-def _load_chunk(path: Path, n: int) -> tuple[dict[str, np.ndarray], float] | None:
-    """A finished chunk, or None if absent or unreadable (it is then recomputed)."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            metrics = {name: data[name] for name in METRIC_NAMES}
-            seconds = float(data["compute_seconds"])
-    except (FileNotFoundError, KeyError, ValueError, OSError):
+def _float_dtype(spec: SweepSpec) -> str:
+    """The float type a sweep computes in: float64 becomes float32 without JAX's x64 switch."""
+    return str(np.dtype(jax.dtypes.canonicalize_dtype(_dtype(spec))))
+
+
+def _layout(devices: list[Any]) -> str:
+    """The devices a chunk is sharded over, e.g. `2 x cpu` (another count, other bits)."""
+    kind = devices[0].device_kind
+    return f"{len(devices)} x {devices[0].platform}" + (
+        f" ({kind})" if kind != devices[0].platform else ""
+    )
+
+
+def _save_chunk(
+    path: Path, metrics: dict[str, np.ndarray], seconds: float, identity: dict[str, Any]
+) -> None:
+    arrays = {**metrics, "compute_seconds": np.asarray(seconds, dtype=np.float64)}
+    write_chunk(path, arrays, identity)  # atomic: a chunk file is complete or absent
+
+
+def _load_chunk(
+    path: Path, spec: SweepSpec, identity: dict[str, Any], ignore: tuple[str, ...] = ()
+) -> tuple[dict[str, np.ndarray], float] | None:
+    """A finished chunk, None if absent; `ChunkRejected` if it is damaged or not this one."""
+    n = identity["hi"] - identity["lo"]
+    arrays = read_chunk(path, identity, _chunk_arrays(spec, n), ignore=ignore)
+    if arrays is None:
         return None
-    if any(v.shape != (n,) for v in metrics.values()):
-        return None
-    return metrics, seconds
+    seconds = float(arrays.pop("compute_seconds"))
+    return arrays, seconds
 
 
 def prepare_folder_check(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> None:
-    """Refuse, before any compute, an output folder `run_sweep` would refuse."""
+    """Refuse, before any compute, an output folder `run_sweep` would refuse (also one
+    another run holds locked)."""
+    out = Path(out)
+    if out.is_dir():
+        probe_lock(out)
     _stored_chunk_size(out, spec, resume, overwrite)
 
 
-def _stored_chunk_size(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> int | None:
-    """The chunk size of the run `out` holds for `spec` when resuming; None for a fresh run."""
-    run_file = out / RUN_FILE
-    if out.exists() and not out.is_dir():
-        raise SweepFolderError(f"output {str(out)!r} exists and is not a folder")
-    if overwrite or not run_file.exists():
-        if not overwrite and (out / "chunks").exists():
-            raise SweepFolderError(
-                f"output folder {str(out)!r} has chunks but no {RUN_FILE}; use --overwrite"
-            )
-        if resume and not overwrite:
-            raise SweepFolderError(f"nothing to resume in {str(out)!r}")
-        return None
-    try:
-        stored = json.loads(run_file.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SweepFolderError(
-            f"{str(run_file)!r} is unreadable ({exc}); use --overwrite"
-        ) from None
-    if stored.get("spec") != json.loads(spec.to_json()):
+def _read_run_file(out: Path, spec: SweepSpec) -> int:
+    """The chunk size in `out`'s run file, validated like input; `SweepFolderError` if the
+    file is damaged or holds another sweep."""
+    path = out / RUN_FILE
+    run = read_run_file(path, SWEEP_FORMAT, ("spec", "chunk_size"), _HINT)
+    stored_spec, size = run["spec"], run["chunk_size"]
+    if not isinstance(stored_spec, dict):
+        raise damaged(path, f"its spec is a JSON {type(stored_spec).__name__}", _HINT)
+    limit = spec.n_points + MAX_DEVICE_PADDING
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size < limit:
+        raise damaged(path, f"chunk_size must be an integer in [1, {limit}), got {size!r}", _HINT)
+    if stored_spec != json.loads(spec.to_json()):
         raise SweepFolderError(
             f"output folder {str(out)!r} holds a different sweep; use another folder or --overwrite"
         )
+    return size
+
+
+def _stored_chunk_size(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> int | None:
+    """The chunk size of the run `out` holds for `spec` when resuming; None for a fresh run.
+    Reads only: refuses a folder that is not a sweep's, or not one this call may use."""
+    contents = check_folder(out, sweep_inventory())
+    if contents is None or overwrite:
+        if resume and not overwrite:
+            raise SweepFolderError(f"nothing to resume in {str(out)!r}")
+        return None
+    if not (out / RUN_FILE).exists():
+        if resume:
+            raise SweepFolderError(f"nothing to resume in {str(out)!r} (no {RUN_FILE})")
+        if contents.results:
+            first = contents.results[0].relative_to(out)
+            raise SweepFolderError(
+                f"output folder {str(out)!r} has sweep files ({str(first)!r}) but no "
+                f"{RUN_FILE}; use --overwrite"
+            )
+        return None
+    size = _read_run_file(out, spec)
     if not resume:
         raise SweepFolderError(
             f"output folder {str(out)!r} already holds this sweep; use --resume to finish or reuse it, or --overwrite"
         )
-    return int(stored["chunk_size"])
+    return size
 
 
 def prepare_folder(
     out: Path, spec: SweepSpec, chunk_size: int, resume: bool, overwrite: bool
 ) -> int:
-    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its own)."""
+    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its own).
+
+    Call it holding the folder's lock: it deletes (on `overwrite`, only files a sweep writes)
+    and writes `run.json`.
+    """
     stored = _stored_chunk_size(out, spec, resume, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    # A resumed run drops only the temporary files of a killed one; a new run everything
+    # a sweep writes (a fresh folder holds at most those temporary files and a lock file).
+    clean(out, sweep_inventory(), results=stored is None)
     if stored is not None:
         return stored
-    if overwrite and out.exists():
-        shutil.rmtree(out / "chunks", ignore_errors=True)
-        (out / DATASET_FILE).unlink(missing_ok=True)
-    out.mkdir(parents=True, exist_ok=True)
-    run = {"spec": json.loads(spec.to_json()), "chunk_size": chunk_size}
-    atomic_write_text(out / RUN_FILE, json.dumps(run, indent=2))
+    body = {"spec": json.loads(spec.to_json()), "chunk_size": chunk_size}
+    atomic_write_text(out / RUN_FILE, json.dumps(run_file_body(SWEEP_FORMAT, body), indent=2))
     return chunk_size
 
 
@@ -387,20 +457,19 @@ def run_sweep(
     Arguments:
     - `spec`: the `SweepSpec` (validated on construction; swept values checked here).
     - `out`: folder for durable results: `run.json`, finished chunks, `sweep.nc`. Without it
-      everything stays in memory.
-    - `resume`: continue a run in `out` (same spec) from its finished chunks.
-    - `overwrite`: replace whatever run `out` holds.
+      everything stays in memory. The run holds the folder's lock until `sweep.nc` is
+      written; each chunk carries its identity and a checksum (`jaxchair._store`).
+    - `resume`: continue a run in `out` (same spec) from its finished chunks; a chunk that
+      is damaged or not this run's is recomputed, with a warning line.
+    - `overwrite`: replace whatever run `out` holds (deleting only files a sweep writes).
     - `progress`: show a progress bar (scenarios/s, ETA) on stderr.
     - `process_index`, `process_count`, `barrier`: multi-process runs (see
       `jaxchair.cli`'s `--coordinator`): each process computes every `process_count`-th chunk
-      into the shared `out`; `barrier(name)` waits for all processes. Process 0 writes the
-      dataset; every process returns it.
+      into the shared `out`; `barrier(name)` waits for all processes. Process 0 locks the
+      folder and writes the dataset; every process returns it.
     - `devices`: JAX devices to shard each chunk over; default this process's local devices.
     """
     import xarray as xr  # noqa: F401 - fail early if missing
-
-    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
-    from tqdm import tqdm
 
     started = time.perf_counter()
     points = sample_points(spec)
@@ -410,21 +479,54 @@ def run_sweep(
     out_path = Path(out) if out is not None else None
     if process_count > 1 and out_path is None:
         raise ValueError("a multi-process sweep needs an output folder shared by all processes")
-    if out_path is not None:
-        if process_index == 0:
-            chunk_size = prepare_folder(out_path, spec, chunk_size, resume, overwrite)
-        if barrier is not None:
-            barrier("jaxchair-sweep-prepared")
-        if process_index != 0:
-            chunk_size = int(
-                json.loads((out_path / RUN_FILE).read_text(encoding="utf-8"))["chunk_size"]
-            )
+    with contextlib.ExitStack() as held:
+        if out_path is not None:
+            if process_index == 0:
+                _stored_chunk_size(out_path, spec, resume, overwrite)  # before creating it
+                held.enter_context(FolderLock(out_path, "jaxchair sweep"))
+                chunk_size = prepare_folder(out_path, spec, chunk_size, resume, overwrite)
+            if barrier is not None:
+                barrier("jaxchair-sweep-prepared")
+            if process_index != 0:
+                chunk_size = _read_run_file(out_path, spec)
+        return _run(
+            spec,
+            points,
+            chunk_size,
+            _Engine(spec, chunk_size, devices),
+            out_path,
+            progress=progress,
+            process_index=process_index,
+            process_count=process_count,
+            barrier=barrier,
+            started=started,
+        )
+
+
+def _run(
+    spec: SweepSpec,
+    points: dict[str, np.ndarray],
+    chunk_size: int,
+    engine: _Engine,
+    out_path: Path | None,
+    *,
+    progress: bool,
+    process_index: int,
+    process_count: int,
+    barrier: Callable[[str], None] | None,
+    started: float,
+) -> Any:
+    """`run_sweep` once its folder is ready (and locked): compute, assemble, save."""
+    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
+    from tqdm import tqdm
+
     n = spec.n_points
     n_chunks = -(-n // chunk_size)
     # Controllers interleaved, so progress and ETA reflect the mix of fast and slow ones.
     jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
     mine = jobs[process_index::process_count]
-    engine = _Engine(spec, chunk_size, devices)
+    run_id = fingerprint({"spec": json.loads(spec.to_json()), "chunk_size": chunk_size})
+    dtype, layout = _float_dtype(spec), _layout(engine.devices)
     # Chunks this process holds (loaded on resume or just computed), with their compute
     # seconds; assembly reads from disk only what other processes wrote.
     results: dict[tuple[str, int], tuple[dict[str, np.ndarray], float]] = {}
@@ -432,14 +534,39 @@ def run_sweep(
     def bounds(i: int) -> tuple[int, int]:
         return i * chunk_size, min(n, (i + 1) * chunk_size)
 
+    def identity(controller: str, i: int) -> dict[str, Any]:
+        return chunk_identity(run_id, controller, i, *bounds(i), dtype, layout)
+
+    def load(job: tuple[str, int], ignore: tuple[str, ...] = ()) -> tuple[Any, str | None]:
+        """A stored chunk (None if absent or unusable), and why it is unusable."""
+        assert out_path is not None
+        path = _chunk_path(out_path, *job)
+        try:
+            return _load_chunk(path, spec, identity(*job), ignore), None
+        except ChunkRejected as exc:
+            return None, f"chunk {path.relative_to(out_path)} {exc.reason}; recomputing it"
+
+    def compute(controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
+        lo, hi = bounds(i)
+        t0 = time.perf_counter()
+        metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()}, start=lo)
+        seconds = time.perf_counter() - t0
+        if out_path is not None:
+            _save_chunk(
+                _chunk_path(out_path, controller, i), metrics, seconds, identity(controller, i)
+            )
+        return metrics, seconds
+
+    problems: list[str] = []
     todo = []
     for job in mine:
-        lo, hi = bounds(job[1])
-        loaded = _load_chunk(_chunk_path(out_path, *job), hi - lo) if out_path is not None else None
+        loaded, problem = load(job) if out_path is not None else (None, None)
         if loaded is None:
             todo.append(job)
+            problems += [problem] if problem else []
         else:
             results[job] = loaded
+    warn_all(problems)
     done_count = sum(bounds(i)[1] - bounds(i)[0] for _, i in results)
     bar = tqdm(
         total=sum(bounds(i)[1] - bounds(i)[0] for _, i in mine),
@@ -455,33 +582,30 @@ def run_sweep(
         for controller in dict.fromkeys(c for c, _ in todo):
             engine.compile(controller)  # compile time is reported apart from compute time
         for controller, i in todo:
+            results[(controller, i)] = compute(controller, i)
             lo, hi = bounds(i)
-            t0 = time.perf_counter()
-            metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()}, start=lo)
-            seconds = time.perf_counter() - t0
-            if out_path is not None:
-                _save_chunk(_chunk_path(out_path, controller, i), metrics, seconds)
-            results[(controller, i)] = (metrics, seconds)
             bar.update(hi - lo)
     finally:
         bar.close()
     if barrier is not None:
         barrier("jaxchair-sweep-computed")
 
-    # Assemble from memory or from the chunk files (all processes' work).
+    # Assemble from memory or from the chunk files (all processes' work). Another process's
+    # chunk is checked like a resumed one (its device layout is its own) and recomputed here
+    # if it is damaged or missing.
     columns: dict[str, dict[str, list[np.ndarray]]] = {
         c: {m: [] for m in METRIC_NAMES} for c in spec.controllers
     }
     total_chunk_seconds = 0.0
     for controller, i in jobs:
-        lo, hi = bounds(i)
         held = results.get((controller, i))
         if held is None:  # another process's chunk
-            held = _load_chunk(_chunk_path(out_path, controller, i), hi - lo)
+            assert out_path is not None
+            held, problem = load((controller, i), ignore=("layout",))
             if held is None:
-                raise RuntimeError(
-                    f"chunk {controller}-{i} is missing after the sweep; rerun with --resume"
-                )
+                path = _chunk_path(out_path, controller, i).relative_to(out_path)
+                warn(problem or f"chunk {path} is missing after the sweep; computing it")
+                held = compute(controller, i)
         metrics, seconds = held
         total_chunk_seconds += seconds
         for name in METRIC_NAMES:
@@ -553,11 +677,9 @@ def to_dataset(
 
 
 def save_dataset(ds: Any, path: str | Path) -> None:
-    """Write a sweep dataset as NetCDF-4, atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    ds.to_netcdf(tmp, engine="netcdf4")
-    os.replace(tmp, path)
+    """Write a sweep dataset as NetCDF-4, atomically (no temporary file stays on failure)."""
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4")
 
 
 def load_dataset(path: str | Path) -> Any:
