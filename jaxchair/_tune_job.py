@@ -17,6 +17,16 @@ from ._config import SimConfig
 from ._controllers import DEFAULT_MODEL, get_controller, smooth_sign
 from ._io import gains_to_dict, save_gains, to_jsonable, write_json
 from ._models import get_model
+from ._store import (
+    FolderError,
+    FolderLock,
+    check_folder,
+    clean,
+    damaged,
+    probe_lock,
+    read_json_file,
+    tune_inventory,
+)
 from ._sweep_spec import realism_objects
 from ._tune import (
     RISKS,
@@ -184,15 +194,42 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _job_hint(out: Path) -> str:
+    return f"pass --overwrite to replace the run in {str(out)!r} or choose another folder"
+
+
 def check_out_folder(out: Path, job: TuneJob, overwrite: bool) -> None:
-    """Refuse a folder holding another run (or not a folder) unless `overwrite`."""
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {str(out)!r} exists and is not a folder")
+    """Refuse, before any compute, a folder `run_tune_job` would refuse: not a folder, in
+    use by another run, holding entries a tuning run does not write, or (unless
+    `overwrite`) holding a tuning run already."""
+    out = Path(out)
+    if out.is_dir():
+        probe_lock(out)
+    _check_folder(out, overwrite)
+
+
+def _check_folder(out: Path, overwrite: bool) -> None:
+    contents = check_folder(out, tune_inventory())
+    if contents is None or overwrite:
+        return
     previous = out / JOB_FILE
-    if previous.exists() and not overwrite:
-        raise ValueError(
-            f"--out {str(out)!r} already holds a tuning run ({JOB_FILE}); pass --overwrite "
-            "to replace it or choose another folder"
+    if previous.exists():
+        # Read like input: a damaged or hostile job.json is one line, never a traceback.
+        doc = read_json_file(previous, _job_hint(out))
+        known = {f.name for f in dataclasses.fields(TuneJob)}
+        if not isinstance(doc, dict) or not set(doc) <= known:
+            raise damaged(previous, "not a tuning job", _job_hint(out))
+        if not isinstance(doc.get("controller"), str):
+            raise damaged(previous, "no controller name", _job_hint(out))
+        raise FolderError(
+            f"--out {str(out)!r} already holds a tuning run of {doc['controller']} "
+            f"({JOB_FILE}); {_job_hint(out)}"
+        )
+    if contents.results:
+        first = contents.results[0].relative_to(out)
+        raise FolderError(
+            f"--out {str(out)!r} holds files of a tuning run ({str(first)!r}) but no "
+            f"{JOB_FILE}; {_job_hint(out)}"
         )
 
 
@@ -209,17 +246,27 @@ def run_tune_job(
     Files: `job.json`; `gains.json` (the tuned gains, SPEC's gains-file format, readable by
     `--gains`) and `history.json`; `baseline_gains.json` and `baseline_history.json`;
     `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`, `objective.png`;
-    `summary.json` and `report.md`.
+    `summary.json` and `report.md`. The run holds `out`'s lock throughout; `overwrite`
+    deletes only those files (`jaxchair._store.tune_inventory`).
     """
+    out = Path(out)
+    _check_folder(out, overwrite)  # before creating the folder
+    with FolderLock(out, "jaxchair tune"):
+        _check_folder(out, overwrite)
+        # The previous run's files (with `overwrite`), or a killed run's temporary files.
+        clean(out, tune_inventory(), results=overwrite)
+        return _run_tune_job(job, out, progress=progress, log=log)
+
+
+def _run_tune_job(
+    job: TuneJob, out: Path, *, progress: bool, log: Callable[[str], None]
+) -> dict[str, Any]:
     import jax.numpy as jnp
 
     from ._plots import plot_tuning_history, plot_tuning_maps
     from ._runner import run_scenario
     from ._sweep import run_sweep
 
-    out = Path(out)
-    check_out_folder(out, job, overwrite)
-    out.mkdir(parents=True, exist_ok=True)
     write_json(out / JOB_FILE, job.to_dict())
     controller = get_controller(job.controller)
     model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)

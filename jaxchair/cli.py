@@ -1030,8 +1030,13 @@ def cmd_boundary(args: argparse.Namespace) -> int:
         )
     if not (math.isfinite(args.tol) and args.tol > 0):
         raise UsageError(f"--tol must be a finite number > 0, got {args.tol!r}")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {str(args.out)!r} exists and is not a folder")
+    from ._store import FolderLock, boundary_inventory, check_folder, clean, probe_lock
+
+    # Its two files are recomputed whole, so a folder holding them is rewritten; a folder
+    # holding anything else, or in use by another run, is refused before any compute.
+    if args.out.is_dir():
+        probe_lock(args.out)
+    check_folder(args.out, boundary_inventory())
     use_cpu_cores(args.host_devices)
 
     def compute():
@@ -1040,12 +1045,15 @@ def cmd_boundary(args: argparse.Namespace) -> int:
         from ._sweep import save_dataset
 
         start = time.perf_counter()
-        ds = find_boundary(spec, search=args.search, tol=args.tol, progress=not args.quiet)
-        args.out.mkdir(parents=True, exist_ok=True)
-        save_dataset(ds, args.out / "boundary.nc")
-        lines = [d for d in spec.axes if d != args.search]
-        if len(lines) == 1:
-            plot_boundary_map(ds, path=args.out / "boundary_map.png")
+        with FolderLock(args.out, "jaxchair boundary"):
+            clean(args.out, boundary_inventory(), results=False)  # a killed run's temp files
+            ds = find_boundary(spec, search=args.search, tol=args.tol, progress=not args.quiet)
+            save_dataset(ds, args.out / "boundary.nc")
+            lines = [d for d in spec.axes if d != args.search]
+            if len(lines) == 1:
+                plot_boundary_map(ds, path=args.out / "boundary_map.png")
+            else:  # an earlier run's map would sit beside this boundary
+                (args.out / "boundary_map.png").unlink(missing_ok=True)
         used, grid = ds.attrs["n_simulations"], ds.attrs["grid_equivalent_simulations"]
         print(
             f"{used} simulations instead of {grid} for a grid of spacing {args.tol:g} "

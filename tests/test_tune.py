@@ -14,6 +14,7 @@ import pytest
 import jaxchair as jc
 from jaxchair import _tune as tune_lib
 from jaxchair._io import gains_to_dict
+from jaxchair._store import check_folder, tune_inventory
 from jaxchair.cli import main
 
 SHORT = jc.SimConfig(T=0.3)
@@ -228,6 +229,7 @@ def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     # A second run into the same folder is refused.
     assert main([*argv, "--out", str(out)]) == 2
     assert "already holds a tuning run" in capsys.readouterr().err
+    check_folder(out, tune_inventory())  # --overwrite may delete every file the run wrote
 
     check = summary["check"]
     args = ["simulate", "--gains", str(out / "gains.json"), "--T", "0.2"]
