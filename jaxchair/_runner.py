@@ -16,7 +16,7 @@ from ._metrics import metrics_to_python
 from ._models import get_model
 from ._params import TABLE_2, PhysicalParams
 from ._realism import Actuators, Sensing
-from ._simulate import make_scenario, simulate
+from ._simulate import check_pairing, make_scenario, simulate
 
 
 @dataclasses.dataclass
@@ -50,11 +50,60 @@ def resolve_pairing(model: str | None, controller: str | None) -> tuple[str, str
         controller = {"conventional": "hsmc", "pendulum": "qsmc", None: "qsmc"}.get(model)
         if controller is None:
             raise ValueError(f"unknown model {model!r}; choose conventional or pendulum")
-    get_controller(controller)  # validates the name
+    controller_fn = get_controller(controller)  # validates the name
     if model is None:
         model = DEFAULT_MODEL[controller]
-    get_model(model)
+    check_pairing(get_model(model), controller_fn)
     return model, controller
+
+
+def _prepared(
+    model: str,
+    controller: str,
+    inputs: dict[str, Any],
+    gains: Any,
+    options: dict[str, Any],
+    config: SimConfig,
+    motor_reaction: bool,
+    dtype: Any,
+    record: bool,
+) -> tuple[Any, Any, Any]:
+    """The compiled run, its scenario and its gains (default the paper's)."""
+    model_fn, controller_fn, run = _compiled(model, controller, motor_reaction, config, record)
+    scenario = make_scenario(model_fn, **inputs, dtype=dtype, **options)
+    return run, scenario, controller_fn.default_gains if gains is None else gains
+
+
+def run_memory_bytes(
+    model: str,
+    controller: str,
+    config: SimConfig,
+    *,
+    record: bool,
+    dtype: Any = jnp.float64,
+    motor_reaction: bool = False,
+    actuators: Actuators | None = None,
+    sensing: Sensing | None = None,
+) -> int:
+    """Bytes a `run_scenario` call holds at once, found by tracing it (`jax.eval_shape`:
+    nothing is allocated or compiled): the trajectory if recorded, and the buffer of
+    delayed measurements."""
+    run, scenario, gains = _prepared(
+        model,
+        controller,
+        {},
+        None,
+        dict(actuators=actuators, sensing=sensing),
+        config,
+        motor_reaction,
+        dtype,
+        record,
+    )
+    shapes = jax.eval_shape(run, scenario, gains)
+    leaves = jax.tree_util.tree_leaves(shapes.trajectory) if record else []
+    trajectory = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in leaves)
+    n_dof = scenario.initial.q.shape[-1]
+    return trajectory + config.delay_periods * 2 * n_dof * jnp.dtype(dtype).itemsize
 
 
 def run_scenario(
@@ -82,20 +131,17 @@ def run_scenario(
     lag) and `sensing` (measurement noise), both off by default.
     """
     model, controller = resolve_pairing(model, controller)
-    model_fn, controller_fn, run = _compiled(model, controller, motor_reaction, config, record)
-    scenario = make_scenario(
-        model_fn,
-        theta_b0=theta_b0,
-        omega_d=omega_d,
-        delta_m_b=delta_m_b,
-        nominal=nominal,
-        plant_deltas=plant_deltas,
-        dtype=dtype,
-        actuators=actuators,
-        sensing=sensing,
+    run, scenario, gains = _prepared(
+        model,
+        controller,
+        dict(theta_b0=theta_b0, omega_d=omega_d, delta_m_b=delta_m_b),
+        gains,
+        dict(nominal=nominal, plant_deltas=plant_deltas, actuators=actuators, sensing=sensing),
+        config,
+        motor_reaction,
+        dtype,
+        record,
     )
-    if gains is None:
-        gains = controller_fn.default_gains
     result = run(scenario, gains)
     trajectory = None
     if record:

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from ._validate import InputError
+
 FORMAT_VERSION = 1
 """Version of the run files and chunk files written here (`format_version`)."""
 LOCK_FILE = ".jaxchair.lock"
@@ -65,8 +67,9 @@ IDENTITY_KEYS = (
 """A chunk's identity, compared in this order (the first difference names the reason)."""
 
 
-class FolderError(ValueError):
-    """A result folder that cannot be used as asked (reported in one line, exit code 2)."""
+class FolderError(InputError):
+    """A result folder that cannot be used as asked (reported in one line, exit code 2, even
+    when found only once the run has begun, e.g. a writer that took the lock meanwhile)."""
 
 
 def warn(message: str) -> None:

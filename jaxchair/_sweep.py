@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -49,6 +50,7 @@ from ._store import (
     write_chunk,
 )
 from ._sweep_spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec, realism_objects
+from ._validate import InputError, check_memory
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario
 # (2.25 MiB at 16384, float64: `jaxchair bench`, "mem MiB"); the margin covers the inputs,
@@ -122,7 +124,7 @@ def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
             if swept:
                 controller.make_gains(**{**spec.gains.get(name, {}), **swept})
     except ValueError as exc:
-        raise ValueError(f"sweep spec: swept values out of range: {exc}") from None
+        raise InputError(f"sweep spec: swept values out of range: {exc}") from None
 
 
 # -- the compiled batch ---------------------------------------------------------------
@@ -179,6 +181,24 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
     return jax.vmap(one)
 
 
+def bytes_per_scenario(spec: SweepSpec) -> int:
+    """Working memory of one scenario of a chunk: `BYTES_PER_SCENARIO` plus the carried
+    buffer of delayed measurements (`delay_periods` readings of up to 3 + 3 coordinates)."""
+    itemsize = jnp.dtype(_dtype(spec)).itemsize
+    return BYTES_PER_SCENARIO + spec.delay_periods * 6 * itemsize
+
+
+def check_sweep_memory(spec: SweepSpec, chunk_size: int) -> None:
+    """Refuse, before computing, a sweep whose chunks or results would not fit in memory."""
+    check_memory(
+        f"a chunk of {chunk_size} scenarios (delay buffer of {spec.delay_periods} periods)",
+        chunk_size * bytes_per_scenario(spec),
+    )
+    # The points, every controller's metrics, and the labelled dataset's copy of them.
+    columns = len(spec.axes) + 2 * len(spec.controllers) * len(METRIC_NAMES)
+    check_memory(f"the results of {spec.n_points} scenarios", spec.n_points * columns * 8)
+
+
 def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
     """Scenarios per compiled call, a multiple of the device count.
 
@@ -192,7 +212,7 @@ def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
         # allocate (and pad) 10^8 scenarios.
         size = min(spec.chunk_size, spec.n_points)
     else:
-        budget = int(spec.memory_budget_mb * 2**20 // BYTES_PER_SCENARIO)
+        budget = int(spec.memory_budget_mb * 2**20 // bytes_per_scenario(spec))
         target = max(1, min(MAX_CHUNK, budget))
         n_chunks = -(-spec.n_points // target)
         size = -(-spec.n_points // n_chunks)
@@ -476,6 +496,15 @@ def run_sweep(
     validate_points(spec, points)
     devices = list(devices) if devices is not None else jax.local_devices()
     chunk_size = default_chunk_size(spec, len(devices))
+    check_sweep_memory(spec, chunk_size)
+    if progress:  # the size of the job, before any of it is done (a mistyped size shows)
+        steps = spec.sim_config.n_steps
+        work = spec.n_points * len(spec.controllers) * steps
+        print(
+            f"jaxchair: {spec.n_points} scenarios x {len(spec.controllers)} controllers x "
+            f"{steps} steps = {work:.3g} scenario-steps",
+            file=sys.stderr,
+        )
     out_path = Path(out) if out is not None else None
     if process_count > 1 and out_path is None:
         raise ValueError("a multi-process sweep needs an output folder shared by all processes")

@@ -42,7 +42,7 @@ from ._params import PARAM_NAMES, TABLE_2, PhysicalParams
 from ._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
 from ._simulate import Scenario, cast_floats, closed_loop, make_scenario
 from ._sweep_spec import realism_objects
-from ._validate import number
+from ._validate import integer, number
 
 # --------------------------------------------------------------------------------------
 # Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.
@@ -143,14 +143,11 @@ class TuneObjective:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            ok = isinstance(value, (int, float)) and math.isfinite(value)
             positive = f.name.endswith(("_max", "_scale"))
-            if not ok or value < 0 or (positive and value == 0):
-                need = "> 0" if positive else ">= 0"
-                raise ValueError(
-                    f"TuneObjective.{f.name}: must be a finite number {need}, got {value!r}"
-                )
+            value = number(f"TuneObjective.{f.name}", getattr(self, f.name), low=0.0)
+            if positive and value == 0:
+                raise ValueError(f"TuneObjective.{f.name}: must be > 0, got 0")
+            object.__setattr__(self, f.name, value)
 
 
 def running_cost(
@@ -548,18 +545,18 @@ class TuneSettings:
     scenario_clip: float | None = 3.0
 
     def __post_init__(self) -> None:
-        if self.scenario_clip is not None and not self.scenario_clip > 0:
-            raise ValueError(
-                f"TuneSettings.scenario_clip: must be > 0 or None, got {self.scenario_clip!r}"
+        if self.scenario_clip is not None:
+            clip = number("TuneSettings.scenario_clip", self.scenario_clip, positive=True)
+            object.__setattr__(self, "scenario_clip", clip)
+        for name, low in (("steps", 1), ("batch", 1), ("validation", 1), ("eval_every", 1)):
+            object.__setattr__(
+                self, name, integer(f"TuneSettings.{name}", getattr(self, name), low=low)
             )
-        for name in ("steps", "batch", "validation", "eval_every"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"TuneSettings.{name}: must be an integer >= 1, got {value!r}")
-        if not isinstance(self.patience, int) or self.patience < 0:
-            raise ValueError(
-                f"TuneSettings.patience: must be an integer >= 0, got {self.patience!r}"
-            )
+        for name in ("patience", "seed"):
+            object.__setattr__(self, name, integer(f"TuneSettings.{name}", getattr(self, name)))
+        if self.checkpoint_every is not None:
+            every = integer("TuneSettings.checkpoint_every", self.checkpoint_every, low=1)
+            object.__setattr__(self, "checkpoint_every", every)
 
 
 class TuneResult(NamedTuple):

@@ -37,6 +37,7 @@ from ._tune import (
     default_optimizer,
     tune,
 )
+from ._validate import boolean, integer, number, numbers, sequence, string
 
 JOB_FILE = "job.json"
 
@@ -53,9 +54,9 @@ def parse_risk(text: str) -> Callable[[Any], Any]:
     if not arg:
         return RISKS[name]()
     try:
-        value = float(arg)
+        value = number("risk", float(arg))
     except ValueError:
-        raise ValueError(f"risk: {name} needs a number after ':', got {text!r}") from None
+        raise ValueError(f"risk: {name} needs a finite number after ':', got {text!r}") from None
     return RISKS[name](value)
 
 
@@ -104,28 +105,45 @@ class TuneJob:
     heldout: tuple[int, int] = (121, 71)
 
     def __post_init__(self) -> None:
-        controller = get_controller(self.controller)
-        parse_risk(self.risk)
-        if self.baseline not in ("cmaes", "none"):
-            raise ValueError(f"baseline: choose cmaes or none, got {self.baseline!r}")
+        def put(name: str, value: Any) -> None:
+            object.__setattr__(self, name, value)
+
+        controller = get_controller(string("TuneJob.controller", self.controller))
+        for name, kind in (
+            ("box", ScenarioBox),
+            ("objective", TuneObjective),
+            ("settings", TuneSettings),
+        ):
+            if not isinstance(getattr(self, name), kind):
+                raise ValueError(f"TuneJob.{name}: expected a {kind.__name__}")
+        parse_risk(string("TuneJob.risk", self.risk))
+        string("TuneJob.baseline", self.baseline, ("cmaes", "none"))
         if self.gains is not None:
+            put("gains", numbers("TuneJob.gains", self.gains))
             controller.make_gains(**self.gains)
         if self.names is not None:
-            unknown = sorted(set(self.names) - set(controller.gain_names))
-            if unknown or not self.names:
+            names = tuple(string("TuneJob.names", n) for n in sequence("TuneJob.names", self.names))
+            unknown = sorted(set(names) - set(controller.gain_names))
+            if unknown or not names:
                 raise ValueError(
                     f"tune: unknown gain(s) {unknown} for {self.controller!r}; "
                     f"known: {list(controller.gain_names)}"
                 )
-        for name in ("learning_rate", "clip_norm", "smooth_sign_width"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
-        if self.baseline_batch < 1:
-            raise ValueError(f"baseline_batch: must be >= 1, got {self.baseline_batch!r}")
-        if self.popsize is not None and self.popsize < 2:
-            raise ValueError(f"popsize: must be >= 2, got {self.popsize!r}")
-        if len(self.heldout) != 2 or any(n < 0 for n in self.heldout):
-            raise ValueError(f"heldout: expected two counts >= 0, got {self.heldout!r}")
+            put("names", names)
+        for name in ("learning_rate", "clip_norm", "smooth_sign_width", "T", "dt"):
+            put(name, number(f"TuneJob.{name}", getattr(self, name), positive=True))
+        if self.train_T is not None:
+            put("train_T", number("TuneJob.train_T", self.train_T, positive=True))
+        put("baseline_batch", integer("TuneJob.baseline_batch", self.baseline_batch, low=1))
+        if self.popsize is not None:
+            put("popsize", integer("TuneJob.popsize", self.popsize, low=2))
+        for name, low in (("control_every", 1), ("delay_periods", 0)):
+            put(name, integer(f"TuneJob.{name}", getattr(self, name), low=low))
+        put("motor_reaction", boolean("TuneJob.motor_reaction", self.motor_reaction))
+        heldout = sequence("TuneJob.heldout", self.heldout)
+        if len(heldout) != 2:
+            raise ValueError(f"TuneJob.heldout: expected two counts, got {self.heldout!r}")
+        put("heldout", tuple(integer("TuneJob.heldout", n) for n in heldout))
         self.config  # noqa: B018 - validates T and dt
         self.train_config  # noqa: B018
 

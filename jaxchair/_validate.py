@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -188,3 +189,25 @@ def loads_toml(text: str) -> dict[str, Any]:
 
     check_nesting(text, comments=True)
     return tomllib.loads(text)
+
+
+def physical_memory_bytes() -> int | None:
+    """This machine's memory (None where the OS does not say)."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+MEMORY_FRACTION = 0.75
+"""A run may plan to hold at most this share of the machine's memory."""
+
+
+def check_memory(what: str, needed: float) -> None:
+    """Refuse, before computing, a run whose data would not fit in this machine's memory."""
+    total = physical_memory_bytes()
+    if total is not None and needed > MEMORY_FRACTION * total:
+        raise InputError(
+            f"{what} would need about {needed / 2**30:.3g} GiB of memory; this machine has "
+            f"{total / 2**30:.3g} GiB"
+        )

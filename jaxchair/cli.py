@@ -9,12 +9,16 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 import time
-from collections.abc import Sequence
+import traceback
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+from ._validate import InputError
 
 DEFAULT_REPRODUCE_DIR = Path("jaxchair-results") / "reproduce"
 DEFAULT_SWEEP_DIR = Path("jaxchair-results") / "sweep"
@@ -182,6 +186,11 @@ def _add_sweep_inputs(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxchair", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="show the traceback of an error (also JAXCHAIR_DEBUG=1)",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     rep = sub.add_parser(
@@ -418,15 +427,17 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--x", help="map x axis")
     pl.add_argument("--y", help="map y axis")
     pl.set_defaults(func=cmd_plot)
+    for command in sub.choices.values():  # --debug after the command too
+        command.add_argument(
+            "--debug", action="store_true", default=argparse.SUPPRESS, help=argparse.SUPPRESS
+        )
     return parser
 
 
-def _check_writable_target(path: Path, what: str) -> None:
-    if path.exists() and path.is_dir():
-        raise UsageError(f"{what} {str(path)!r} is a folder, expected a file")
-    parent = path.parent if str(path.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise UsageError(f"{what} {str(path)!r}: {str(parent)!r} is not a folder")
+def _check_writable_target(path: Path, what: str, folder: bool = False) -> None:
+    from ._io import check_writable
+
+    check_writable(path, what, folder=folder)
 
 
 def _load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
@@ -442,12 +453,18 @@ def _load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from ._config import SimConfig
-    from ._reproduce import get_variant, reproduce, variant_options
+    from ._reproduce import PAIRS, get_variant, reproduce, variant_options
 
     SimConfig(T=args.T, dt=args.dt)  # validate before any compute
     if args.variant is not None:  # its control period must divide T too
         variant_options(get_variant(args.variant), args.T, args.dt)
     gains = _load_gains_files(args.gains)
+    paired = [c for _, c in PAIRS]
+    for name in gains:
+        if name not in paired:
+            raise UsageError(
+                f"--gains: the file for {name!r} does not apply: reproduce runs {' and '.join(paired)}"
+            )
     cases = (1, 2) if args.case == "all" else (int(args.case),)
     if args.out is None:  # a variant never writes into the paper's reproduction
         args.out = (
@@ -455,8 +472,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             if args.variant is None
             else DEFAULT_REPRODUCE_DIR.with_name(f"{DEFAULT_REPRODUCE_DIR.name}-{args.variant}")
         )
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {str(args.out)!r} exists and is not a folder")
+    _check_writable_target(args.out, "--out", folder=True)
     start = time.perf_counter()
 
     def log(msg: str) -> None:
@@ -475,6 +491,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         lambda _: print(
             f"wrote {args.out / 'report.md'}, {args.out / 'summary.json'} and figures in {args.out}/"
         ),
+        partial=f"what was written is in {args.out}/",
     )
 
 
@@ -536,6 +553,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if target is not None:
             _check_writable_target(target, what)
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
+    _check_run_memory(model, controller_name, config, args, dtype, actuators, sensing)
 
     def compute():
         return run_scenario(
@@ -590,6 +608,29 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             print(json.dumps(to_jsonable(doc), indent=2, allow_nan=False))
 
     return _computing(compute, report)
+
+
+def _check_run_memory(model, controller, config, args, dtype, actuators, sensing) -> None:
+    """A recorded trajectory and the delay buffer must fit in memory (said before computing)."""
+    from ._runner import run_memory_bytes
+    from ._validate import MEMORY_FRACTION, check_memory, physical_memory_bytes
+
+    # A recorded step is ~0.1 KiB: only a long run can come near the limit, so only a long
+    # run pays for tracing its shapes.
+    rough = config.n_steps * 1024 * (args.out is not None) + config.delay_periods * 48
+    if rough < 0.1 * MEMORY_FRACTION * (physical_memory_bytes() or 0):
+        return
+    needed = run_memory_bytes(
+        model,
+        controller,
+        config,
+        record=args.out is not None,
+        dtype=dtype,
+        motor_reaction=args.motor_reaction,
+        actuators=actuators,
+        sensing=sensing,
+    )
+    check_memory(f"this run ({config.n_steps} steps, --out trajectory)", needed)
 
 
 def _axis_value(flag: str, name: str, text: str, grid: list, fixed: dict) -> None:
@@ -723,6 +764,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         )
     from ._sweep import prepare_folder_check
 
+    _check_writable_target(args.out, "--out", folder=True)
     prepare_folder_check(args.out, spec, resume=args.resume, overwrite=args.overwrite)
     use_cpu_cores(args.host_devices)
 
@@ -763,7 +805,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             )
         return ds
 
-    return _computing(compute, lambda _: None)
+    return _computing(
+        compute,
+        lambda _: None,
+        partial=f"finished chunks are kept in {args.out}/ (finish with --resume)",
+    )
 
 
 DEFAULT_TUNE_DIR = Path("jaxchair-results") / "tune"
@@ -991,6 +1037,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from ._tune_job import check_out_folder, run_tune_job
 
     job = build_tune_job(args)
+    _check_writable_target(args.out, "--out", folder=True)
     check_out_folder(args.out, job, args.overwrite)
     use_cpu_cores(args.host_devices)
     start = time.perf_counter()
@@ -1017,6 +1064,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
             job, args.out, overwrite=args.overwrite, progress=not args.quiet, log=log
         ),
         finish,
+        partial=f"what was written so far is in {args.out}/",
     )
 
 
@@ -1028,8 +1076,9 @@ def cmd_boundary(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--search {args.search!r} is not a swept axis; axes: {', '.join(spec.axes)}"
         )
-    if not (math.isfinite(args.tol) and args.tol > 0):
-        raise UsageError(f"--tol must be a finite number > 0, got {args.tol!r}")
+    from ._boundary import check_boundary
+
+    check_boundary(spec, args.search, args.tol)  # before any compute, as every input
     from ._store import FolderLock, boundary_inventory, check_folder, clean, probe_lock
 
     # Its two files are recomputed whole, so a folder holding them is rewritten; a folder
@@ -1065,18 +1114,44 @@ def cmd_boundary(args: argparse.Namespace) -> int:
     return _computing(compute, lambda _: None)
 
 
-def cmd_plot(args: argparse.Namespace) -> int:
-    from ._plots import sweep_summary_lines, write_sweep_figures
+def _load_sweep(path: Path) -> tuple[Any, Any]:
+    """A sweep dataset and its spec, or one `UsageError` line saying why it is not one."""
+    from ._metrics import METRIC_NAMES
     from ._sweep import load_dataset, spec_of
 
-    ds = load_dataset(args.folder)
-    _check_map_axes(args, spec_of(ds))
+    try:
+        ds = load_dataset(path)
+    except ValueError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - netCDF4/HDF5/xarray raise many kinds
+        raise UsageError(f"{str(path)!r} is not a readable NetCDF file: {_one_line(exc)}") from None
+    if ds.attrs.get("title") != "jaxchair sweep" or "spec" not in ds.attrs:
+        raise UsageError(f"{str(path)!r} is not a jaxchair sweep dataset (no sweep spec in it)")
+    try:
+        spec = spec_of(ds)
+    except (ValueError, RecursionError) as exc:
+        raise UsageError(f"{str(path)!r}: its stored sweep spec is invalid: {exc}") from None
+    missing = [m for m in METRIC_NAMES if m not in ds.data_vars]
+    missing += [a for a in (*spec.axes, "controller") if a not in ds.coords]
+    if missing:
+        raise UsageError(f"{str(path)!r} lacks {', '.join(missing[:4])}: not a complete sweep")
+    return ds, spec
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from ._plots import sweep_summary_lines, write_sweep_figures
+
+    ds, spec = _load_sweep(args.folder)
+    _check_map_axes(args, spec)
     out = args.out or (args.folder if args.folder.is_dir() else args.folder.parent)
-    paths = write_sweep_figures(ds, out, args.x, args.y)
-    for line in sweep_summary_lines(ds):
-        print(line)
-    print(f"wrote {', '.join(p.name for p in paths)} in {out}/")
-    return 0
+    _check_writable_target(out, "--out", folder=True)
+
+    def finish(paths: list[Path]) -> None:
+        for line in sweep_summary_lines(ds):
+            print(line)
+        print(f"wrote {', '.join(p.name for p in paths)} in {out}/")
+
+    return _computing(lambda: write_sweep_figures(ds, out, args.x, args.y), finish)
 
 
 VECTOR_WIDTH_FLAG = "--xla_cpu_prefer_vector_width"
@@ -1094,8 +1169,6 @@ def use_wide_vectors() -> None:
     and IEEE arithmetic gives the same result lane by lane (tested). Like `use_cpu_cores`,
     it must run before JAX's backend starts.
     """
-    import os
-
     flags = os.environ.get("XLA_FLAGS", "").split()
     if not any(f.startswith(VECTOR_WIDTH_FLAG) for f in flags):
         os.environ["XLA_FLAGS"] = " ".join([*flags, f"{VECTOR_WIDTH_FLAG}=512"])
@@ -1109,8 +1182,6 @@ def use_cpu_cores(host_devices: int | None) -> None:
     this. On a GPU machine the flag only concerns the host platform and changes nothing.
     Also turns on `use_wide_vectors`.
     """
-    import os
-
     use_wide_vectors()
     flag = "--xla_force_host_platform_device_count"
     flags = os.environ.get("XLA_FLAGS", "").split()
@@ -1141,18 +1212,49 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return _computing(compute, finish)
 
 
-def _computing(compute, finish) -> int:
-    """Run the compute stage; input has been validated, so errors here are real failures."""
+def _computing(
+    compute: Callable[[], Any], finish: Callable[[Any], None], partial: str | None = None
+) -> int:
+    """Run the compute stage, then `finish` (report, write). Input has been validated, so an
+    error here is a failure of the run: exit 1 with one line (`partial`: where the work
+    finished so far is kept)."""
     try:
         result = compute()
     except KeyboardInterrupt:
-        print(
-            "jaxchair: interrupted; finished work is kept (a sweep continues with --resume)",
-            file=sys.stderr,
-        )
+        kept = f"; {partial}" if partial else ""
+        print(f"jaxchair: interrupted{kept}", file=sys.stderr)
         return 130
-    finish(result)
+    except (UsageError, InputError):
+        raise  # bad input found only now (before anything was written): exit 2 all the same
+    except Exception as exc:  # noqa: BLE001 - every failure becomes one line (or --debug)
+        return _failed("the run failed", exc, partial)
+    try:
+        finish(result)
+    except Exception as exc:  # noqa: BLE001
+        return _failed("writing the results failed", exc, partial)
     return 0
+
+
+def _failed(what: str, exc: BaseException, partial: str | None) -> int:
+    if _debug():
+        traceback.print_exception(exc)
+    kept = f"; {partial}" if partial else ""
+    print(f"jaxchair: {what}: {_one_line(exc)}{kept}", file=sys.stderr)
+    return 1
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    if isinstance(exc, (ValueError, UsageError)):
+        return text
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _debug() -> bool:
+    return bool(_DEBUG or os.environ.get("JAXCHAIR_DEBUG"))
+
+
+_DEBUG = False
 
 
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)")
@@ -1181,8 +1283,6 @@ def enable_compilation_cache() -> str | None:
     Folder: `$JAXCHAIR_CACHE_DIR`, else `$XDG_CACHE_HOME/jaxchair/xla` (`~/.cache/...`);
     `JAXCHAIR_NO_CACHE=1` turns it off. The cache holds executable code: keep it private.
     """
-    import os
-
     import jax
 
     if os.environ.get("JAXCHAIR_NO_CACHE"):
@@ -1196,11 +1296,18 @@ def enable_compilation_cache() -> str | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `jaxchair` console script."""
+    """Entry point of the `jaxchair` console script.
+
+    Exit status: 0 done; 2 bad input (one line, before any compute); 1 a failure during
+    the run (one line saying what failed and where finished work is kept); 130
+    interrupted. `--debug` (or `JAXCHAIR_DEBUG=1`) adds the traceback.
+    """
+    global _DEBUG
     parser = build_parser()
     try:
         argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
         args = parser.parse_args(argv)
+        _DEBUG = args.debug
         import jax
 
         use_wide_vectors()
@@ -1209,9 +1316,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         enable_compilation_cache()
         return args.func(args)
     except (UsageError, ValueError) as exc:
-        message = " ".join(str(exc).split())
-        print(f"jaxchair: error: {message}", file=sys.stderr)
+        if _debug():
+            traceback.print_exception(exc)
+        print(f"jaxchair: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("jaxchair: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - a bug, but still one line unless --debug
+        return _failed("internal error (rerun with --debug for the traceback)", exc, None)
+    finally:
+        _DEBUG = False
 
 
 if __name__ == "__main__":  # pragma: no cover

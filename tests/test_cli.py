@@ -269,7 +269,7 @@ def test_boundary_command_writes_the_boundary_and_its_map(tmp_path, capsys):
     "extra, message",
     [
         (["--search", "omega_d", "--tol", "1"], "--search"),
-        (["--search", "delta_m_b", "--tol", "0"], "--tol"),
+        (["--search", "delta_m_b", "--tol", "0"], "tol must be > 0"),
     ],
 )
 def test_boundary_command_refuses_bad_input(tmp_path, capsys, extra, message):
