@@ -1,0 +1,46 @@
+"""Every golden output (tests/golden/cases.py) is what the recorded commit gave, bit for bit.
+
+Bits are promised on the kind of CPU the goldens were recorded on (XLA compiles for the
+host's vector units); elsewhere the numbers must agree to 1e-12 and every verdict exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GOLDEN = Path(__file__).parent / "golden"
+sys.path.insert(0, str(GOLDEN))
+
+from cases import cases, machine, produce  # noqa: E402
+
+META = json.loads((GOLDEN / "goldens.json").read_text())
+VERDICTS = ("fell", "diverged", "balanced", "pendulum_overrun", "balanced_within_limits")
+
+
+@pytest.fixture(scope="module")
+def stored() -> dict[str, np.ndarray]:
+    with np.load(GOLDEN / "goldens.npz", allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.mark.parametrize("name", [name for name, _, _ in cases()])
+def test_golden_case_is_unchanged(tmp_path, stored, name):
+    now = produce(sys.executable, tmp_path, only=[name])
+    recorded = {k: v for k, v in stored.items() if k == name or k.startswith(f"{name}/")}
+    assert recorded, f"no golden recorded for {name}"
+    assert sorted(now) == sorted(recorded), "the case writes other numbers than were recorded"
+    same_machine = machine() == META["machine"]
+    for key, want in recorded.items():
+        got = now[key]
+        assert got.shape == want.shape, key
+        if same_machine or key.rsplit("/", 1)[-1] in VERDICTS:
+            np.testing.assert_array_equal(
+                got, want, err_msg=f"{key} (recorded at {META['commit'][:12]})"
+            )
+        else:
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=key)
