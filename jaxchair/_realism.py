@@ -150,8 +150,10 @@ class Sensing:
         if key is None:
             key = 0
         if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-            if key < 0:
-                raise ValueError(f"Sensing.key: a seed must be an integer >= 0, got {key!r}")
+            if not 0 <= key <= 2**32 - 1:
+                raise ValueError(
+                    f"Sensing.key: a seed must be an integer in [0, 2^32), got {key!r}"
+                )
             object.__setattr__(self, "key", sensing_key(int(key)))
         elif not (hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)):
             raise ValueError(f"Sensing.key: expected jax.random.key(...) or a seed, got {key!r}")

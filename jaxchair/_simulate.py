@@ -418,6 +418,8 @@ def simulate(
     if gains is None:
         gains = controller.default_gains
     check_run_inputs(model, controller, scenario, gains)
+    if not isinstance(config, SimConfig):
+        raise ValueError(f"config: expected a SimConfig, got {type(config).__name__}")
     gains = cast_floats(gains, scenario.initial.q.dtype)
     sim = closed_loop(model, controller, config)
 

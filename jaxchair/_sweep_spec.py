@@ -28,7 +28,17 @@ from ._realism import (
     Sensing,
     check_realism,
 )
-from ._validate import boolean, integer, loads_toml, number, numbers, sequence, string, table
+from ._validate import (
+    MAX_SEED,
+    boolean,
+    integer,
+    loads_toml,
+    number,
+    numbers,
+    sequence,
+    string,
+    table,
+)
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
 SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
@@ -276,9 +286,11 @@ def _normalise(spec: SweepSpec) -> None:
                 raise ValueError(
                     f"sweep spec: {field}[{i}]: expected a {kind.__name__}, got {axis!r}"
                 )
-    for name in ("samples", "seed", "noise_seed", "control_every", "delay_periods"):
+    for name in ("samples", "control_every", "delay_periods"):
         low = 1 if name == "control_every" else 0
         put(name, integer(f"sweep spec: {name}", getattr(spec, name), low=low))
+    for name in ("seed", "noise_seed"):
+        put(name, integer(f"sweep spec: {name}", getattr(spec, name), high=MAX_SEED))
     for name in ("T", "dt", "theta_fall", "theta_p_max"):
         put(name, number(f"sweep spec: {name}", getattr(spec, name), positive=True))
     put(
@@ -338,6 +350,8 @@ def _validate(spec: SweepSpec) -> None:
             raise ValueError(
                 f"sweep spec: the grid has {counts} = {n:.3g} points; at most {MAX_POINTS:.3g}"
             )
+        if spec.samples or spec.seed:
+            raise ValueError("sweep spec: samples and seed belong to a random design, not a grid")
     elif not 1 <= spec.samples <= MAX_POINTS:
         raise ValueError(
             f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"

@@ -42,7 +42,7 @@ from ._params import PARAM_NAMES, TABLE_2, PhysicalParams
 from ._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
 from ._simulate import Scenario, cast_floats, closed_loop, make_scenario
 from ._sweep_spec import realism_objects
-from ._validate import integer, number
+from ._validate import MAX_INT, MAX_SEED, integer, number
 
 # --------------------------------------------------------------------------------------
 # Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.
@@ -552,8 +552,9 @@ class TuneSettings:
             object.__setattr__(
                 self, name, integer(f"TuneSettings.{name}", getattr(self, name), low=low)
             )
-        for name in ("patience", "seed"):
-            object.__setattr__(self, name, integer(f"TuneSettings.{name}", getattr(self, name)))
+        for name, high in (("patience", MAX_INT), ("seed", MAX_SEED)):
+            value = integer(f"TuneSettings.{name}", getattr(self, name), high=high)
+            object.__setattr__(self, name, value)
         if self.checkpoint_every is not None:
             every = integer("TuneSettings.checkpoint_every", self.checkpoint_every, low=1)
             object.__setattr__(self, "checkpoint_every", every)

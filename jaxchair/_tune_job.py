@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import resource
 from collections.abc import Callable
 from pathlib import Path
@@ -37,7 +38,7 @@ from ._tune import (
     default_optimizer,
     tune,
 )
-from ._validate import boolean, integer, number, numbers, sequence, string
+from ._validate import boolean, check_memory, integer, number, numbers, sequence, string
 
 JOB_FILE = "job.json"
 
@@ -144,6 +145,16 @@ class TuneJob:
         if len(heldout) != 2:
             raise ValueError(f"TuneJob.heldout: expected two counts, got {self.heldout!r}")
         put("heldout", tuple(integer("TuneJob.heldout", n) for n in heldout))
+        if self.baseline == "cmaes":  # CMA-ES gets the gradient run's budget: one generation
+            n_gains = len(self.names or controller.gain_names)
+            popsize = self.popsize or 4 + int(3 * math.log(n_gains))  # pycma's default
+            need, have = popsize * self.baseline_batch, self.settings.steps * self.settings.batch
+            if have < need:
+                raise ValueError(
+                    f"tune: the CMA-ES baseline needs {popsize} x {self.baseline_batch} = {need} "
+                    f"runs for one generation, but steps x batch gives {have}; raise --steps or "
+                    "--batch, lower --baseline-batch or --popsize, or use --baseline none"
+                )
         self.config  # noqa: B018 - validates T and dt
         self.train_config  # noqa: B018
 
@@ -166,6 +177,25 @@ class TuneJob:
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable(dataclasses.asdict(self))
+
+
+def check_tune_memory(job: TuneJob) -> None:
+    """Refuse, before computing, a job whose training or held-out maps would not fit.
+
+    Training keeps about 2 sqrt(N) checkpointed carries (~0.5 KiB each) per scenario of a
+    batch (`jax.checkpoint` segments of ~sqrt(N) steps); the held-out maps are sweeps.
+    """
+    from ._sweep import check_sweep_memory, default_chunk_size
+
+    n_steps = job.train_config.n_steps
+    batch = max(job.settings.batch, job.settings.validation, job.baseline_batch)
+    check_memory(
+        f"training on batches of {batch} scenarios of {n_steps} steps",
+        batch * (2 * math.isqrt(n_steps) + 2) * 512,
+    )
+    if job.heldout != (0, 0):
+        spec = _heldout_spec(job, get_controller(job.controller).default_gains)
+        check_sweep_memory(spec, default_chunk_size(spec, 1))
 
 
 def _heldout_spec(job: TuneJob, gains: Any) -> Any:

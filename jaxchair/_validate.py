@@ -19,6 +19,8 @@ import numpy as np
 
 MAX_INT = 2**63 - 1
 """The largest integer a setting may take (it must fit the int64 it becomes)."""
+MAX_SEED = 2**32 - 1
+"""Seeds are unsigned 32-bit integers: `jax.random.key` takes no more on every platform."""
 MAX_DEPTH = 32
 """Deeper JSON or TOML is refused before parsing (no document of ours nests past 6)."""
 MAX_DOCUMENT_BYTES = 64 * 2**20

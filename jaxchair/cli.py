@@ -62,6 +62,24 @@ def nonnegative_int(text: str) -> int:
     return _int_at_least(text, 0)
 
 
+def seed(text: str) -> int:
+    from ._validate import MAX_SEED
+
+    value = _int_at_least(text, 0)
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed must be < 2^32: {text!r}")
+    return value
+
+
+def host_devices(text: str) -> int:
+    # XLA makes every host device up front: 10^5 of them hang the start for minutes.
+    limit = max(8, 4 * (os.cpu_count() or 1))
+    value = _int_at_least(text, 1)
+    if value > limit:
+        raise argparse.ArgumentTypeError(f"at most {limit} (4 per core): {text!r}")
+    return value
+
+
 def nonnegative_float(text: str) -> float:
     value = finite_float(text)
     if value < 0:
@@ -120,7 +138,7 @@ def _add_sweep_inputs(p: argparse.ArgumentParser) -> None:
         help="random axis: uniform:LOW:HIGH, lhs:LOW:HIGH or normal:MEAN:STD (repeatable)",
     )
     p.add_argument("--samples", type=positive_int, help="number of random samples")
-    p.add_argument("--seed", type=int, help="seed of the random design (default 0)")
+    p.add_argument("--seed", type=seed, help="seed of the random design (default 0)")
     p.add_argument(
         "--param",
         type=name_value,
@@ -166,7 +184,7 @@ def _add_sweep_inputs(p: argparse.ArgumentParser) -> None:
         metavar="STATE=START:STOP:COUNT|STATE=STD",
         help="measurement noise std on a state (theta_b, ..., dtheta_p) (repeatable)",
     )
-    p.add_argument("--noise-seed", type=nonnegative_int, help="noise seed (default 0)")
+    p.add_argument("--noise-seed", type=seed, help="noise seed (default 0)")
     p.add_argument(
         "--delay-periods",
         type=nonnegative_int,
@@ -323,7 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="measurement noise std on theta_b, theta_w, theta_p (rad) or dtheta_b, dtheta_w, "
         "dtheta_p (rad/s) (repeatable; default none)",
     )
-    sim.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed (default 0)")
+    sim.add_argument("--seed", type=seed, default=0, help="noise seed (default 0)")
     sim.add_argument(
         "--delay-periods",
         type=nonnegative_int,
@@ -360,7 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     sw.add_argument(
         "--host-devices",
-        type=positive_int,
+        type=host_devices,
         help="CPU cores to shard over as JAX host devices (default: all)",
     )
     sw.add_argument("--x", help="map x axis (default the first axis)")
@@ -371,7 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument(
         "--num-processes", type=positive_int, help="multi-process run: number of processes"
     )
-    sw.add_argument("--process-id", type=int, help="multi-process run: this process's index")
+    sw.add_argument(
+        "--process-id", type=nonnegative_int, help="multi-process run: this process's index"
+    )
     sw.set_defaults(func=cmd_sweep)
 
     be = sub.add_parser(
@@ -391,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="JSON file (default jaxchair-results/bench.json)",
     )
     be.add_argument(
-        "--host-devices", type=positive_int, help="XLA host devices (default: the core count)"
+        "--host-devices", type=host_devices, help="XLA host devices (default: the core count)"
     )
     be.set_defaults(func=cmd_bench)
 
@@ -414,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     bo.add_argument("--quiet", action="store_true", help="no progress bar")
     bo.add_argument(
         "--host-devices",
-        type=positive_int,
+        type=host_devices,
         help="CPU cores to shard over as JAX host devices (default: all)",
     )
     bo.set_defaults(func=cmd_boundary)
@@ -447,6 +467,8 @@ def _load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for path in paths:
         controller, gains = read_gains_file(path)
+        if controller.name in out:
+            raise UsageError(f"--gains: two files for controller {controller.name!r}")
         out[controller.name] = gains
     return out
 
@@ -746,6 +768,11 @@ def _check_map_axes(args: argparse.Namespace, spec: Any) -> None:
         name = getattr(args, flag)
         if name is not None and name not in spec.axes:
             raise UsageError(f"--{flag} {name!r} is not a swept axis; axes: {', '.join(spec.axes)}")
+    # The maps' defaults: the first two axes.
+    x = args.x or spec.axes[0]
+    y = args.y if args.y is not None else (spec.axes[1] if len(spec.axes) > 1 else None)
+    if x == y:
+        raise UsageError(f"--x and --y are both {x!r}: a map needs two different axes")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -872,9 +899,12 @@ def _add_tune_parser(sub: Any) -> None:
         "--eval-every", type=positive_int, default=5, help="validate every N steps (default 5)"
     )
     tu.add_argument(
-        "--patience", type=int, default=0, help="stop after N validations without gain (0: never)"
+        "--patience",
+        type=nonnegative_int,
+        default=0,
+        help="stop after N validations without gain (0: never)",
     )
-    tu.add_argument("--seed", type=int, default=0, help="root of every random key (default 0)")
+    tu.add_argument("--seed", type=seed, default=0, help="root of every random key (default 0)")
     tu.add_argument(
         "--lr", type=finite_float, default=0.05, help="Adam's peak rate on log-gains (default 0.05)"
     )
@@ -899,7 +929,7 @@ def _add_tune_parser(sub: Any) -> None:
     tu.add_argument(
         "--baseline", default="cmaes", choices=["cmaes", "none"], help="gradient-free baseline"
     )
-    tu.add_argument("--popsize", type=int, help="CMA-ES population (default pycma's)")
+    tu.add_argument("--popsize", type=positive_int, help="CMA-ES population (default pycma's)")
     tu.add_argument(
         "--baseline-batch",
         type=positive_int,
@@ -940,7 +970,7 @@ def _add_tune_parser(sub: Any) -> None:
     )
     tu.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     tu.add_argument("--quiet", action="store_true", help="no progress bars")
-    tu.add_argument("--host-devices", type=positive_int, help="CPU cores to use (default all)")
+    tu.add_argument("--host-devices", type=host_devices, help="CPU cores to use (default all)")
     tu.set_defaults(func=cmd_tune)
 
 
@@ -1034,9 +1064,10 @@ def build_tune_job(args: argparse.Namespace) -> Any:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    from ._tune_job import check_out_folder, run_tune_job
+    from ._tune_job import check_out_folder, check_tune_memory, run_tune_job
 
     job = build_tune_job(args)
+    check_tune_memory(job)
     _check_writable_target(args.out, "--out", folder=True)
     check_out_folder(args.out, job, args.overwrite)
     use_cpu_cores(args.host_devices)
@@ -1083,6 +1114,7 @@ def cmd_boundary(args: argparse.Namespace) -> int:
 
     # Its two files are recomputed whole, so a folder holding them is rewritten; a folder
     # holding anything else, or in use by another run, is refused before any compute.
+    _check_writable_target(args.out, "--out", folder=True)
     if args.out.is_dir():
         probe_lock(args.out)
     check_folder(args.out, boundary_inventory())

@@ -371,6 +371,8 @@ def test_simulate_refuses_gains_and_scenarios_of_another_kind():
         jc.simulate(jc.pendulum(), jc.qsmc(), scenario, jc.HSMCGains(), config=config)
     with pytest.raises(ValueError, match="its state has 2 coordinates"):
         jc.simulate(jc.pendulum(), jc.qsmc(), jc.make_scenario(jc.conventional()), config=config)
+    with pytest.raises(ValueError, match="config: expected a SimConfig, got dict"):
+        jc.simulate(jc.pendulum(), jc.qsmc(), scenario, config={"T": 0.01})
 
 
 # -- the command line: every flag of every command ----------------------------------------
@@ -501,14 +503,49 @@ def _cli(capsys, *argv: str) -> tuple[int, str]:
         (["bench", "--quick", "--out", "/proc/jaxchair/b.json"], "cannot be written"),
         (["tune", "--out", "/proc/jaxchair/t"], "cannot be written"),
         (["reproduce", "--out", "/proc/jaxchair/r"], "cannot be written"),
+        (
+            [
+                "boundary",
+                "--theta-b0",
+                "0:1:3",
+                "--search",
+                "theta_b0",
+                "--tol",
+                "0.1",
+                "--out",
+                "/proc/jaxchair/b",
+            ],
+            "cannot be written",
+        ),
         (["sweep", "--delta-m-b", "-60:0:3", "--T", "0.01"], "swept values out of range"),
         (["boundary", "--theta-b0", "0:1:3", "--search", "theta_b0", "--tol", "1e-300"], "finer"),
         (["tune", "--risk", "cvar:nan"], "needs a finite number"),
+        (["simulate", "--seed", str(2**70)], "a seed must be < 2^32"),
+        (
+            [
+                "sweep",
+                "--random",
+                "theta_b0=uniform:0:1",
+                "--samples",
+                "3",
+                "--noise-seed",
+                str(2**32),
+            ],
+            "< 2^32",
+        ),
+        (["sweep", "--theta-b0", "0:1:3", "--host-devices", "100000"], "4 per core"),
+        (["sweep", "--theta-b0", "0:0.1:3", "--samples", "5"], "belong to a random design"),
+        (["sweep", "--theta-b0", "0:0.1:3", "--y", "theta_b0"], "a map needs two different axes"),
+        (["sweep", "--theta-b0", "0:0.1:3", "--gains", "q.json", "--gains", "q.json"], "two files"),
+        (["tune", "--steps", "1", "--batch", "2"], "CMA-ES baseline needs"),
+        (["tune", "--batch", "1000000000", "--baseline", "none"], "would need about"),
+        (["tune", "--heldout", "20000x20000", "--baseline", "none"], "would need about"),
     ],
 )
 def test_cli_refuses_before_compute(capsys, tmp_path, monkeypatch, argv, needle):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "lqr.json").write_text('{"controller": "lqr_pm", "gains": {}}')
+    (tmp_path / "q.json").write_text('{"controller": "qsmc", "gains": {}}')
     code, err = _cli(capsys, *argv)
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
 
