@@ -42,7 +42,7 @@ OTHER = dataclasses.replace(SPEC, T=0.06)  # another sweep, same chunk size
 ARGV = ["sweep", "--theta-b0=-0.3:0.3:6", "--omega-d", "10", "--T", "0.05", "--dt", "0.001"]
 ARGV += ["--chunk-size", "2", "--quiet"]
 CHUNK = "chunks/qsmc-000001.npz"
-TIMING = ("compute_seconds", "wall_seconds_last_session", "created", "compile_seconds")
+TIMING = ("compute_seconds", "wall_seconds_last_session", "created", "compile_seconds", "history")
 TUNE = ["tune", "--T", "0.05", "--steps", "1", "--batch", "2", "--validation", "2"]
 TUNE += ["--heldout", "none", "--baseline", "none", "--quiet"]
 BOUNDARY = ["boundary", "--controllers", "hsmc", "--theta-b0=0.0:0.4:2", "--delta-m-b=-30:40:4"]
@@ -419,10 +419,11 @@ def test_an_empty_folder_is_fine_and_sweep_files_without_run_json_need_overwrite
 # -- the lock ------------------------------------------------------------------------------
 
 HOLD_LOCK = """
-import importlib.util, sys, time
-spec = importlib.util.spec_from_file_location("store", sys.argv[1])
-store = sys.modules["store"] = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(store)
+import os, sys, time, types
+# The package without its __init__ (which imports JAX): _store needs only _validate.
+package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
+package.__path__ = [os.path.dirname(sys.argv[1])]
+import jaxchair._store as store
 store.FolderLock(sys.argv[2], "test holder").acquire()
 print("locked", flush=True)
 time.sleep(600)
