@@ -29,6 +29,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from ._cf import append_history, flag_attrs
 from ._sweep import MAX_CHUNK, _Engine, run_sweep
 from ._sweep_spec import LONG_NAMES, UNITS, GridAxis, SweepSpec
 
@@ -479,19 +480,32 @@ def _to_dataset(
         balanced_below=(dims, stack("below", False)),
         n_transitions=(line_dims, per_line("count").astype(np.int64)),
         may_have_missed=(line_dims, per_line("may_have_missed")),
-    ).assign_coords({TRANSITION_DIM: np.arange(k)})
+    ).assign_coords(
+        {
+            TRANSITION_DIM: (
+                TRANSITION_DIM,
+                np.arange(k),
+                {"units": "1", "long_name": "index of the transition along the line"},
+            )
+        }
+    )
     ds["boundary"].attrs.update(
         units=units,
         long_name=f"{name} where `balanced` changes (bracket midpoint, within tol/2)",
     )
     ds["boundary_lower"].attrs.update(units=units, long_name="final bracket, lower end")
     ds["boundary_upper"].attrs.update(units=units, long_name="final bracket, upper end")
-    ds["balanced_below"].attrs["long_name"] = "`balanced` at boundary_lower"
-    ds["n_transitions"].attrs["long_name"] = "transitions found along the line"
-    ds["may_have_missed"].attrs["long_name"] = (
-        "coarse scan at its resolution limit here (a single-point feature, or a transition "
-        "count unlike a neighbouring line's): transitions narrower than the coarse spacing "
-        "may be missed; they can be missed on any line"
+    ds["balanced_below"].attrs.update(
+        flag_attrs("`balanced` at boundary_lower", "not_balanced balanced")
+    )
+    ds["n_transitions"].attrs.update(units="1", long_name="transitions found along the line")
+    ds["may_have_missed"].attrs.update(
+        flag_attrs(
+            "coarse scan at its resolution limit here (a single-point feature, or a transition "
+            "count unlike a neighbouring line's): transitions narrower than the coarse spacing "
+            "may be missed; they can be missed on any line",
+            "resolved at_resolution_limit",
+        )
     )
     n_coarse = int(spec.n_points) * len(controllers)
     n_bisect = sum(r.bisection_evaluations for r in results.values())
@@ -501,6 +515,9 @@ def _to_dataset(
     ds.attrs.update(
         {
             "title": "jaxchair boundary",
+            "history": append_history(
+                coarse.attrs, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "find_boundary"
+            ),
             "search_axis": axis.name,
             "line_axes": ", ".join(line_names),
             "tol": tol,

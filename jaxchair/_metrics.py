@@ -70,6 +70,65 @@ class Metrics:
 
 METRIC_NAMES: tuple[str, ...] = tuple(Metrics.__dataclass_fields__)
 
+# What each metric is, for self-describing files (CF conventions: `units` in UDUNITS
+# spelling, a `long_name`; the booleans are CF flags, 0/1 with `flag_meanings` and no
+# units). A decoupling determinant is of the 2x2 block of M̂⁻¹ (entries in kg⁻¹ m⁻²).
+METRIC_UNITS: dict[str, str] = {
+    "t_fall": "s",
+    "max_abs_theta_b": "rad",
+    "max_abs_theta_p": "rad",
+    "final_theta_b": "rad",
+    "final_dtheta_b": "rad/s",
+    "final_dtheta_w": "rad/s",
+    "final_speed_error": "rad/s",
+    "rms_speed_error": "rad/s",
+    "settling_time": "s",
+    "peak_abs_tau_w": "N m",
+    "peak_abs_tau_p": "N m",
+    "peak_abs_power_w": "W",
+    "peak_abs_power_p": "W",
+    "energy_w": "J",
+    "energy_p": "J",
+    "min_abs_det": "kg-2 m-4",
+    "saturated_fraction": "1",
+}
+METRIC_FLAG_MEANINGS: dict[str, str] = {
+    "fell": "upright fell",
+    "diverged": "finite diverged",
+    "balanced": "not_balanced balanced",
+    "pendulum_overrun": "within_range overrun",
+}
+"""The boolean metrics: the CF `flag_meanings` of their values 0 (false) and 1 (true)."""
+METRIC_LONG_NAMES: dict[str, str] = {
+    "fell": "fell: |θ_b| reached theta_fall or the state stopped being finite",
+    "diverged": "diverged: the state became non-finite (frozen at its last finite state)",
+    "balanced": "balanced: upright, |θ_b| and |θ̇_b| within the balance band at the end, "
+    "pendulum within its range",
+    "pendulum_overrun": "pendulum overrun: max |θ_p| exceeded theta_p_max",
+    "t_fall": "time of the fall (missing where the run did not fall)",
+    "max_abs_theta_b": "max |θ_b|, body pitch, before a fall",
+    "max_abs_theta_p": "max |θ_p|, pendulum angle, before a fall",
+    "final_theta_b": "body pitch θ_b at the end (at the fall if it fell)",
+    "final_dtheta_b": "body pitch rate θ̇_b at the end (at the fall if it fell)",
+    "final_dtheta_w": "wheel speed θ̇_w at the end (at the fall if it fell)",
+    "final_speed_error": "wheel-speed error θ̇_w − ω_d at the end (at the fall if it fell)",
+    "rms_speed_error": "RMS of the wheel-speed error θ̇_w − ω_d over the sample instants",
+    "settling_time": "last time |θ_b| exceeded the balance band",
+    "peak_abs_tau_w": "peak |τ_w|, wheel torque applied, at the sample instants",
+    "peak_abs_tau_p": "peak |τ_p|, pendulum torque applied, at the sample instants",
+    "peak_abs_power_w": "peak |P_w| = |τ_w θ̇_w|, wheel power, at the sample instants",
+    "peak_abs_power_p": "peak |P_p| = |τ_p θ̇_p|, pendulum power, at the sample instants",
+    "energy_w": "wheel energy ∫|P_w| dt",
+    "energy_p": "pendulum energy ∫|P_p| dt",
+    "min_abs_det": "min |det| of QSMC's decoupling matrix (missing where not QSMC)",
+    "saturated_fraction": "fraction of the control instants at which a commanded torque "
+    "exceeded its limit",
+}
+METRIC_NAN_MISSING: frozenset[str] = frozenset({"t_fall", "min_abs_det"})
+"""The metrics in which NaN means "none" (never fell; no decoupling matrix): in files NaN is
+their CF `_FillValue`, a missing value. The others are numbers (a fallen or diverged run is
+frozen at a finite state), so their files declare no missing values."""
+
 
 @pytree_dataclass
 class MetricsAccumulator:

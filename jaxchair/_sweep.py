@@ -22,9 +22,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._cf import decode as cf_decode
+from ._cf import encode as cf_encode
+from ._cf import flag_attrs, global_attrs
 from ._controllers import DEFAULT_MODEL, get_controller
 from ._io import atomic_write_text, gains_to_dict
-from ._metrics import METRIC_NAMES
+from ._metrics import (
+    METRIC_FLAG_MEANINGS,
+    METRIC_LONG_NAMES,
+    METRIC_NAMES,
+    METRIC_NAN_MISSING,
+    METRIC_UNITS,
+)
 from ._models import get_model
 from ._params import PARAM_NAMES, TABLE_2
 from ._realism import check_realism, sensing_key
@@ -680,35 +689,58 @@ def to_dataset(
     else:
         dims = ("controller", "sample")
         shape = (spec.samples,)
-        coords = {"sample": np.arange(spec.samples)}
+        coords = {
+            "sample": (
+                "sample",
+                np.arange(spec.samples),
+                {"units": "1", "long_name": "index of the random sample"},
+            )
+        }
         coords.update({k: ("sample", v, axis_attrs(k)) for k, v in points.items()})
-    coords["controller"] = list(spec.controllers)
+    coords["controller"] = ("controller", list(spec.controllers), {"long_name": "controller"})
     data_vars = {
-        name: (dims, np.stack([metrics[c][name].reshape(shape) for c in spec.controllers]))
+        name: (
+            dims,
+            np.stack([metrics[c][name].reshape(shape) for c in spec.controllers]),
+            metric_attrs(name),
+        )
         for name in METRIC_NAMES
     }
     ds = xr.Dataset(data_vars, coords=coords)
-    for name in METRIC_NAMES:
-        ds[name].attrs["long_name"] = name
+    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     ds.attrs.update(
         {
-            "title": "jaxchair sweep",
+            **global_attrs("jaxchair sweep", created, "run_sweep"),
             "spec": spec.to_json(),
             "design": spec.design,
             "models": json.dumps({c: DEFAULT_MODEL[c] for c in spec.controllers}),
             "jaxchair_version": __version__,
             "jax_version": jax.__version__,
-            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "created": created,
             **attrs,
         }
     )
     return ds
 
 
+def metric_attrs(name: str) -> dict[str, Any]:
+    """A metric's CF attributes: `units` and `long_name`, or a boolean's flag attributes."""
+    if name in METRIC_FLAG_MEANINGS:
+        return flag_attrs(METRIC_LONG_NAMES[name], METRIC_FLAG_MEANINGS[name])
+    return {"units": METRIC_UNITS[name], "long_name": METRIC_LONG_NAMES[name]}
+
+
+NAN_MISSING = METRIC_NAN_MISSING | {"boundary", "boundary_lower", "boundary_upper"}
+"""Variables of sweep and boundary datasets in which NaN means "missing" (`_FillValue`):
+metrics that can be "none", and the NaN padding of a boundary's transitions."""
+
+
 def save_dataset(ds: Any, path: str | Path) -> None:
-    """Write a sweep dataset as NetCDF-4, atomically (no temporary file stays on failure)."""
+    """Write a sweep (or boundary) dataset as CF-1.10 NetCDF-4, atomically (no temporary
+    file stays on failure); `load_dataset` reads it back as it was (`jaxchair._cf`)."""
+    ds, encoding = cf_encode(ds, NAN_MISSING)
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4")
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
 
 
 def load_dataset(path: str | Path) -> Any:
@@ -721,7 +753,7 @@ def load_dataset(path: str | Path) -> Any:
     if not path.exists():
         raise ValueError(f"no sweep dataset at {str(path)!r}")
     with xr.open_dataset(path, engine="netcdf4") as ds:
-        return ds.load()
+        return cf_decode(ds.load())
 
 
 def spec_of(ds: Any) -> SweepSpec:
