@@ -1,4 +1,4 @@
-"""Files jaxchair reads and writes: gains JSON, metrics JSON, trajectory NPZ.
+"""Files jaxchair reads and writes: gains JSON, metrics JSON, trajectory NPZ or NetCDF.
 
 Nothing here unpickles: NPZ files are written from plain arrays and read with
 `allow_pickle=False`; JSON holds NaN as `null`.
@@ -147,6 +147,132 @@ def save_trajectory_npz(
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+TRAJECTORY_SUFFIXES = (".npz", ".nc")
+"""The trajectory formats `jaxchair simulate --out` writes, chosen by the file's suffix."""
+STATE_NAMES = ("theta_b", "theta_w", "theta_p")
+_STATE_LONG_NAMES = {
+    "theta_b": "body pitch θ_b",
+    "theta_w": "wheel angle θ_w",
+    "theta_p": "pendulum angle θ_p, relative to the body",
+}
+_RATE_LONG_NAMES = {
+    "theta_b": "body pitch rate θ̇_b",
+    "theta_w": "wheel speed θ̇_w",
+    "theta_p": "pendulum rate θ̇_p, relative to the body",
+}
+TIME = "t"
+"""The time dimension (and coordinate) of a trajectory file."""
+_INPUTS = ("w", "p")
+_INPUT_LONG_NAMES = {"w": "wheel", "p": "pendulum"}
+TRAJECTORY_DIAGNOSTICS: dict[str, dict[str, str]] = {
+    "sigma1": {"units": "rad/s", "long_name": "sliding surface σ1 = c1 e1 + e2 (body pitch)"},
+    "sigma2": {"units": "rad/s", "long_name": "sliding surface σ2 = c2 e3 + e4 (wheel)"},
+    "sigma_s": {"units": "rad/s", "long_name": "HSMC second-layer surface σ_s = α σ1 + β σ2"},
+    "decoupling_det": {"units": "kg-2 m-4", "long_name": "det of QSMC's decoupling matrix"},
+    "cost_to_go": {
+        "units": "s",
+        "long_name": "LQR cost-to-go x̃ᵀ P x̃ (the remaining ∫ x̃ᵀ Q x̃ + uᵀ R u dt)",
+    },
+}
+"""CF attributes of the controllers' diagnostics in a trajectory file."""
+
+
+def trajectory_dataset(trajectory: dict, final_state: Any, info: dict[str, str]) -> Any:
+    """A recorded trajectory as a CF-1.10 xarray Dataset (`save_trajectory_netcdf`).
+
+    One time dimension `t` (the sample instants t_k = k dt, in s); each column of `q`, `dq`,
+    `tau`, `power` (and `tau_cmd`, `q_meas`, `dq_meas` where present) a named variable
+    (`theta_b`, `dtheta_b`, `tau_w`, `power_w`, `tau_cmd_w`, `theta_b_measured`, ...) with
+    units; the controller's diagnostics; `alive` as a CF flag; the final state as scalar
+    variables `final_theta_b`, `final_dtheta_b`, ...; `info` (model, controller, run) as
+    global attributes. The values are the trajectory's own arrays, not recomputed.
+    """
+    import time
+
+    import xarray as xr
+
+    from ._cf import flag_attrs, global_attrs
+
+    arrays = {k: np.asarray(v) for k, v in trajectory.items()}
+    t = arrays.pop("t")
+    data: dict[str, Any] = {}
+
+    def columns(key: str, names: tuple[str, ...], fmt: str, attrs: Any) -> None:
+        values = arrays.pop(key, None)
+        if values is None:
+            return
+        if values.ndim != 2 or values.shape[1] > len(names):
+            raise ValueError(f"trajectory {key!r} has shape {values.shape}")
+        for i in range(values.shape[1]):
+            data[fmt.format(names[i])] = (TIME, values[:, i], attrs(names[i]))
+
+    def state(units: str, long_names: dict[str, str], extra: str = "") -> Any:
+        return lambda n: {"units": units, "long_name": long_names[n] + extra}
+
+    def inputs(units: str, what: str) -> Any:
+        return lambda n: {"units": units, "long_name": f"{_INPUT_LONG_NAMES[n]} {what}"}
+
+    columns("q", STATE_NAMES, "{}", state("rad", _STATE_LONG_NAMES))
+    columns("dq", STATE_NAMES, "d{}", state("rad/s", _RATE_LONG_NAMES))
+    columns("tau", _INPUTS, "tau_{}", inputs("N m", "torque applied to the plant"))
+    columns("power", _INPUTS, "power_{}", inputs("W", "power P = τ θ̇"))
+    columns("tau_cmd", _INPUTS, "tau_cmd_{}", inputs("N m", "torque the controller commanded"))
+    measured = ", as the controller measured it"
+    columns("q_meas", STATE_NAMES, "{}_measured", state("rad", _STATE_LONG_NAMES, measured))
+    columns("dq_meas", STATE_NAMES, "d{}_measured", state("rad/s", _RATE_LONG_NAMES, measured))
+    alive = arrays.pop("alive", None)
+    if alive is not None:
+        data["alive"] = (
+            TIME,
+            alive,
+            flag_attrs("alive: not fallen before this sample instant", "fallen alive"),
+        )
+    for key, values in arrays.items():  # the controller's diagnostics
+        attrs = TRAJECTORY_DIAGNOSTICS.get(key, {"long_name": key})
+        data[key] = (TIME, values, dict(attrs))
+    q, dq = np.asarray(final_state.q), np.asarray(final_state.dq)
+    for i in range(q.shape[-1]):
+        name = STATE_NAMES[i]
+        data[f"final_{name}"] = ((), q[i], state("rad", _STATE_LONG_NAMES, ", at T")(name))
+        data[f"final_d{name}"] = ((), dq[i], state("rad/s", _RATE_LONG_NAMES, ", at T")(name))
+    # `t`, not `time`: CF takes a coordinate named `time` for calendar time, which needs
+    # units "s since <date>"; a run's time is elapsed time, so plain "s" under another name.
+    time_attrs = {"units": "s", "long_name": "time since the start of the run, t_k = k dt"}
+    ds = xr.Dataset(data, coords={TIME: (TIME, t, time_attrs)})
+    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    ds.attrs.update(global_attrs("jaxchair simulate trajectory", created, "simulate"))
+    ds.attrs.update({k: str(v) for k, v in info.items()})
+    return ds
+
+
+def save_trajectory_netcdf(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a recorded trajectory as CF-1.10 NetCDF-4 (`trajectory_dataset`), atomically:
+    for readers outside Python (MATLAB's `ncread`, Julia's NCDatasets)."""
+    from ._cf import encode
+    from ._store import atomic_path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds, encoding = encode(trajectory_dataset(trajectory, final_state, info))
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+
+
+def save_trajectory(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a trajectory as `.npz` or `.nc`, by `path`'s suffix (`TRAJECTORY_SUFFIXES`)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".nc":
+        save_trajectory_netcdf(path, trajectory, final_state, info)
+    elif suffix == ".npz":
+        save_trajectory_npz(path, trajectory, final_state, info)
+    else:
+        raise ValueError(f"a trajectory file ends in .npz or .nc, not {str(path)!r}")
 
 
 def load_trajectory_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:

@@ -354,7 +354,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="float64",
         help="floating precision (default float64)",
     )
-    sim.add_argument("--out", type=Path, metavar="FILE.npz", help="write the trajectory here")
+    sim.add_argument(
+        "--out",
+        type=Path,
+        metavar="FILE.npz|FILE.nc",
+        help="write the trajectory here: NumPy .npz, or CF NetCDF .nc (MATLAB, Julia)",
+    )
     sim.add_argument(
         "--json", type=Path, metavar="FILE", help="write the metrics JSON here (default: stdout)"
     )
@@ -522,7 +527,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     from ._config import SimConfig
     from ._controllers import get_controller
-    from ._io import gains_to_dict, load_gains, save_trajectory_npz, to_jsonable, write_json
+    from ._io import (
+        TRAJECTORY_SUFFIXES,
+        gains_to_dict,
+        load_gains,
+        save_trajectory,
+        to_jsonable,
+        write_json,
+    )
     from ._params import PARAM_NAMES, TABLE_2, perturbed
     from ._realism import ACTUATOR_NAMES
     from ._runner import resolve_pairing, run_scenario
@@ -574,6 +586,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for target, what in ((args.out, "--out"), (args.json, "--json")):
         if target is not None:
             _check_writable_target(target, what)
+    if args.out is not None and args.out.suffix.lower() not in TRAJECTORY_SUFFIXES:
+        raise UsageError(
+            f"--out {str(args.out)!r}: a trajectory file ends in .npz (NumPy) or .nc (NetCDF)"
+        )
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
     _check_run_memory(model, controller_name, config, args, dtype, actuators, sensing)
 
@@ -616,12 +632,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             "metrics": result.metrics,
         }
         if args.out is not None:
-            save_trajectory_npz(
-                args.out,
-                result.trajectory,
-                result.final_state,
-                {"model": model, "controller": controller_name},
-            )
+            info = {"model": model, "controller": controller_name}
+            if args.out.suffix.lower() == ".nc":  # the run's description, for readers outside
+                info["run"] = json.dumps(to_jsonable(doc), allow_nan=False)
+            save_trajectory(args.out, result.trajectory, result.final_state, info)
             print(f"wrote trajectory {args.out}", file=sys.stderr)
         if args.json is not None:
             write_json(args.json, doc)
