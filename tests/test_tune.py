@@ -17,6 +17,8 @@ from jaxchair._io import gains_to_dict
 from jaxchair._store import check_folder, tune_inventory
 from jaxchair.cli import main
 
+from .cf_checker import assert_cf_file
+
 SHORT = jc.SimConfig(T=0.3)
 SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 
@@ -249,6 +251,7 @@ def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     capsys.readouterr()
     swept = jc.load_dataset(sweep_out / "sweep.nc")
     heldout = jc.load_dataset(out / "heldout" / "tuned" / "sweep.nc")
+    assert_cf_file(out / "heldout" / "tuned" / "sweep.nc")  # held-out maps are CF files too
     for name in ("balanced", "peak_abs_tau_w", "max_abs_theta_b"):
         np.testing.assert_array_equal(swept[name].values, heldout[name].values, err_msg=name)
 
