@@ -17,7 +17,7 @@ import numpy as np
 
 from ._controllers import Controller
 from ._pytree import as_dict
-from ._validate import loads_json, numbers, string, table
+from ._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
 
 
 def to_jsonable(value: Any) -> Any:
@@ -68,7 +68,13 @@ def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) ->
       `ValueError` (which covers JSON's decode errors and the nesting limits).
     """
     try:
-        return parse(Path(path).read_text(encoding="utf-8"))
+        # Read one byte past the limit, never more: /dev/zero or a huge file is refused,
+        # not loaded into memory.
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_DOCUMENT_BYTES + 1)
+        if len(data) > MAX_DOCUMENT_BYTES:
+            raise ValueError(f"larger than {MAX_DOCUMENT_BYTES // 2**20} MiB")
+        return parse(data.decode("utf-8"))
     except FileNotFoundError:
         raise ValueError(f"{what} {str(path)!r} does not exist") from None
     except IsADirectoryError:

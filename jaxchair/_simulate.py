@@ -107,11 +107,14 @@ def make_scenario(
 
     Arguments may be tracers, so this composes with `jax.vmap`.
     """
-    check_values(
-        "make_scenario",
-        {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b},
-        dict.fromkeys(("theta_b0", "omega_d", "delta_m_b"), "finite"),
-    )
+    inputs = {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b}
+    check_values("make_scenario", inputs, dict.fromkeys(inputs, "finite"))
+    for name, value in inputs.items():
+        if not isinstance(value, jax.core.Tracer) and np.ndim(value) != 0:
+            raise ValueError(
+                f"make_scenario.{name}: one scenario takes a scalar, got shape "
+                f"{np.shape(value)} (jax.vmap(make_scenario) makes a batch)"
+            )
     dtype = jnp.result_type(float) if dtype is None else dtype
     deltas = dict(plant_deltas or {})
     deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b

@@ -324,6 +324,10 @@ class ScenarioBox:
         # The plant at the box's corners must be physical, as `sweep` and `simulate` demand:
         # every parameter rule is a lower bound, so the low corner decides (m_b: its own low
         # value, or the nominal one, plus the lowest Δm_b).
+        if "m_b" in self.params and ranges["delta_m_b"] != (0.0, 0.0):
+            # As in a sweep: an absolute plant mass and a mass error are two names for one
+            # quantity (set delta_m_b to 0 to give m_b itself).
+            raise ValueError("ScenarioBox: give an m_b range or a delta_m_b range, not both")
         low = {k: ranges[k][0] for k in self.params}
         low["m_b"] = low.get("m_b", TABLE_2.m_b) + ranges["delta_m_b"][0]
         try:

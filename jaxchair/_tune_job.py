@@ -145,6 +145,14 @@ class TuneJob:
         if len(heldout) != 2:
             raise ValueError(f"TuneJob.heldout: expected two counts, got {self.heldout!r}")
         put("heldout", tuple(integer("TuneJob.heldout", n) for n in heldout))
+        start = gains_to_dict(controller.make_gains(**(self.gains or {})))
+        flat = [n for n in self.names or controller.gain_names if not start[n] > 0]
+        if flat:  # gains are tuned in log space
+            raise ValueError(
+                f"tune: cannot tune gain(s) {flat} of {self.controller!r} from a value <= 0 "
+                "(gains are tuned in log space); start from positive values or leave them "
+                "out of --tune"
+            )
         if self.baseline == "cmaes":  # CMA-ES gets the gradient run's budget: one generation
             n_gains = len(self.names or controller.gain_names)
             popsize = self.popsize or 4 + int(3 * math.log(n_gains))  # pycma's default

@@ -436,6 +436,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_BOUNDARY_DIR,
         help=f"output folder (default {DEFAULT_BOUNDARY_DIR})",
     )
+    bo.add_argument(
+        "--overwrite", action="store_true", help="replace the boundary --out already holds"
+    )
     bo.add_argument("--quiet", action="store_true", help="no progress bar")
     bo.add_argument(
         "--host-devices",
@@ -1126,12 +1129,16 @@ def cmd_boundary(args: argparse.Namespace) -> int:
     check_boundary(spec, args.search, args.tol)  # before any compute, as every input
     from ._store import FolderLock, boundary_inventory, check_folder, clean, probe_lock
 
-    # Its two files are recomputed whole, so a folder holding them is rewritten; a folder
-    # holding anything else, or in use by another run, is refused before any compute.
+    # Its two files are recomputed whole: a folder holding them is rewritten with
+    # --overwrite; one holding anything else, or in use by another run, is refused.
     _check_writable_target(args.out, "--out", folder=True)
     if args.out.is_dir():
         probe_lock(args.out)
     check_folder(args.out, boundary_inventory())
+    if (args.out / "boundary.nc").exists() and not args.overwrite:
+        raise UsageError(
+            f"--out {str(args.out)!r} already holds a boundary; use --overwrite to replace it"
+        )
     use_cpu_cores(args.host_devices)
 
     def compute():

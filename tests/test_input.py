@@ -357,6 +357,7 @@ def test_gains_constructors_accept_or_refuse(name, kwargs):
         ({"theta_b0": float("nan")}, "make_scenario.theta_b0: must be finite"),
         ({"omega_d": True}, "make_scenario.omega_d: must be a real number"),
         ({"delta_m_b": [[1.0]]}, "make_scenario.delta_m_b: must be a scalar or a 1-D batch"),
+        ({"theta_b0": [0.1, 0.2]}, "make_scenario.theta_b0: one scenario takes a scalar"),
     ],
 )
 def test_make_scenario_names_the_argument(kwargs, needle):
@@ -520,6 +521,10 @@ def _cli(capsys, *argv: str) -> tuple[int, str]:
         (["sweep", "--delta-m-b", "-60:0:3", "--T", "0.01"], "swept values out of range"),
         (["boundary", "--theta-b0", "0:1:3", "--search", "theta_b0", "--tol", "1e-300"], "finer"),
         (["tune", "--risk", "cvar:nan"], "needs a finite number"),
+        (["tune", "--param", "m_b=40:60"], "an m_b range or a delta_m_b range, not both"),
+        (["tune", "--tune", "rho1", "--gains", "flat.json"], "from a value <= 0"),
+        (["sweep", "--spec", "/dev/zero"], "larger than 64 MiB"),
+        (["simulate", "--gains", "/dev/zero"], "larger than 64 MiB"),
         (["simulate", "--seed", str(2**70)], "a seed must be < 2^32"),
         (
             [
@@ -546,6 +551,7 @@ def test_cli_refuses_before_compute(capsys, tmp_path, monkeypatch, argv, needle)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "lqr.json").write_text('{"controller": "lqr_pm", "gains": {}}')
     (tmp_path / "q.json").write_text('{"controller": "qsmc", "gains": {}}')
+    (tmp_path / "flat.json").write_text('{"controller": "qsmc", "gains": {"rho1": 0}}')
     code, err = _cli(capsys, *argv)
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
 

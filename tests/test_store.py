@@ -657,9 +657,13 @@ def test_boundary_leaves_no_temporary_file_when_writing_fails(tmp_path, capsys, 
     capsys.readouterr()
     assert list(folder.iterdir()) == []  # no temporary file, no lock file
     monkeypatch.setattr(xr.Dataset, "to_netcdf", real)
-    for _ in range(2):  # the second run rewrites its own two files
-        assert main([*BOUNDARY, "--out", str(folder)]) == 0
-        assert sorted(p.name for p in folder.iterdir()) == ["boundary.nc", "boundary_map.png"]
+    assert main([*BOUNDARY, "--out", str(folder)]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["boundary.nc", "boundary_map.png"]
+    capsys.readouterr()
+    assert main([*BOUNDARY, "--out", str(folder)]) == 2  # a boundary is not replaced unasked
+    assert "already holds a boundary; use --overwrite" in one_line(capsys.readouterr().err)
+    assert main([*BOUNDARY, "--out", str(folder), "--overwrite"]) == 0  # its own two files
+    assert sorted(p.name for p in folder.iterdir()) == ["boundary.nc", "boundary_map.png"]
     capsys.readouterr()
 
 
