@@ -1,7 +1,8 @@
 """Pictures: the counterparts of the paper's Figures 2–21 and an overview.
 
-Matplotlib with the Agg backend (files, no screen). Line styles differ as well as colours,
-so the figures read in greyscale.
+Figures are written to files with whatever backend matplotlib has; importing this module
+leaves the caller's backend alone (the command line picks Agg). Line styles differ as well
+as colours, so the figures read in greyscale.
 """
 
 from __future__ import annotations
@@ -10,11 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 STYLE = {
     "hsmc": {"color": "#1f4e9c", "linestyle": "-", "label": "CM (HSMC)"},

@@ -1362,6 +1362,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         _DEBUG = args.debug
         import jax
+        import matplotlib
+
+        matplotlib.use("Agg")  # a command draws into files, never onto a screen
 
         use_wide_vectors()
         jax.config.update("jax_enable_x64", True)  # entry points choose float64 unless asked

@@ -630,3 +630,21 @@ def test_sweep_says_how_much_work_it_is(capsys, tmp_path):
     code, err = _cli(capsys, *argv, "--out", str(tmp_path / "s"))
     assert code == 0, err
     assert "3 scenarios x 1 controllers x 10 steps = 30 scenario-steps" in err
+
+
+def test_import_has_no_side_effects():
+    """`import jaxchair` leaves matplotlib's backend and XLA_FLAGS as the caller set them."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import os, jaxchair, matplotlib; "
+        "print(matplotlib.get_backend(), os.environ.get('XLA_FLAGS', '<unset>'))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    env["MPLBACKEND"] = "svg"
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.split() == ["svg", "<unset>"], out.stdout
