@@ -72,6 +72,11 @@ class SimConfig:
                 f"{periods} control periods"
             )
 
+    def delay_buffer_bytes(self, n_dof: int, itemsize: int) -> int:
+        """Bytes of the carried buffer of delayed measurements of one run: `delay_periods`
+        readings of `n_dof` coordinates and their rates."""
+        return self.delay_periods * 2 * n_dof * itemsize
+
     @property
     def n_steps(self) -> int:
         return round(self.T / self.dt)

@@ -17,6 +17,7 @@ import numpy as np
 
 from ._controllers import Controller
 from ._pytree import as_dict
+from ._store import atomic_path
 from ._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
 
 
@@ -42,14 +43,8 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write `text` to `path` via a temporary file and a rename (no half-written files)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def write_json(path: str | os.PathLike, data: Any) -> None:
@@ -145,14 +140,8 @@ def save_trajectory_npz(
     arrays["dq_final"] = np.asarray(final_state.dq)
     for key, value in info.items():
         arrays[key] = np.asarray(str(value))
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".npz") as tmp:  # np.savez wants the .npz ending
         np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 TRAJECTORY_SUFFIXES = (".npz", ".nc")
@@ -259,7 +248,6 @@ def save_trajectory_netcdf(
     """Write a recorded trajectory as CF-1.10 NetCDF-4 (`trajectory_dataset`), atomically:
     for readers outside Python (MATLAB's `ncread`, Julia's NCDatasets)."""
     from ._cf import encode
-    from ._store import atomic_path
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -103,7 +103,7 @@ def run_memory_bytes(
     leaves = jax.tree_util.tree_leaves(shapes.trajectory) if record else []
     trajectory = sum(int(np.prod(x.shape)) * x.dtype.itemsize for x in leaves)
     n_dof = scenario.initial.q.shape[-1]
-    return trajectory + config.delay_periods * 2 * n_dof * jnp.dtype(dtype).itemsize
+    return trajectory + config.delay_buffer_bytes(n_dof, jnp.dtype(dtype).itemsize)
 
 
 def run_scenario(

@@ -112,8 +112,8 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 def temp_target(name: str) -> str | None:
     """The file a temporary name of ours (`.NAME.TAG.tmp[.npz]`) stands for, else None.
 
-    TAG is a process id (`temp_path`) or `tempfile.mkstemp`'s random letters
-    (`jaxchair._io.atomic_write_text`).
+    TAG is a process id (`temp_path`), or `tempfile.mkstemp`'s random letters in files
+    that versions before `atomic_path` left behind.
     """
     for ending in (".tmp", ".tmp.npz"):
         if name.startswith(".") and name.endswith(ending):

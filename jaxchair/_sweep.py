@@ -192,9 +192,9 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
 
 def bytes_per_scenario(spec: SweepSpec) -> int:
     """Working memory of one scenario of a chunk: `BYTES_PER_SCENARIO` plus the carried
-    buffer of delayed measurements (`delay_periods` readings of up to 3 + 3 coordinates)."""
+    buffer of delayed measurements (of up to 3 coordinates: the pendulum model)."""
     itemsize = jnp.dtype(_dtype(spec)).itemsize
-    return BYTES_PER_SCENARIO + spec.delay_periods * 6 * itemsize
+    return BYTES_PER_SCENARIO + spec.sim_config.delay_buffer_bytes(3, itemsize)
 
 
 def check_sweep_memory(spec: SweepSpec, chunk_size: int) -> None:

@@ -656,7 +656,7 @@ def _check_run_memory(model, controller, config, args, dtype, actuators, sensing
 
     # A recorded step is ~0.1 KiB: only a long run can come near the limit, so only a long
     # run pays for tracing its shapes.
-    rough = config.n_steps * 1024 * (args.out is not None) + config.delay_periods * 48
+    rough = config.n_steps * 1024 * (args.out is not None) + config.delay_buffer_bytes(3, 8)
     if rough < 0.1 * MEMORY_FRACTION * (physical_memory_bytes() or 0):
         return
     needed = run_memory_bytes(
