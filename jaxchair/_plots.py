@@ -253,8 +253,13 @@ def _map_axes(ds: Any, x: str | None, y: str | None) -> tuple[str, str | None]:
         names = [c for c in ds.coords if ds[c].dims == ("sample",) and c != "sample"]
     else:
         names = dims
-    x = x or names[0]
-    y = y if y is not None else (names[1] if len(names) > 1 else None)
+    return default_map_axes(names, x, y)
+
+
+def default_map_axes(axes: Sequence[str], x: str | None, y: str | None) -> tuple[str, str | None]:
+    """The inputs a map draws: `x` and `y` where given, else the first two swept axes."""
+    x = x or axes[0]
+    y = y if y is not None else (axes[1] if len(axes) > 1 else None)
     return x, y
 
 

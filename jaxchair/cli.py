@@ -785,9 +785,9 @@ def _check_map_axes(args: argparse.Namespace, spec: Any) -> None:
         name = getattr(args, flag)
         if name is not None and name not in spec.axes:
             raise UsageError(f"--{flag} {name!r} is not a swept axis; axes: {', '.join(spec.axes)}")
-    # The maps' defaults: the first two axes.
-    x = args.x or spec.axes[0]
-    y = args.y if args.y is not None else (spec.axes[1] if len(spec.axes) > 1 else None)
+    from ._plots import default_map_axes
+
+    x, y = default_map_axes(spec.axes, args.x, args.y)
     if x == y:
         raise UsageError(f"--x and --y are both {x!r}: a map needs two different axes")
 
