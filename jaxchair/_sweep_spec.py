@@ -216,18 +216,12 @@ class SweepSpec:
     def from_dict(cls, d: Any) -> SweepSpec:
         """A spec from plain data (JSON, TOML via `read_spec_toml`), checked strictly."""
         d = table("sweep spec", d, known=[f.name for f in dataclasses.fields(cls)])
-        d["grid"] = tuple(
-            GridAxis(**table(f"sweep spec: grid[{i}]", a, known=GRID_KEYS))
-            if set(a) >= set(GRID_KEYS)
-            else _missing(f"grid[{i}]", GRID_KEYS, a)
-            for i, a in enumerate(_tables("grid", d.get("grid", ())))
-        )
-        d["random"] = tuple(
-            RandomAxis(**table(f"sweep spec: random[{i}]", a, known=RANDOM_KEYS))
-            if set(a) >= set(RANDOM_KEYS)
-            else _missing(f"random[{i}]", RANDOM_KEYS, a)
-            for i, a in enumerate(_tables("random", d.get("random", ())))
-        )
+        for field, kind, keys in (
+            ("grid", GridAxis, GRID_KEYS),
+            ("random", RandomAxis, RANDOM_KEYS),
+        ):
+            items = sequence(f"sweep spec: {field}", d.get(field, ()))
+            d[field] = tuple(_axis(f"{field}[{i}]", kind, keys, a) for i, a in enumerate(items))
         if "controllers" in d:
             d["controllers"] = tuple(sequence("sweep spec: controllers", d["controllers"]))
         return cls(**d)
@@ -237,14 +231,13 @@ GRID_KEYS = ("name", "start", "stop", "count")
 RANDOM_KEYS = ("name", "distribution", "a", "b")
 
 
-def _tables(field: str, value: Any) -> list[dict[str, Any]]:
-    items = sequence(f"sweep spec: {field}", value)
-    return [table(f"sweep spec: {field}[{i}]", a) for i, a in enumerate(items)]
-
-
-def _missing(where: str, keys: tuple[str, ...], given: dict[str, Any]) -> Any:
-    missing = [k for k in keys if k not in given]
-    raise ValueError(f"sweep spec: {where}: missing {', '.join(missing)}")
+def _axis(where: str, kind: type, keys: tuple[str, ...], value: Any) -> Any:
+    """An axis from its table, which must hold exactly `keys`."""
+    value = table(f"sweep spec: {where}", value, known=keys)
+    missing = [k for k in keys if k not in value]
+    if missing:
+        raise ValueError(f"sweep spec: {where}: missing {', '.join(missing)}")
+    return kind(**value)
 
 
 def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
