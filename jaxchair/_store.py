@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validate import InputError
+from ._validate import InputError, loads_json
 
 FORMAT_VERSION = 1
 """Version of the run files and chunk files written here (`format_version`)."""
@@ -362,15 +362,15 @@ def read_json_file(path: Path, hint: str) -> Any:
     try:
         if path.stat().st_size > MAX_RUN_FILE_BYTES:
             raise FolderError(f"{str(path)!r} is too large to be a jaxchair run file; {hint}")
-        return json.loads(path.read_bytes().decode("utf-8"))
+        return loads_json(path.read_bytes().decode("utf-8"))
     except FolderError:
         raise
     except UnicodeDecodeError:
         why = "not UTF-8 text"
     except json.JSONDecodeError as exc:
         why = f"not JSON: {exc.msg} at line {exc.lineno}"
-    except RecursionError:
-        why = "nested too deeply"
+    except ValueError as exc:  # nested too deeply, or a NaN literal (strict JSON)
+        why = str(exc)
     except OSError as exc:
         why = exc.strerror or str(exc)
     raise FolderError(f"{str(path)!r} is unreadable ({why}); {hint}") from None
