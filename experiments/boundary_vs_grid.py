@@ -24,7 +24,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
-from jaxchair.cli import use_cpu_cores  # noqa: E402
+from jaxchair.runtime import use_cpu_cores  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxchair as jc
-    from jaxchair._boundary import grid_equivalent_points
+    from jaxchair.studies.boundary import grid_equivalent_points
 
     lo, hi = -30.0, 40.0
 

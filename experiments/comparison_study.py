@@ -43,8 +43,8 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
-from jaxchair._variants import VARIANTS  # noqa: E402
-from jaxchair.cli import enable_compilation_cache, use_cpu_cores  # noqa: E402
+from jaxchair.runtime import enable_compilation_cache, use_cpu_cores  # noqa: E402
+from jaxchair.studies.variants import VARIANTS  # noqa: E402
 
 CONTROLLERS = ("hsmc", "qsmc", "lqr_cm", "lqr_pm")
 TITLES = {"hsmc": "CM + HSMC", "qsmc": "PM + QSMC", "lqr_cm": "CM + LQR", "lqr_pm": "PM + LQR"}
@@ -172,7 +172,7 @@ def row_metrics(ds: Any, condition: str) -> dict[str, Any]:
     import numpy as np
 
     import jaxchair as jc
-    from jaxchair._tune_job import heldout_fraction
+    from jaxchair.studies.tune_job import heldout_fraction
 
     ds = ds.isel(controller=0)
     balanced = np.asarray(ds["balanced"]).astype(bool)
@@ -256,7 +256,7 @@ def write_maps(
     per condition (rows gain sets, columns controllers); returns the file names."""
     import matplotlib.pyplot as plt
 
-    from jaxchair._plots import plot_outcome_grid
+    from jaxchair.plotting import plot_outcome_grid
 
     def draw(panels: dict[str, dict[str, Any]], name: str, title: str) -> str:
         fig = plot_outcome_grid(

@@ -30,7 +30,7 @@ def measure(batch: int, T: float, checkpoint_every: int | None) -> dict:
     import jax.numpy as jnp
 
     import jaxchair as jc
-    from jaxchair import _tune as tune_lib
+    from jaxchair.studies import tune as tune_lib
 
     model, controller = jc.pendulum(), jc.qsmc()
     config = jc.SimConfig(T=T)

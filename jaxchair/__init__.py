@@ -5,15 +5,7 @@ and `jax.vmap` at the edge. The library keeps the caller's dtype: enable float64
 `jax.config.update("jax_enable_x64", True)` for numbers quoted against SPEC.
 """
 
-from ._boundary import (
-    Transitions,
-    compare_to_sweep,
-    find_boundary,
-    locate_transitions,
-    sweep_transitions,
-)
-from ._config import SimConfig
-from ._controllers import (
+from jaxchair.control import (
     CONTROLLERS,
     DEFAULT_MODEL,
     Controller,
@@ -29,22 +21,15 @@ from ._controllers import (
     register_controller,
     smooth_sign,
 )
-from ._io import gains_to_dict, load_gains, save_gains
-from ._metrics import METRIC_NAMES, Metrics, metrics_to_python
-from ._models import (
-    MODELS,
+from jaxchair.io._files import gains_to_dict, load_gains, save_gains
+from jaxchair.physics._model import (
     ChairState,
     Model,
-    conventional,
-    conventional_terms,
     forward_dynamics,
-    get_model,
     lagrangian_terms,
-    pendulum,
-    pendulum_terms,
     total_energy,
 )
-from ._params import (
+from jaxchair.physics._params import (
     PARAM_NAMES,
     PARAM_UNITS,
     TABLE_2,
@@ -53,7 +38,10 @@ from ._params import (
     desired_at,
     perturbed,
 )
-from ._plots import (
+from jaxchair.physics._registry import MODELS, get_model
+from jaxchair.physics.conventional import conventional, conventional_terms
+from jaxchair.physics.pendulum import pendulum, pendulum_terms
+from jaxchair.plotting import (
     OUTCOMES,
     outcome_codes,
     plot_boundary,
@@ -65,8 +53,8 @@ from ._plots import (
     sweep_summary_lines,
     write_sweep_figures,
 )
-from ._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
-from ._simulate import (
+from jaxchair.sim._config import SimConfig
+from jaxchair.sim._loop import (
     PAPER_CASES,
     Scenario,
     SimCarry,
@@ -75,13 +63,21 @@ from ._simulate import (
     cast_floats,
     closed_loop,
     make_scenario,
-    plant_step,
-    rk4_step,
     simulate,
 )
-from ._sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
-from ._sweep_spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
-from ._tune import (
+from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
+from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
+from jaxchair.sim._rk4 import plant_step, rk4_step
+from jaxchair.studies.boundary import (
+    Transitions,
+    compare_to_sweep,
+    find_boundary,
+    locate_transitions,
+    sweep_transitions,
+)
+from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
+from jaxchair.studies.sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
+from jaxchair.studies.tune import (
     ScenarioBox,
     TuneObjective,
     TuneResult,
@@ -95,8 +91,8 @@ from ._tune import (
     softmax_risk,
     tune,
 )
-from ._tune_job import TuneJob, run_tune_job
-from ._variants import VARIANTS, Variant
+from jaxchair.studies.tune_job import TuneJob, run_tune_job
+from jaxchair.studies.variants import VARIANTS, Variant
 
 __version__ = "0.1.0"
 

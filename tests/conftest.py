@@ -7,7 +7,7 @@ import jax
 import pytest
 from hypothesis import HealthCheck, settings
 
-from jaxchair.cli import use_wide_vectors
+from jaxchair.runtime import use_wide_vectors
 
 jax.config.update("jax_enable_x64", True)
 # The vector width the CLI compiles for (before JAX's backend starts; bits are the same).

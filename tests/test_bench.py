@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair._bench import (
+from jaxchair.bench._numpy import pendulum_terms_numpy, simulate_numpy, solve_ivp_integrator
+from jaxchair.bench._run import (
     CONTROLLER,
     WRONG,
     _EngineRunner,
@@ -24,7 +25,6 @@ from jaxchair._bench import (
     run_bench,
     target_evidence,
 )
-from jaxchair._bench_numpy import pendulum_terms_numpy, simulate_numpy, solve_ivp_integrator
 
 from .helpers import random_states
 
@@ -237,8 +237,8 @@ def test_bench_grid_is_the_stability_grid_spec():
     # experiments folder); the two must describe the same sweep.
     from pathlib import Path
 
-    from jaxchair._bench_sweeps import grid_spec
-    from jaxchair._sweep_spec import load_spec_toml
+    from jaxchair.bench._sweeps import grid_spec
+    from jaxchair.studies.spec import load_spec_toml
 
     toml = load_spec_toml(Path(__file__).parents[1] / "experiments" / "stability_grid.toml")
     assert grid_spec((121, 71), 20.0, "float64") == toml
@@ -263,7 +263,7 @@ def test_no_fusion_of_the_engine_is_split_into_parallel_tasks(precision):
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="XLA:CPU splits nothing on one core")
 def test_split_fusions_are_detected(monkeypatch):
     """The check above can fail: with every zero term kept, float32 loops are split."""
-    import jaxchair._models as models
+    import jaxchair._xla.products as models
 
     monkeypatch.setattr(models, "known_zero", lambda x: False)
     assert _split_fusions("float32") > 0

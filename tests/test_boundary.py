@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair._boundary import bisection_steps, grid_equivalent_points
+from jaxchair.studies.boundary import bisection_steps, grid_equivalent_points
 
 # -- the bracket / bisection logic on a known indicator -------------------------------------
 

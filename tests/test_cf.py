@@ -16,14 +16,14 @@ import pytest
 import xarray as xr
 
 import jaxchair as jc
-from jaxchair._io import load_trajectory_npz
-from jaxchair._metrics import (
+from jaxchair.cli import main
+from jaxchair.io._files import load_trajectory_npz
+from jaxchair.sim._metrics import (
     METRIC_FLAG_MEANINGS,
     METRIC_LONG_NAMES,
     METRIC_NAMES,
     METRIC_UNITS,
 )
-from jaxchair.cli import main
 
 from .cf_checker import assert_cf_file
 

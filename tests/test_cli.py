@@ -228,7 +228,7 @@ def test_bench_quick_writes_table_and_json(capsys, tmp_path):
 
 
 def test_gains_and_trajectory_files_round_trip(tmp_path):
-    from jaxchair._io import load_gains, load_trajectory_npz, save_gains
+    from jaxchair.io._files import load_gains, load_trajectory_npz, save_gains
 
     controller = jaxchair.qsmc()
     gains = controller.make_gains(rho1=0.31, eps2=0.07)
@@ -242,7 +242,7 @@ def test_gains_and_trajectory_files_round_trip(tmp_path):
     result = jaxchair.simulate(
         model, controller, jaxchair.make_scenario(model), gains, jaxchair.SimConfig(T=0.05)
     )
-    from jaxchair._io import save_trajectory_npz
+    from jaxchair.io._files import save_trajectory_npz
 
     save_trajectory_npz(
         tmp_path / "t.npz", result.trajectory, result.final_state, {"model": "pendulum"}

@@ -22,10 +22,10 @@ from hypothesis import strategies as st
 
 import jaxchair as jc
 from jaxchair import cli
-from jaxchair._io import read_gains_file, save_gains
-from jaxchair._params import PARAM_NAMES
-from jaxchair._sweep_spec import GRID_KEYS, RANDOM_KEYS, SweepSpec, _toml_layout
 from jaxchair._validate import MAX_DEPTH, loads_json, loads_toml, nesting_depth
+from jaxchair.io._files import read_gains_file, save_gains
+from jaxchair.physics._params import PARAM_NAMES
+from jaxchair.studies.spec import GRID_KEYS, RANDOM_KEYS, SweepSpec, _toml_layout
 
 # -- strategies -----------------------------------------------------------------------
 
@@ -579,7 +579,7 @@ def test_plot_refuses_what_is_not_a_sweep(capsys, tmp_path):
 
 
 def test_failures_during_a_run_exit_1_in_one_line(capsys, tmp_path, monkeypatch):
-    import jaxchair._runner as runner
+    import jaxchair.studies.runner as runner
 
     def broken(*args, **kwargs):
         raise ValueError("the integrator met a singular mass matrix")
@@ -595,7 +595,7 @@ def test_failures_during_a_run_exit_1_in_one_line(capsys, tmp_path, monkeypatch)
 
 
 def test_a_write_that_fails_after_compute_exits_1_in_one_line(capsys, tmp_path, monkeypatch):
-    import jaxchair._io as io
+    import jaxchair.io._files as io
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")

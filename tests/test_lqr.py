@@ -14,10 +14,10 @@ import pytest
 import scipy.linalg
 
 import jaxchair as jc
-from jaxchair._controllers.lqr import error_state, linearize_upright, weight_matrices
-from jaxchair._io import load_gains, save_gains
 from jaxchair._pytree import as_dict
-from jaxchair._riccati import lqr_gain, solve_continuous_are, solve_lyapunov
+from jaxchair.control._riccati import lqr_gain, solve_continuous_are, solve_lyapunov
+from jaxchair.control.lqr import error_state, linearize_upright, weight_matrices
+from jaxchair.io._files import load_gains, save_gains
 
 from .helpers import random_params
 

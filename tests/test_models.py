@@ -15,13 +15,13 @@ import pytest
 import scipy.linalg
 
 import jaxchair as jc
-from jaxchair._linalg import (
+from jaxchair._xla.linalg import (
     symmetric_inverse_2x2,
     symmetric_inverse_3x3,
     symmetric_solve_2x2,
     symmetric_solve_3x3,
 )
-from jaxchair._models import known_zero
+from jaxchair._xla.products import known_zero
 
 from .helpers import random_params, random_states
 

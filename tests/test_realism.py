@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair._realism import measure
-from jaxchair._runner import run_scenario
 from jaxchair.cli import main
+from jaxchair.sim._realism import measure
+from jaxchair.studies.runner import run_scenario
 
 from .helpers import PAIRS, metrics_dict
 
@@ -378,7 +378,7 @@ def test_swept_negative_limit_refused_before_compute():
 def test_variants_name_options_every_command_has():
     names = set(jc.VARIANTS)
     assert {"saturated", "noisy", "delayed", "friction", "motor_reaction", "realistic"} <= names
-    from jaxchair._reproduce import variant_options
+    from jaxchair.studies.reproduce import variant_options
 
     config, options = variant_options(jc.VARIANTS["realistic"], 20.0, 1e-3)
     assert config.control_every == 5 and config.delay_periods == 1

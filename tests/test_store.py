@@ -1,4 +1,4 @@
-"""Durable result folders (`jaxchair._store`): damaged, foreign, hostile and contended
+"""Durable result folders (`jaxchair.io._store`): damaged, foreign, hostile and contended
 folders end in the undamaged result, a one-line warning or a one-line refusal.
 
 Every damaged-folder test copies one small finished sweep (6 points, chunks of 2, both
@@ -24,11 +24,13 @@ import pytest
 import xarray as xr
 
 import jaxchair as jc
-from jaxchair import _store
-from jaxchair._plots import write_sweep_figures
-from jaxchair._store import FolderError, FolderLock, chunk_identity, fingerprint, write_chunk
-from jaxchair._sweep import SweepFolderError, default_chunk_size, save_dataset
-from jaxchair.cli import enable_compilation_cache, main
+from jaxchair.cli import main
+from jaxchair.io import _store
+from jaxchair.io._store import FolderError, FolderLock, chunk_identity, fingerprint, write_chunk
+from jaxchair.plotting import write_sweep_figures
+from jaxchair.runtime import enable_compilation_cache
+from jaxchair.studies.engine import default_chunk_size
+from jaxchair.studies.sweep import SweepFolderError, save_dataset
 
 SPEC = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
@@ -423,7 +425,7 @@ import os, sys, time, types
 # The package without its __init__ (which imports JAX): _store needs only _validate.
 package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
 package.__path__ = [os.path.dirname(sys.argv[1])]
-import jaxchair._store as store
+import jaxchair.io._store as store
 store.FolderLock(sys.argv[2], "test holder").acquire()
 print("locked", flush=True)
 time.sleep(600)
@@ -484,12 +486,12 @@ def test_the_lock_is_exclusive_within_a_process_too_and_reads_no_stale_content(t
 
 SLOW_SWEEP = """
 import sys, time
-import jaxchair._sweep as sweep
-run = sweep._Engine.run
+import jaxchair.studies.engine as sweep
+run = sweep.Engine.run
 def slow(self, *args, **kwargs):
     time.sleep(0.3)  # long enough for the second writer to try while this one holds the lock
     return run(self, *args, **kwargs)
-sweep._Engine.run = slow
+sweep.Engine.run = slow
 from jaxchair.cli import main
 sys.exit(main(sys.argv[1:]))
 """

@@ -18,8 +18,9 @@ import pytest
 import xarray as xr
 
 import jaxchair as jc
-from jaxchair._runner import run_scenario
-from jaxchair.cli import VECTOR_WIDTH_FLAG, main, use_wide_vectors
+from jaxchair.cli import main
+from jaxchair.runtime import VECTOR_WIDTH_FLAG, use_wide_vectors
+from jaxchair.studies.runner import run_scenario
 
 SMALL = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
@@ -451,7 +452,7 @@ def test_cli_uses_a_persistent_compilation_cache(tmp_path):
 def test_blocked_chunks_equal_one_batch_bit_for_bit(n, n_devices, blocks):
     # With n_devices > 1 the blocks' rows interleave the devices' slices (no sharding
     # here): each scenario's metrics must still come back in its own place.
-    import jaxchair._sweep as sweep_mod
+    import jaxchair.studies.engine as sweep_mod
 
     spec = jc.SweepSpec(
         controllers=("qsmc",),

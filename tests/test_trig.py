@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxchair._trig import sincos
+from jaxchair._xla.sincos import sincos
 
 # Absolute error bounds: one float64 ulp at 1 is 2.2e-16, one float32 ulp 1.2e-7.
 TOL = {"float64": 2.3e-16, "float32": 1.2e-7}

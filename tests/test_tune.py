@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
-from jaxchair import _tune as tune_lib
-from jaxchair._io import gains_to_dict
-from jaxchair._store import check_folder, tune_inventory
 from jaxchair.cli import main
+from jaxchair.io._files import gains_to_dict
+from jaxchair.io._store import check_folder, tune_inventory
+from jaxchair.studies import tune as tune_lib
 
 from .cf_checker import assert_cf_file
 

@@ -1,0 +1,155 @@
+"""The benchmark's sweep-level measurements: what a user's real sweeps cost and whether
+float32 changes their science.
+
+- `grid_agreement`: the stability grid of `experiments/stability_grid.toml` (121 × 71,
+  T = 20 s, both controllers) swept in float64 and in float32: how many `balanced`
+  verdicts differ, and each precision's compute seconds.
+- `cached_compile_seconds`: the engine's compile again after `jax.clear_caches()`, so
+  that only JAX's persistent compilation cache can spare the work (what a second CLI call
+  sees).
+- `sweep_peak_rss`: a large Monte Carlo sweep in a fresh process, and that process's
+  peak resident memory and cold compile seconds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+# experiments/stability_grid.toml, repeated here because the bench runs from an installed
+# package, which has no experiments folder (tests/test_bench.py checks the two agree).
+GRID_THETA_B0 = (-0.6, 0.6)
+GRID_DELTA_M_B = (-30.0, 40.0)
+GRID_OMEGA_D = 10.0
+GRID_CONTROLLERS = ("hsmc", "qsmc")
+
+
+def grid_spec(counts: tuple[int, int], T: float, precision: str) -> Any:
+    """The stability grid's `SweepSpec` with `counts` = (θ_b0 values, Δm_b values)."""
+    from jaxchair.studies.spec import GridAxis, SweepSpec
+
+    return SweepSpec(
+        controllers=GRID_CONTROLLERS,
+        grid=(
+            GridAxis("theta_b0", *GRID_THETA_B0, counts[0]),
+            GridAxis("delta_m_b", *GRID_DELTA_M_B, counts[1]),
+        ),
+        fixed={"omega_d": GRID_OMEGA_D},
+        T=T,
+        precision=precision,
+    )
+
+
+def grid_agreement(counts: tuple[int, int] = (121, 71), T: float = 20.0) -> dict[str, Any]:
+    """Sweep the stability grid in float64 and float32; compare the `balanced` verdicts.
+
+    Arguments:
+    - `counts`: grid points along θ_b0 and Δm_b (the issue's 121 × 71 by default).
+    - `T`: horizon, seconds.
+
+    Returns `scenarios` (grid points × controllers), `differ` (verdicts that differ),
+    `agree_fraction`, `differ_by_controller`, and per precision `compute_s` and
+    `compile_s`, plus `float32_vs_float64_speed` (compute seconds, float64 over float32):
+    the precision ratio under a real sweep's long calls.
+    """
+    from jaxchair.studies.sweep import run_sweep
+
+    verdicts, compute, compile_s = {}, {}, {}
+    for precision in ("float64", "float32"):
+        ds = run_sweep(grid_spec(counts, T, precision), progress=False)
+        verdicts[precision] = np.asarray(ds["balanced"].values, dtype=bool)
+        compute[precision] = float(ds.attrs["compute_seconds"])
+        compile_s[precision] = float(ds.attrs["compile_seconds"])
+    differ = verdicts["float64"] != verdicts["float32"]
+    return {
+        "grid": list(counts),
+        "T": T,
+        "controllers": list(GRID_CONTROLLERS),
+        "scenarios": int(differ.size),
+        "differ": int(differ.sum()),
+        "agree_fraction": float(1.0 - differ.mean()),
+        "differ_by_controller": {c: int(differ[i].sum()) for i, c in enumerate(GRID_CONTROLLERS)},
+        "balanced_float64": int(verdicts["float64"].sum()),
+        "compute_s": compute,
+        "compile_s": compile_s,
+        "float32_vs_float64_speed": compute["float64"] / compute["float32"],
+    }
+
+
+def cached_compile_seconds(spec: Any, controller: str) -> float | None:
+    """The engine's compile seconds for `spec` after `jax.clear_caches()`: what a repeated
+    CLI call pays with the persistent cache. None when no persistent cache is configured
+    (then the number would only be a second cold compile)."""
+    import jax
+
+    from jaxchair.studies.engine import Engine
+
+    if not jax.config.jax_compilation_cache_dir or not jax.config.jax_enable_compilation_cache:
+        return None
+    seconds = None
+    for _ in range(2):  # the first fills the cache should this run's compiles have skipped it
+        jax.clear_caches()
+        engine = Engine(spec, chunk_size=spec.chunk_size, devices=jax.local_devices())
+        engine.compile(controller)
+        seconds = float(engine.compile_seconds[controller])
+    return seconds
+
+
+_CHILD = """
+import json, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_enable_compilation_cache", False)  # its compile is timed cold
+from jaxchair.bench._sweeps import _memory_child
+print(json.dumps(_memory_child(int(sys.argv[1]), float(sys.argv[2]))))
+"""
+
+
+def _memory_child(samples: int, T: float) -> dict[str, Any]:
+    """In the child process: run the sweep, report its peak RSS (MiB) and seconds."""
+    from jaxchair.bench._run import bench_spec, peak_rss_mib, steps_for_batch
+    from jaxchair.studies.sweep import run_sweep
+
+    # The bench's scenarios, chunked as a user's sweep would be (not one chunk of all).
+    spec = dataclasses.replace(
+        bench_spec(samples, steps_for_batch(samples, T), "float64"), chunk_size=None
+    )
+    started = time.perf_counter()
+    ds = run_sweep(spec, progress=False)
+    return {
+        "peak_rss_mib": peak_rss_mib(),
+        "wall_s": time.perf_counter() - started,
+        "chunk_size": int(ds.attrs["chunk_size"]),
+        "cold_compile_s": float(ds.attrs["compile_seconds"]),
+        "balanced": int(np.asarray(ds["balanced"].values).sum()),
+    }
+
+
+def sweep_peak_rss(samples: int = 1_000_000, T: float = 0.02) -> dict[str, Any]:
+    """A `samples`-scenario QSMC Monte Carlo sweep (metrics only, in memory) in a fresh
+    Python process; its peak RSS, wall seconds, chunk size and compile seconds (cold: the
+    child has no persistent cache, so this is what a first call costs).
+
+    The engine holds one chunk of scenarios at a time whatever the horizon, so memory is
+    set by `samples` and the chunk size, not by `T` (the default keeps the run short).
+    The child inherits this process's environment, XLA_FLAGS included.
+    """
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(samples), str(T)],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        check=False,
+    )
+    if proc.returncode != 0:
+        tail = " ".join(proc.stderr.strip().splitlines()[-1:]) or f"exit {proc.returncode}"
+        raise RuntimeError(f"the {samples}-scenario sweep process failed: {tail}")
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    return {"samples": samples, "T": T, **result}

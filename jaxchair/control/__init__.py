@@ -1,0 +1,36 @@
+"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2) and the LQR baselines.
+
+Each module registers its controller by name (`register_controller`); importing this
+package imports all of them.
+"""
+
+from jaxchair.control._base import (
+    CONTROLLERS,
+    DEFAULT_MODEL,
+    Controller,
+    get_controller,
+    register_controller,
+    smooth_sign,
+    tracking_errors,
+)
+from jaxchair.control.hsmc import HSMCGains, hsmc
+from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm
+from jaxchair.control.qsmc import QSMCGains, qsmc
+
+__all__ = [
+    "CONTROLLERS",
+    "DEFAULT_MODEL",
+    "Controller",
+    "HSMCGains",
+    "LQRConventionalGains",
+    "LQRPendulumGains",
+    "QSMCGains",
+    "get_controller",
+    "hsmc",
+    "lqr_cm",
+    "lqr_pm",
+    "qsmc",
+    "register_controller",
+    "smooth_sign",
+    "tracking_errors",
+]

@@ -1,0 +1,309 @@
+"""Files jaxchair reads and writes: gains JSON, metrics JSON, trajectory NPZ or NetCDF.
+
+Nothing here unpickles: NPZ files are written from plain arrays and read with
+`allow_pickle=False`; JSON holds NaN as `null`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxchair._pytree import as_dict
+from jaxchair._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
+from jaxchair.control import Controller
+from jaxchair.io._store import atomic_path
+
+
+def to_jsonable(value: Any) -> Any:
+    """Plain JSON types; non-finite floats become `null` (strict JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)) or (hasattr(value, "shape") and value.shape == ()):
+        f = float(value)
+        return f if math.isfinite(f) else None
+    if hasattr(value, "tolist"):
+        return to_jsonable(value.tolist())
+    return value
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` via a temporary file and a rename (no half-written files)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: str | os.PathLike, data: Any) -> None:
+    """Write `data` as indented strict JSON, atomically."""
+    atomic_write_text(path, json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) -> Any:
+    """Read and parse a text file; `ValueError` naming the file if absent or malformed.
+
+    Arguments:
+    - `path`: the file.
+    - `what`: what it is, for messages ("gains file", "spec file").
+    - `parse`: text -> document (`loads_json`, `loads_toml`).
+    - `error`: the exception type(s) `parse` raises on malformed text, besides
+      `ValueError` (which covers JSON's decode errors and the nesting limits).
+    """
+    try:
+        # Read one byte past the limit, never more: /dev/zero or a huge file is refused,
+        # not loaded into memory.
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_DOCUMENT_BYTES + 1)
+        if len(data) > MAX_DOCUMENT_BYTES:
+            raise ValueError(f"larger than {MAX_DOCUMENT_BYTES // 2**20} MiB")
+        return parse(data.decode("utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{what} {str(path)!r} does not exist") from None
+    except IsADirectoryError:
+        raise ValueError(f"{what} {str(path)!r} is a folder, not a file") from None
+    except (OSError, ValueError, RecursionError, error) as exc:
+        raise ValueError(f"{what} {str(path)!r} is not readable: {exc}") from None
+
+
+def gains_to_dict(gains: Any) -> dict[str, float]:
+    return {k: float(v) for k, v in as_dict(gains).items()}
+
+
+def save_gains(path: str | os.PathLike, controller: Controller, gains: Any) -> None:
+    """Write a gains file: `{"controller": "qsmc", "gains": {"c1": 1.0, ...}}` (SPEC)."""
+    write_json(path, {"controller": controller.name, "gains": gains_to_dict(gains)})
+
+
+def read_gains_file(path: str | os.PathLike) -> tuple[Controller, Any]:
+    """Read a gains file: the controller it names and its gains (missing ones: the paper's).
+
+    Raises `ValueError` (naming the file) for unreadable JSON, a missing or unknown
+    controller, unknown gain names or non-numeric values.
+    """
+    data = read_document(path, "gains file", loads_json, ValueError)
+    try:
+        return parse_gains_document(data)
+    except ValueError as exc:
+        raise ValueError(f"gains file {str(path)!r}: {exc}") from None
+
+
+def parse_gains_document(data: Any) -> tuple[Controller, Any]:
+    """`{"controller": NAME, "gains": {...}}` -> (controller, validated gains).
+
+    Strict: a table with exactly those keys, gains that are numbers (not booleans or
+    strings) and names the controller knows. Missing gains take the paper's values.
+    """
+    from jaxchair.control import get_controller
+
+    data = table("gains document", data, known=("controller", "gains"))
+    for key in ("controller", "gains"):
+        if key not in data:
+            raise ValueError(
+                f'names no {key} (expected {{"controller": NAME, "gains": {{NAME: NUMBER}}}})'
+            )
+    controller = get_controller(string("controller", data["controller"]))
+    values = numbers("gains", data["gains"])
+    return controller, controller.make_gains(**values)
+
+
+def load_gains(path: str | os.PathLike, controller: Controller) -> Any:
+    """Gains for `controller` from a gains file; refuses a file written for another one."""
+    found, gains = read_gains_file(path)
+    if found.name != controller.name:
+        raise ValueError(
+            f"gains file {str(path)!r} is for controller {found.name!r}, not {controller.name!r}"
+        )
+    return gains
+
+
+def save_trajectory_npz(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a recorded trajectory (plain arrays, no pickles) plus `q_final`, `dq_final`."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.asarray(v) for k, v in trajectory.items()}
+    arrays["q_final"] = np.asarray(final_state.q)
+    arrays["dq_final"] = np.asarray(final_state.dq)
+    for key, value in info.items():
+        arrays[key] = np.asarray(str(value))
+    with atomic_path(path, suffix=".npz") as tmp:  # np.savez wants the .npz ending
+        np.savez_compressed(tmp, **arrays)
+
+
+TRAJECTORY_SUFFIXES = (".npz", ".nc")
+"""The trajectory formats `jaxchair simulate --out` writes, chosen by the file's suffix."""
+STATE_NAMES = ("theta_b", "theta_w", "theta_p")
+_STATE_LONG_NAMES = {
+    "theta_b": "body pitch θ_b",
+    "theta_w": "wheel angle θ_w",
+    "theta_p": "pendulum angle θ_p, relative to the body",
+}
+_RATE_LONG_NAMES = {
+    "theta_b": "body pitch rate θ̇_b",
+    "theta_w": "wheel speed θ̇_w",
+    "theta_p": "pendulum rate θ̇_p, relative to the body",
+}
+TIME = "t"
+"""The time dimension (and coordinate) of a trajectory file."""
+_INPUTS = ("w", "p")
+_INPUT_LONG_NAMES = {"w": "wheel", "p": "pendulum"}
+TRAJECTORY_DIAGNOSTICS: dict[str, dict[str, str]] = {
+    "sigma1": {"units": "rad/s", "long_name": "sliding surface σ1 = c1 e1 + e2 (body pitch)"},
+    "sigma2": {"units": "rad/s", "long_name": "sliding surface σ2 = c2 e3 + e4 (wheel)"},
+    "sigma_s": {"units": "rad/s", "long_name": "HSMC second-layer surface σ_s = α σ1 + β σ2"},
+    "decoupling_det": {"units": "kg-2 m-4", "long_name": "det of QSMC's decoupling matrix"},
+    "cost_to_go": {
+        "units": "s",
+        "long_name": "LQR cost-to-go x̃ᵀ P x̃ (the remaining ∫ x̃ᵀ Q x̃ + uᵀ R u dt)",
+    },
+}
+"""CF attributes of the controllers' diagnostics in a trajectory file."""
+
+
+def trajectory_dataset(trajectory: dict, final_state: Any, info: dict[str, str]) -> Any:
+    """A recorded trajectory as a CF-1.10 xarray Dataset (`save_trajectory_netcdf`).
+
+    One time dimension `t` (the sample instants t_k = k dt, in s); each column of `q`, `dq`,
+    `tau`, `power` (and `tau_cmd`, `q_meas`, `dq_meas` where present) a named variable
+    (`theta_b`, `dtheta_b`, `tau_w`, `power_w`, `tau_cmd_w`, `theta_b_measured`, ...) with
+    units; the controller's diagnostics; `alive` as a CF flag; the final state as scalar
+    variables `final_theta_b`, `final_dtheta_b`, ...; `info` (model, controller, run) as
+    global attributes. The values are the trajectory's own arrays, not recomputed.
+    """
+    import time
+
+    import xarray as xr
+
+    from jaxchair.io._cf import flag_attrs, global_attrs
+
+    arrays = {k: np.asarray(v) for k, v in trajectory.items()}
+    t = arrays.pop("t")
+    data: dict[str, Any] = {}
+
+    def columns(key: str, names: tuple[str, ...], fmt: str, attrs: Any) -> None:
+        values = arrays.pop(key, None)
+        if values is None:
+            return
+        if values.ndim != 2 or values.shape[1] > len(names):
+            raise ValueError(f"trajectory {key!r} has shape {values.shape}")
+        for i in range(values.shape[1]):
+            data[fmt.format(names[i])] = (TIME, values[:, i], attrs(names[i]))
+
+    def state(units: str, long_names: dict[str, str], extra: str = "") -> Any:
+        return lambda n: {"units": units, "long_name": long_names[n] + extra}
+
+    def inputs(units: str, what: str) -> Any:
+        return lambda n: {"units": units, "long_name": f"{_INPUT_LONG_NAMES[n]} {what}"}
+
+    columns("q", STATE_NAMES, "{}", state("rad", _STATE_LONG_NAMES))
+    columns("dq", STATE_NAMES, "d{}", state("rad/s", _RATE_LONG_NAMES))
+    columns("tau", _INPUTS, "tau_{}", inputs("N m", "torque applied to the plant"))
+    columns("power", _INPUTS, "power_{}", inputs("W", "power P = τ θ̇"))
+    columns("tau_cmd", _INPUTS, "tau_cmd_{}", inputs("N m", "torque the controller commanded"))
+    measured = ", as the controller measured it"
+    columns("q_meas", STATE_NAMES, "{}_measured", state("rad", _STATE_LONG_NAMES, measured))
+    columns("dq_meas", STATE_NAMES, "d{}_measured", state("rad/s", _RATE_LONG_NAMES, measured))
+    alive = arrays.pop("alive", None)
+    if alive is not None:
+        data["alive"] = (
+            TIME,
+            alive,
+            flag_attrs("alive: not fallen before this sample instant", "fallen alive"),
+        )
+    for key, values in arrays.items():  # the controller's diagnostics
+        attrs = TRAJECTORY_DIAGNOSTICS.get(key, {"long_name": key})
+        data[key] = (TIME, values, dict(attrs))
+    q, dq = np.asarray(final_state.q), np.asarray(final_state.dq)
+    for i in range(q.shape[-1]):
+        name = STATE_NAMES[i]
+        data[f"final_{name}"] = ((), q[i], state("rad", _STATE_LONG_NAMES, ", at T")(name))
+        data[f"final_d{name}"] = ((), dq[i], state("rad/s", _RATE_LONG_NAMES, ", at T")(name))
+    # `t`, not `time`: CF takes a coordinate named `time` for calendar time, which needs
+    # units "s since <date>"; a run's time is elapsed time, so plain "s" under another name.
+    time_attrs = {"units": "s", "long_name": "time since the start of the run, t_k = k dt"}
+    ds = xr.Dataset(data, coords={TIME: (TIME, t, time_attrs)})
+    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    ds.attrs.update(global_attrs("jaxchair simulate trajectory", created, "simulate"))
+    ds.attrs.update({k: str(v) for k, v in info.items()})
+    return ds
+
+
+def save_trajectory_netcdf(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a recorded trajectory as CF-1.10 NetCDF-4 (`trajectory_dataset`), atomically:
+    for readers outside Python (MATLAB's `ncread`, Julia's NCDatasets)."""
+    from jaxchair.io._cf import encode
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ds, encoding = encode(trajectory_dataset(trajectory, final_state, info))
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+
+
+def save_trajectory(
+    path: str | os.PathLike, trajectory: dict, final_state: Any, info: dict[str, str]
+) -> None:
+    """Write a trajectory as `.npz` or `.nc`, by `path`'s suffix (`TRAJECTORY_SUFFIXES`)."""
+    suffix = Path(path).suffix.lower()
+    if suffix == ".nc":
+        save_trajectory_netcdf(path, trajectory, final_state, info)
+    elif suffix == ".npz":
+        save_trajectory_npz(path, trajectory, final_state, info)
+    else:
+        raise ValueError(f"a trajectory file ends in .npz or .nc, not {str(path)!r}")
+
+
+def load_trajectory_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Read a trajectory written by `save_trajectory_npz` (never unpickles)."""
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def check_writable(path: str | os.PathLike, what: str, *, folder: bool) -> None:
+    """Refuse, before any compute, an output path that cannot be written.
+
+    Arguments:
+    - `path`: the file or folder to be written (it may not exist yet).
+    - `what`: how the user named it, for the message (e.g. `"--out"`).
+    - `folder`: whether `path` is a folder (else a file).
+
+    Creates nothing: the nearest existing ancestor must be a folder in which a file can
+    really be created (a temporary one, removed at once), which also catches read-only
+    mounts and pseudo file systems like `/proc` that permission bits do not show.
+    """
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            raise ValueError(f"{what} {str(path)!r} exists and is not a folder")
+        if not folder and path.is_dir():
+            raise ValueError(f"{what} {str(path)!r} is a folder, expected a file")
+    probe = path if folder and path.is_dir() else path.parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"{what} {str(path)!r}: {str(probe)!r} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=probe, prefix=".jaxchair-probe-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(
+            f"{what} {str(path)!r} cannot be written ({str(probe)!r}: {reason})"
+        ) from None

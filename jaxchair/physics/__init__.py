@@ -1,0 +1,50 @@
+"""The plant: physical parameters (Table 2) and the two wheelchair models of Section 3.
+
+- `conventional()`: the 2-DOF chair of Section 3.1 (`physics/conventional.py`).
+- `pendulum()`: the 3-DOF chair with the pendulum-like mass, Section 3.2 and Appendix A
+  (`physics/pendulum.py`).
+- `Model`, `ChairState`: the protocol both follow, and their state (`physics/_model.py`).
+"""
+
+from jaxchair.physics._model import (
+    ChairState,
+    Model,
+    forward_dynamics,
+    lagrangian_terms,
+    total_energy,
+)
+from jaxchair.physics._params import (
+    PARAM_NAMES,
+    PARAM_UNITS,
+    TABLE_2,
+    Desired,
+    PhysicalParams,
+    Reference,
+    desired_at,
+    perturbed,
+)
+from jaxchair.physics._registry import MODELS, get_model
+from jaxchair.physics.conventional import conventional, conventional_terms
+from jaxchair.physics.pendulum import pendulum, pendulum_terms
+
+__all__ = [
+    "MODELS",
+    "PARAM_NAMES",
+    "PARAM_UNITS",
+    "TABLE_2",
+    "ChairState",
+    "Desired",
+    "Model",
+    "PhysicalParams",
+    "Reference",
+    "conventional",
+    "conventional_terms",
+    "desired_at",
+    "forward_dynamics",
+    "get_model",
+    "lagrangian_terms",
+    "pendulum",
+    "pendulum_terms",
+    "perturbed",
+    "total_energy",
+]

@@ -1,0 +1,47 @@
+"""The closed loop: RK4 with a zero-order-hold digital controller, metrics, realism options.
+
+- `closed_loop`, `simulate`, `Scenario`, `make_scenario` (`sim/_loop.py`).
+- `rk4_step`, `plant_step` (`sim/_rk4.py`).
+- `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
+- `Metrics`: what a run reports (`sim/_metrics.py`).
+- `Actuators`, `Sensing`: the realism options beyond the paper (`sim/_realism.py`).
+"""
+
+from jaxchair.sim._config import SimConfig
+from jaxchair.sim._loop import (
+    PAPER_CASES,
+    Scenario,
+    SimCarry,
+    SimResult,
+    Simulator,
+    cast_floats,
+    closed_loop,
+    make_scenario,
+    simulate,
+)
+from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
+from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
+from jaxchair.sim._rk4 import plant_step, rk4_step
+
+__all__ = [
+    "ACTUATOR_NAMES",
+    "METRIC_NAMES",
+    "NOISE_NAMES",
+    "PAPER_CASES",
+    "Actuators",
+    "Metrics",
+    "Scenario",
+    "Sensing",
+    "SimCarry",
+    "SimConfig",
+    "SimResult",
+    "Simulator",
+    "cast_floats",
+    "closed_loop",
+    "make_scenario",
+    "metrics_to_python",
+    "plant_step",
+    "rk4_step",
+    "sensing_key",
+    "simulate",
+]

@@ -1,0 +1,394 @@
+"""Closed-loop simulation: fixed-step RK4 with a zero-order-hold digital controller.
+
+The simulator is an `(init, step)` pair (as in jax-md): `init(scenario)` builds the scan
+carry, `step(carry, scenario, gains)` advances one RK4 step of `dt`. `simulate` runs it in
+`lax.scan`, either recording the trajectory or carrying only the metrics. Nothing here is
+jitted or vmapped: callers apply `jax.jit` / `jax.vmap` at the edge (sweeps, CLI).
+
+Beyond the paper (all off by default, see `_realism`): a scenario's `actuators` (torque
+limits, motor lag) and `sensing` (measurement noise), and the config's control period and
+measurement delay.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from jaxchair._pytree import check_values, pytree_dataclass
+from jaxchair.control import Controller
+from jaxchair.physics._model import ChairState, Model
+from jaxchair.physics._params import TABLE_2, PhysicalParams, Reference, perturbed
+from jaxchair.sim._config import SimConfig
+from jaxchair.sim._metrics import (
+    Metrics,
+    MetricsAccumulator,
+    metrics_finalize,
+    metrics_init,
+    metrics_update,
+)
+from jaxchair.sim._realism import Actuators, Sensing, lag_path, measure, saturate
+from jaxchair.sim._rk4 import plant_step
+
+
+@pytree_dataclass
+class Scenario:
+    """Everything that defines one run except the gains: vmappable as a whole or in part.
+
+    Arguments:
+    - `initial`: the initial `ChairState`.
+    - `plant`: the parameters the simulated chair really has.
+    - `nominal`: the parameters the controller believes (SPEC: always Table 2 by default).
+    - `reference`: the desired motion.
+    - `actuators`: torque limits and motor lag (`Actuators`); `None` (default): the
+      paper's unlimited, instant torque, and none of that code is compiled.
+    - `sensing`: measurement noise (`Sensing`); `None` (default): perfect feedback.
+    """
+
+    initial: ChairState
+    plant: PhysicalParams
+    nominal: PhysicalParams
+    reference: Reference
+    actuators: Actuators | None = None
+    sensing: Sensing | None = None
+
+
+PAPER_CASES: dict[int, dict[str, float]] = {
+    1: {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0},
+    2: {"theta_b0": 0.1, "omega_d": 10.0, "delta_m_b": 20.0},
+}
+"""Section 5's two cases: initial pitch, desired wheel speed, body-mass uncertainty."""
+
+
+def cast_floats(tree: Any, dtype: Any) -> Any:
+    """Cast every floating (or Python number) leaf of `tree` to `dtype` (keys and bools kept).
+
+    JAX arrays and tracers become JAX arrays; Python and NumPy numbers become NumPy arrays
+    of `dtype`, which stay concrete under `jit`, so the models can leave out the terms of
+    a parameter that is zero (`jaxchair._xla.products.product`).
+    """
+    numpy_dtype = jax.dtypes.canonicalize_dtype(dtype)
+
+    def cast(x: Any) -> Any:
+        if isinstance(x, (bool, jnp.bool_)) or (hasattr(x, "dtype") and x.dtype == jnp.bool_):
+            return x
+        if hasattr(x, "dtype") and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            return x
+        if isinstance(x, jax.Array):
+            return jnp.asarray(x, dtype=dtype)
+        return np.asarray(x, dtype=numpy_dtype)
+
+    return jax.tree_util.tree_map(cast, tree)
+
+
+def make_scenario(
+    model: Model,
+    theta_b0: Any = 0.2,
+    omega_d: Any = 20.0,
+    delta_m_b: Any = 0.0,
+    nominal: PhysicalParams = TABLE_2,
+    plant_deltas: dict[str, Any] | None = None,
+    dtype: Any = None,
+    actuators: Actuators | None = None,
+    sensing: Sensing | None = None,
+) -> Scenario:
+    """A scenario in the paper's terms: all initial values zero but θ_b0 (SPEC).
+
+    Arguments:
+    - `model`: the plant model (sets the number of coordinates).
+    - `theta_b0`: initial pitch (rad).
+    - `omega_d`: desired wheel speed (rad/s).
+    - `delta_m_b`: body-mass uncertainty Δm_b (kg), plant only.
+    - `nominal`: the controller's parameters (Table 2).
+    - `plant_deltas`: further additive plant-only perturbations, e.g. `{"l": 0.05}` (a
+      taller rider) or `{"b_w": 0.2}` (axle friction the controller does not know of).
+    - `dtype`: floating dtype of every leaf; default JAX's default float dtype.
+    - `actuators`: torque limits / motor lag (`Actuators`); default none (the paper).
+    - `sensing`: measurement noise (`Sensing`); default none (the paper).
+
+    Arguments may be tracers, so this composes with `jax.vmap`.
+    """
+    inputs = {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b}
+    check_values("make_scenario", inputs, dict.fromkeys(inputs, "finite"))
+    for name, value in inputs.items():
+        if not isinstance(value, jax.core.Tracer) and np.ndim(value) != 0:
+            raise ValueError(
+                f"make_scenario.{name}: one scenario takes a scalar, got shape "
+                f"{np.shape(value)} (jax.vmap(make_scenario) makes a batch)"
+            )
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    deltas = dict(plant_deltas or {})
+    deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b
+    plant = perturbed(nominal, **deltas)
+    q0 = jnp.zeros(model.n_dof, dtype=dtype).at[0].set(theta_b0)
+    scenario = Scenario(
+        initial=ChairState(q=q0, dq=jnp.zeros(model.n_dof, dtype=dtype)),
+        plant=plant,
+        nominal=nominal,
+        reference=Reference(omega_d=omega_d),
+        actuators=actuators,
+        sensing=sensing,
+    )
+    return cast_floats(scenario, dtype)
+
+
+@pytree_dataclass
+class SimCarry:
+    """The scan carry: plant state, step index, held torques, and the metrics so far.
+
+    `control_gains` holds what the controller's `prepare` made of the gains at `init`
+    (`None` for controllers without one, which read the gains passed to `step`).
+    `torques` are the commanded torques held since the last control instant. The realism
+    options add (each `None` while its option is off): `applied`, the actuators' torque
+    at the step's start (motor lag); `seen`, the measurement the held command was computed
+    from; `history`, the ring buffer of the last `delay_periods` measurements.
+    """
+
+    state: ChairState
+    step: Any
+    torques: Any
+    diagnostics: Any
+    metrics: MetricsAccumulator
+    control_gains: Any = None
+    applied: Any = None
+    seen: Any = None
+    history: Any = None
+
+
+class Simulator(NamedTuple):
+    """A closed loop as an `(init, step)` pair of pure functions.
+
+    - `init(scenario, gains) -> SimCarry`
+    - `step(carry, scenario, gains) -> (carry, record)`, `record` a dict of this step's
+      sample (t, q, dq, tau, power, diagnostics, alive; with actuators also `tau_cmd`, the
+      commanded torque; with noise or delay also `q_meas`, `dq_meas`, what the controller
+      read for the torque it holds).
+    """
+
+    init: Callable[[Scenario, Any], SimCarry]
+    step: Callable[[SimCarry, Scenario, Any], tuple[SimCarry, dict]]
+
+
+def check_pairing(model: Model, controller: Controller) -> None:
+    """Refuse a controller driving a model its equations are not written for."""
+    if controller.model != model.name:
+        raise ValueError(
+            f"controller {controller.name!r} is written for the {controller.model!r} model, "
+            f"not {model.name!r}"
+        )
+
+
+def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains: Any) -> None:
+    """Refuse, naming the argument, gains or a scenario of the wrong kind for the run."""
+    check_pairing(model, controller)
+    if not isinstance(gains, controller.gains_type):
+        raise ValueError(
+            f"gains: controller {controller.name!r} takes {controller.gains_type.__name__}, "
+            f"got {type(gains).__name__}"
+        )
+    if not isinstance(scenario, Scenario):
+        raise ValueError(
+            f"scenario: expected a Scenario (make_scenario), got {type(scenario).__name__}"
+        )
+    n_dof = np.shape(scenario.initial.q)[-1:]
+    if n_dof != (model.n_dof,):
+        raise ValueError(
+            f"scenario: its state has {n_dof[0] if n_dof else 0} coordinates, the "
+            f"{model.name!r} model {model.n_dof}; make it with make_scenario(model, ...)"
+        )
+
+
+def closed_loop(model: Model, controller: Controller, config: SimConfig = SimConfig()) -> Simulator:
+    """Build the `(init, step)` pair of `controller` driving `model` (SPEC, "Simulation").
+
+    The controller runs at the start of every `config.control_every`-th step on the state
+    it sees there; its torques are held until it runs again (zero-order hold). What it sees
+    is the plant's state, unless the scenario has `sensing` (noise) or the config a
+    `delay_periods` (the measurement of that many control instants earlier). Scenario
+    `actuators` saturate the held command and lag it before it reaches the plant.
+    """
+    check_pairing(model, controller)
+    every, delay = config.control_every, config.delay_periods
+
+    def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
+        return controller.control(state, t, scenario.reference, scenario.nominal, gains)
+
+    def observes(scenario: Scenario) -> bool:  # static: does the controller see a measurement?
+        return scenario.sensing is not None or delay > 0
+
+    def init(scenario: Scenario, gains: Any) -> SimCarry:
+        state = scenario.initial
+        t0 = jnp.zeros_like(state.q[0])
+        step0 = jnp.array(0, dtype=jnp.int32)
+        control_gains = None
+        if controller.prepare is not None:
+            control_gains = controller.prepare(scenario.nominal, scenario.reference, gains)
+            gains = control_gains
+        seen = measure(state, scenario.sensing, step0)
+        torques, diagnostics = run_controller(seen, t0, scenario, gains)
+        history = None
+        if delay > 0:  # before `delay` periods have passed the controller sees x(0)'s reading
+            history = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (delay, *x.shape)), seen)
+        return SimCarry(
+            state=state,
+            step=step0,
+            torques=torques,
+            diagnostics=diagnostics,
+            metrics=metrics_init(state, config),
+            control_gains=control_gains,
+            applied=None if scenario.actuators is None else jnp.zeros_like(torques),
+            seen=seen if observes(scenario) else None,
+            history=history,
+        )
+
+    def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
+        if controller.prepare is not None:
+            gains = carry.control_gains
+        state = carry.state
+        dtype = state.q.dtype
+        t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
+        dt = jnp.asarray(config.dt, dtype)
+
+        def control_now():
+            if not observes(scenario):
+                return (*run_controller(state, t, scenario, gains), None, None)
+            measured = measure(state, scenario.sensing, carry.step)
+            history = carry.history
+            seen = measured
+            if delay > 0:  # ring buffer: slot i holds the reading of control instant ≡ i
+                slot = (carry.step // every) % delay
+                seen = jax.tree_util.tree_map(lambda h: h[slot], history)
+                history = jax.tree_util.tree_map(lambda h, m: h.at[slot].set(m), history, measured)
+            return (*run_controller(seen, t, scenario, gains), seen, history)
+
+        if every == 1:
+            torques, diagnostics, seen, history = control_now()
+        else:
+            torques, diagnostics, seen, history = jax.lax.cond(
+                carry.step % every == 0,
+                control_now,
+                lambda: (carry.torques, carry.diagnostics, carry.seen, carry.history),
+            )
+        # The barrier keeps XLA from fusing the controller's arithmetic with what follows
+        # it, which differs with and without actuators: "off" actuators (inf limits, zero
+        # lag) then reproduce the paper's loop bit for bit, not only to rounding.
+        torques = jax.lax.optimization_barrier(torques)
+        actuators = scenario.actuators
+        saturated, applied = None, None
+        if actuators is None:
+            drive, sample_torques = torques, torques
+        else:
+            target, exceeded = saturate(torques, actuators)
+            drive = jax.lax.optimization_barrier(lag_path(target, carry.applied, actuators, dt))
+            sample_torques, applied = drive[0], drive[2]
+            # Counted at control instants only (a held command is not a new sample).
+            saturated = (carry.step % every == 0, exceeded)
+        next_state = plant_step(
+            model,
+            state,
+            drive,
+            scenario.plant,
+            dt,
+            barrier=carry.step >= 0,  # unbatched and not a constant: see fusion_barrier
+        )
+        omega_d = scenario.reference.omega_d
+        acc, keep = metrics_update(
+            carry.metrics,
+            t,
+            state,
+            sample_torques,
+            diagnostics,
+            next_state,
+            omega_d,
+            config,
+            saturated=saturated,
+        )
+        # A fallen run is frozen where it fell; a diverged one at its last finite state, so
+        # NaN never enters the carry (or any other scenario's numbers under vmap).
+        frozen = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(keep & carry.metrics.alive, new, old), next_state, state
+        )
+        record = {
+            "t": t,
+            "q": state.q,
+            "dq": state.dq,
+            "tau": sample_torques,
+            "power": sample_torques * state.dq[1 : 1 + sample_torques.shape[0]],
+            "alive": carry.metrics.alive,
+            **diagnostics,
+        }
+        if actuators is not None:
+            record["tau_cmd"] = torques
+        if seen is not None:
+            record["q_meas"], record["dq_meas"] = seen.q, seen.dq
+        new_carry = SimCarry(
+            state=frozen,
+            step=carry.step + 1,
+            torques=torques,
+            diagnostics=diagnostics,
+            metrics=acc,
+            control_gains=carry.control_gains,
+            applied=applied,
+            seen=seen,
+            history=history,
+        )
+        return new_carry, record
+
+    return Simulator(init=init, step=step)
+
+
+class SimResult(NamedTuple):
+    """What `simulate` returns: the metrics, the final state, and (if recorded) the trajectory.
+
+    `trajectory` maps `t`, `q`, `dq`, `tau`, `power`, `alive` and the controller's
+    diagnostics (e.g. `sigma1`) to arrays with one row per sample instant t_k = k dt,
+    k = 0..N−1 (plus `tau_cmd`, `q_meas`, `dq_meas` where the realism options that make
+    them are on, see `Simulator`); `tau` is the torque applied to the plant at t_k.
+    `final_state` is the state at T.
+    """
+
+    metrics: Metrics
+    final_state: ChairState
+    trajectory: dict | None
+
+
+def simulate(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    gains: Any = None,
+    config: SimConfig = SimConfig(),
+    record: bool = True,
+) -> SimResult:
+    """Simulate one closed-loop run (pure; wrap in `jax.jit` / `jax.vmap` as needed).
+
+    Arguments:
+    - `model`: the plant model, e.g. `pendulum()`.
+    - `controller`: e.g. `qsmc()`; its `model` must match.
+    - `scenario`: initial state, plant and nominal parameters, reference, and the
+      optional actuators and sensing (`make_scenario`).
+    - `gains`: the controller's gains pytree; default the paper's.
+    - `config`: horizon, step, control period, measurement delay and outcome thresholds
+      (static).
+    - `record`: keep the trajectory (True) or only the metrics (False: no per-step storage).
+    """
+    if gains is None:
+        gains = controller.default_gains
+    check_run_inputs(model, controller, scenario, gains)
+    if not isinstance(config, SimConfig):
+        raise ValueError(f"config: expected a SimConfig, got {type(config).__name__}")
+    gains = cast_floats(gains, scenario.initial.q.dtype)
+    sim = closed_loop(model, controller, config)
+
+    def body(carry: SimCarry, _: None) -> tuple[SimCarry, dict | None]:
+        carry, rec = sim.step(carry, scenario, gains)
+        return carry, (rec if record else None)
+
+    carry, trajectory = jax.lax.scan(body, sim.init(scenario, gains), None, length=config.n_steps)
+    metrics = metrics_finalize(carry.metrics, carry.state, scenario.reference.omega_d, config)
+    return SimResult(metrics=metrics, final_state=carry.state, trajectory=trajectory)

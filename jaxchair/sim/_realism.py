@@ -1,0 +1,221 @@
+"""Beyond the paper's ideal chair: actuator limits and lag, noisy sensing (SPEC-free options).
+
+The paper's model has unlimited, instant torque and perfect state feedback. These pytrees
+are the per-scenario magnitudes of the realism options (vmappable, sweepable); a
+`Scenario` holds `None` for an option that is off, so the paper's closed loop is compiled
+without it. With "off" values (infinite limits, zero lag, zero noise) an option that is on
+gives the same numbers as the paper's loop, bit for bit.
+
+- `Actuators`: torque saturation |τ_w| ≤ `tau_w_max`, |τ_p| ≤ `tau_p_max` and a first-order
+  motor lag τ̇ = (τ_cmd − τ) / `lag`, solved exactly over each step.
+- `Sensing`: Gaussian noise on each state the controller reads, one key per scenario, a
+  fresh sample per control instant; the noise reaches the controller only, never the plant
+  or the metrics.
+
+The control period (`SimConfig.control_every`) and the measurement delay in whole control
+periods (`SimConfig.delay_periods`) are static settings of `SimConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from jaxchair._pytree import check_fields, is_concrete, pytree_dataclass
+from jaxchair.physics._model import ChairState
+
+ACTUATOR_NAMES: tuple[str, ...] = ("tau_w_max", "tau_p_max", "motor_lag")
+"""Sweep / CLI names of the `Actuators` fields (`motor_lag` is `Actuators.lag`)."""
+
+NOISE_NAMES: tuple[str, ...] = (
+    "noise_theta_b",
+    "noise_theta_w",
+    "noise_theta_p",
+    "noise_dtheta_b",
+    "noise_dtheta_w",
+    "noise_dtheta_p",
+)
+"""The `Sensing` standard deviations, one per state the controller reads."""
+
+REALISM_UNITS = {
+    "tau_w_max": "N m",
+    "tau_p_max": "N m",
+    "motor_lag": "s",
+    "noise_theta_b": "rad",
+    "noise_theta_w": "rad",
+    "noise_theta_p": "rad",
+    "noise_dtheta_b": "rad/s",
+    "noise_dtheta_w": "rad/s",
+    "noise_dtheta_p": "rad/s",
+}
+REALISM_LONG_NAMES = {
+    "tau_w_max": "wheel torque limit τ_w,max",
+    "tau_p_max": "pendulum torque limit τ_p,max",
+    "motor_lag": "motor time constant T_m",
+    **{name: f"measurement noise std of {name[6:]}" for name in NOISE_NAMES},
+}
+
+
+def _check_limits(obj: Any, names: tuple[str, ...]) -> None:
+    """Limits are numbers >= 0 and may be +inf (no limit); NaN and negatives are refused."""
+    cls = type(obj).__name__
+    for name in names:
+        value = getattr(obj, name)
+        if not is_concrete(value):
+            continue
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{cls}.{name}: not a number ({value!r})") from None
+        if arr.ndim > 1:
+            raise ValueError(f"{cls}.{name}: must be a scalar or a 1-D batch, got {arr.shape}")
+        if np.any(np.isnan(arr)) or np.any(arr < 0):
+            raise ValueError(f"{cls}.{name}: must be >= 0 (inf: no limit), got {value!r}")
+
+
+@pytree_dataclass
+class Actuators:
+    """Torque limits and motor lag of the chair's actuators (defaults: the paper's ideal).
+
+    Arguments:
+    - `tau_w_max`: limit of |τ_w| in N·m (both wheels together); `inf`: none.
+    - `tau_p_max`: limit of |τ_p| in N·m (pendulum model only); `inf`: none.
+    - `lag`: motor time constant T_m in s: the applied torque follows the saturated command
+      as τ̇ = (sat(τ_cmd) − τ) / T_m, from τ = 0 at t = 0, solved exactly over each step
+      (the plant's RK4 sees τ(t) at each stage); 0: the command is applied at once.
+
+    The commanded torque is clipped to the limits; the applied one (after the lag) is what
+    drives the plant, what the trajectory's `tau` and the `peak_abs_tau_*`, power and
+    energy metrics report, and `saturated_fraction` counts the control instants at which a
+    command exceeded its limit.
+    """
+
+    tau_w_max: Any = math.inf
+    tau_p_max: Any = math.inf
+    lag: Any = 0.0
+
+    def __post_init__(self) -> None:
+        _check_limits(self, ("tau_w_max", "tau_p_max"))
+        check_fields(self, {"lag": "nonnegative"})
+
+    def limits(self, n_inputs: int, dtype: Any) -> Array:
+        """[τ_w,max] or [τ_w,max, τ_p,max] as an array of `dtype`."""
+        return jnp.stack([jnp.asarray(self.tau_w_max, dtype), jnp.asarray(self.tau_p_max, dtype)])[
+            :n_inputs
+        ]
+
+
+def sensing_key(seed: int, index: Any = 0) -> Array:
+    """The noise key of scenario `index` under seed `seed`: fold_in(key(seed), index).
+
+    A sweep gives scenario i the key `sensing_key(noise_seed, i)`; `Sensing(key=seed)`
+    and `jaxchair simulate --seed S` use index 0.
+    """
+    return jax.random.fold_in(jax.random.key(seed), index)
+
+
+@pytree_dataclass
+class Sensing:
+    """Gaussian measurement noise on the states the controller reads (default: none).
+
+    Arguments:
+    - `noise_theta_b`, `noise_theta_w`, `noise_theta_p`: standard deviations of the noise
+      on θ_b, θ_w, θ_p (rad); `noise_dtheta_b`, `noise_dtheta_w`, `noise_dtheta_p`: on their
+      rates (rad/s). The conventional model has no θ_p: its two are unused.
+    - `key`: a `jax.random.key`, or an integer seed (then `sensing_key(seed, 0)`).
+
+    At control instant k (step index k) the controller reads x + σ ⊙ n with
+    n ~ N(0, I) drawn from `fold_in(key, k)`: reproducible from the key, independent from
+    instant to instant and from scenario to scenario (each has its own key). The draw has
+    six entries in the order above whatever the model, so two models share the noise on
+    the states they share. A zero σ leaves its state exactly as it is.
+    """
+
+    noise_theta_b: Any = 0.0
+    noise_theta_w: Any = 0.0
+    noise_theta_p: Any = 0.0
+    noise_dtheta_b: Any = 0.0
+    noise_dtheta_w: Any = 0.0
+    noise_dtheta_p: Any = 0.0
+    key: Any = None
+
+    def __post_init__(self) -> None:
+        check_fields(self, _NOISE_RULES)
+        key = self.key
+        if key is None:
+            key = 0
+        if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+            if not 0 <= key <= 2**32 - 1:
+                raise ValueError(
+                    f"Sensing.key: a seed must be an integer in [0, 2^32), got {key!r}"
+                )
+            object.__setattr__(self, "key", sensing_key(int(key)))
+        elif not (hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)):
+            raise ValueError(f"Sensing.key: expected jax.random.key(...) or a seed, got {key!r}")
+
+
+_NOISE_RULES = dict.fromkeys(NOISE_NAMES, "nonnegative")
+
+
+def check_realism(values: dict[str, Any]) -> None:
+    """Validate realism magnitudes by their sweep names (`tau_w_max`, `motor_lag`,
+    `noise_theta_b`, ...; missing ones are off), as `Actuators` and `Sensing` would, without
+    making a PRNG key (which would start JAX's backend before a command has configured it).
+    """
+    Actuators(
+        tau_w_max=values.get("tau_w_max", math.inf),
+        tau_p_max=values.get("tau_p_max", math.inf),
+        lag=values.get("motor_lag", 0.0),
+    )
+    stds = object.__new__(Sensing)  # the fields only: no key
+    for name in NOISE_NAMES:
+        object.__setattr__(stds, name, values.get(name, 0.0))
+    check_fields(stds, _NOISE_RULES)
+
+
+def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:
+    """What the controller reads at step index `step`: `state`, plus noise if `sensing`."""
+    if sensing is None:
+        return state
+    n = state.q.shape[-1]
+    dtype = state.q.dtype
+    z = jax.random.normal(jax.random.fold_in(sensing.key, step), (6,), dtype=dtype)
+    stds = [jnp.asarray(getattr(sensing, name), dtype) for name in NOISE_NAMES]
+
+    def noisy(x: Array, std: list[Array], draw: Array) -> Array:
+        std_ = jnp.stack(std[:n])
+        return jnp.where(std_ == 0, x, x + std_ * draw[:n])  # σ = 0: exactly x
+
+    return ChairState(q=noisy(state.q, stds[:3], z[:3]), dq=noisy(state.dq, stds[3:], z[3:]))
+
+
+def saturate(command: Array, actuators: Actuators) -> tuple[Array, Array]:
+    """The command clipped to the limits, and whether any entry exceeded its limit."""
+    limits = actuators.limits(command.shape[-1], command.dtype)
+    return jnp.clip(command, -limits, limits), jnp.any(jnp.abs(command) > limits)
+
+
+def lag_path(
+    target: Array, applied: Array, actuators: Actuators, dt: Array
+) -> tuple[Array, Array, Array]:
+    """The applied torque at a step's start, midpoint and end (RK4's stage instants).
+
+    Exact solution of τ̇ = (target − τ) / T_m from τ(0) = `applied` with `target` held:
+    τ(s) = target + (applied − target) e^(−s/T_m); T_m = 0 gives `target` throughout.
+    """
+    lag = jnp.asarray(actuators.lag, target.dtype)
+    on = lag > 0
+    safe = jnp.where(on, lag, 1.0)
+    limits = actuators.limits(target.shape[-1], target.dtype)
+
+    def at(s: Array) -> Array:
+        lagged = target + (applied - target) * jnp.exp(-s / safe)
+        # Clipped again so that rounding can never leave the limits.
+        return jnp.where(on, jnp.clip(lagged, -limits, limits), target)
+
+    return jnp.where(on, applied, target), at(dt / 2), at(dt)

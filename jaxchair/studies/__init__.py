@@ -1,0 +1,12 @@
+"""Studies over many runs, each a module:
+
+- `jaxchair.studies.engine`: the batch engine (`Engine`): one compiled, vmapped, sharded
+  metrics-only rollout per controller, run chunk by chunk.
+- `jaxchair.studies.spec`: what a sweep computes (`SweepSpec`, `GridAxis`, `RandomAxis`).
+- `jaxchair.studies.sweep`: `run_sweep`, durable and resumable; datasets in and out.
+- `jaxchair.studies.boundary`: the stability boundary by bisection (`find_boundary`).
+- `jaxchair.studies.tune`, `jaxchair.studies.tune_job`: gain refinement by gradients
+  through the simulation, or CMA-ES.
+- `jaxchair.studies.reproduce`: the paper's Section 5 and its claims.
+- `jaxchair.studies.runner`: one scenario by names, as the command line runs it.
+"""

@@ -1,0 +1,540 @@
+"""Stability boundaries without dense grids: a coarse scan along lines, then bisection.
+
+`find_boundary(spec, search, tol)` takes a grid `SweepSpec` and one of its axes to search
+along. Every combination of the other axes' values is a *line*. The spec's own grid is the
+coarse scan (one `run_sweep`); wherever `balanced` changes between two neighbouring coarse
+points of a line, that bracket is bisected until it is at most `tol` wide. Each bisection
+step evaluates the midpoints of every bracket of every line and controller in one batched,
+compiled call (the sweep engine's, compiled once per batch shape), so all lines converge
+together in `ceil(log2(spacing / tol))` steps.
+
+A dense grid of spacing `tol` along the search axis locates a crossing to the same ±tol/2;
+the dataset states the simulations of both (`n_simulations`, `grid_equivalent_simulations`).
+
+Resolution caveat: bisection refines only the transitions the coarse scan saw. A balanced
+(or unbalanced) stretch narrower than the coarse spacing can fall between two coarse points
+and be missed entirely, and a bracket holding three crossings yields one of them. Nothing
+can rule that out short of a finer scan; `may_have_missed` marks the lines where it is
+likelier (see `locate_transitions`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxchair.io._cf import append_history, flag_attrs
+from jaxchair.studies.engine import MAX_CHUNK, Engine
+from jaxchair.studies.spec import LONG_NAMES, UNITS, GridAxis, SweepSpec
+from jaxchair.studies.sweep import run_sweep
+
+INDICATOR = "balanced"
+TRANSITION_DIM = "transition"
+
+
+@dataclasses.dataclass(frozen=True)
+class Transitions:
+    """Where a boolean indicator changes along each of `n_lines` lines (NaN/False padded).
+
+    Arguments:
+    - `lower`, `upper`: `(n_lines, k)` final bracket ends; the indicator was evaluated at
+      both and differs between them (`upper - lower <= tol`). `k` is the largest number of
+      transitions on any line (at least 1); unused slots are NaN.
+    - `below`: `(n_lines, k)` the indicator's value at `lower` (False in unused slots).
+    - `count`: `(n_lines,)` transitions found on each line.
+    - `may_have_missed`: `(n_lines,)` lines where the coarse scan is likelier to have missed
+      transitions (see `locate_transitions`).
+    - `spacing`: the coarse scan's largest spacing.
+    - `iterations`: bisection steps taken (every bracket takes the same number).
+    - `coarse_evaluations`, `bisection_evaluations`: indicator evaluations of each phase.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    below: np.ndarray
+    count: np.ndarray
+    may_have_missed: np.ndarray
+    spacing: float
+    iterations: int
+    coarse_evaluations: int
+    bisection_evaluations: int
+
+    @property
+    def boundary(self) -> np.ndarray:
+        """Midpoint of each final bracket: within `tol / 2` of a crossing."""
+        return 0.5 * (self.lower + self.upper)
+
+
+def bisection_steps(spacing: float, tol: float) -> int:
+    """Halvings that take a bracket `spacing` wide to at most `tol` (as floats halve)."""
+    steps, width = 0, float(spacing)
+    while width > tol:
+        width *= 0.5
+        steps += 1
+    return steps
+
+
+def _check_tol(tol: Any) -> float:
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol):
+        raise ValueError(f"boundary: tol must be a finite number > 0, got {tol!r}")
+    if not tol > 0:
+        raise ValueError(f"boundary: tol must be > 0, got {tol!r}")
+    return float(tol)
+
+
+def _single_point_runs(inside: np.ndarray) -> np.ndarray:
+    """Lines with an interior coarse point whose value differs from both neighbours."""
+    if inside.shape[1] < 3:
+        return np.zeros(inside.shape[0], dtype=bool)
+    mid = inside[:, 1:-1]
+    return np.any((mid != inside[:, :-2]) & (mid != inside[:, 2:]), axis=1)
+
+
+def _count_changes_nearby(count: np.ndarray) -> np.ndarray:
+    """Where a line's transition count differs from a neighbouring line's, along any axis."""
+    flag = np.zeros(count.shape, dtype=bool)
+    for axis in range(count.ndim):
+        step = np.diff(count, axis=axis) != 0
+        pad_before = [(0, 0)] * count.ndim
+        pad_after = [(0, 0)] * count.ndim
+        pad_before[axis], pad_after[axis] = (1, 0), (0, 1)
+        flag |= np.pad(step, pad_before) | np.pad(step, pad_after)
+    return flag
+
+
+def locate_transitions(
+    evaluate: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    values: np.ndarray,
+    tol: float,
+    n_lines: int,
+    inside: np.ndarray | None = None,
+    line_shape: tuple[int, ...] | None = None,
+) -> Transitions:
+    """Every change of a boolean indicator along many lines: coarse scan, then bisection.
+
+    Arguments:
+    - `evaluate`: `(line, s) -> indicator`, batched: `line` an integer array of line
+      indices, `s` the same length of search values; returns booleans. Each bisection step
+      is one call with every bracket's midpoint.
+    - `values`: the coarse scan's search values, increasing (at least 2).
+    - `tol`: largest final bracket width (> 0); the midpoint is then within `tol / 2`.
+    - `n_lines`: the number of lines.
+    - `inside`: `(n_lines, len(values))` the indicator on the coarse scan, if already known
+      (e.g. from a sweep); otherwise it is evaluated here in one call.
+    - `line_shape`: the lines as a C-order grid (default a 1-D row), for `may_have_missed`.
+
+    Every coarse sign change becomes a bracket, bisected to `tol`. A line is marked
+    `may_have_missed` where the scan saw a feature at its resolution limit (an interior
+    coarse point unlike both its neighbours) or where its number of transitions differs
+    from a neighbouring line's: features narrower than the coarse spacing can be missed
+    anywhere, and these are the places where one is known to be near.
+    """
+    tol = _check_tol(tol)
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 1 or values.size < 2 or not np.all(np.diff(values) > 0):
+        raise ValueError("boundary: the coarse search values must be >= 2 increasing numbers")
+    m = values.size
+    coarse_evaluations = 0
+    if inside is None:
+        line = np.repeat(np.arange(n_lines), m)
+        inside = np.asarray(evaluate(line, np.tile(values, n_lines)), dtype=bool)
+        coarse_evaluations = line.size
+    inside = np.asarray(inside, dtype=bool).reshape(n_lines, m)
+    line_shape = (n_lines,) if line_shape is None else tuple(line_shape)
+
+    line, j = np.nonzero(inside[:, 1:] != inside[:, :-1])  # row-major: in order along a line
+    lower, upper = values[j], values[j + 1]
+    below = inside[line, j]
+    spacing = float(np.max(np.diff(values)))
+    iterations = bisection_steps(spacing, tol) if line.size else 0
+    for _ in range(iterations):
+        mid = 0.5 * (lower + upper)
+        same = np.asarray(evaluate(line, mid), dtype=bool) == below
+        lower = np.where(same, mid, lower)
+        upper = np.where(same, upper, mid)
+
+    count = np.bincount(line, minlength=n_lines)
+    k = max(1, int(count.max(initial=0)))
+    slot = np.arange(line.size) - np.repeat(np.cumsum(count) - count, count)
+    out_lower = np.full((n_lines, k), np.nan)
+    out_upper = np.full((n_lines, k), np.nan)
+    out_below = np.zeros((n_lines, k), dtype=bool)
+    out_lower[line, slot], out_upper[line, slot], out_below[line, slot] = lower, upper, below
+    missed = _single_point_runs(inside) | _count_changes_nearby(count.reshape(line_shape)).ravel()
+    return Transitions(
+        lower=out_lower,
+        upper=out_upper,
+        below=out_below,
+        count=count,
+        may_have_missed=missed,
+        spacing=spacing,
+        iterations=iterations,
+        coarse_evaluations=coarse_evaluations,
+        bisection_evaluations=int(line.size) * iterations,
+    )
+
+
+def sweep_transitions(ds: Any, search: str, controller: str) -> Transitions:
+    """The transitions of `balanced` a grid sweep shows along `search`, without bisection:
+    each bracket is two neighbouring grid points (`boundary` their midpoint).
+
+    Arguments:
+    - `ds`: a grid sweep dataset (`run_sweep`, or `find_boundary`'s coarse part).
+    - `search`: the grid axis the lines run along; the other grid axes give the lines.
+    - `controller`: which controller's outcomes.
+    """
+    inside = ds[INDICATOR].sel(controller=controller)
+    if search not in inside.dims:
+        raise ValueError(
+            f"boundary: {search!r} is not a grid axis of the dataset; axes: "
+            + ", ".join(d for d in inside.dims)
+        )
+    line_names = [d for d in inside.dims if d != search]
+    line_shape = tuple(inside.sizes[d] for d in line_names)
+    values = np.asarray(ds[search].values, dtype=float)
+    n_lines = int(np.prod(line_shape, dtype=int))
+    array = inside.transpose(*line_names, search).values.reshape(n_lines, values.size)
+
+    def never(line: np.ndarray, s: np.ndarray) -> np.ndarray:
+        raise AssertionError("a grid's transitions need no further evaluation")
+
+    spacing = float(np.max(np.diff(values)))
+    return locate_transitions(never, values, spacing, n_lines, inside=array, line_shape=line_shape)
+
+
+def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
+    """How a boundary agrees with a grid sweep over the same lines (e.g. a dense one).
+
+    Arguments:
+    - `ds`: a boundary dataset (`find_boundary`).
+    - `sweep`: a grid sweep dataset whose grid has the same line axes and values, and the
+      search axis within the boundary's search range.
+    - `controller`: which controller.
+
+    Returns plain data: `lines`; `lines_count_differs` (lines where the sweep sees a
+    different number of transitions); `max_abs_difference` between matched transitions
+    (lines with equal counts; the k-th against the k-th); `resolution`, what both methods
+    promise together (`tol / 2` + half the sweep's spacing), and
+    `differences_over_resolution`, the matched transitions further apart than that;
+    `sweep_points_checked`, the sweep's points outside every final bracket, and
+    `sweep_points_disagreeing`, those where `balanced` differs from what the boundary
+    implies (its value at the search range's start, flipped at each transition);
+    `examples`: up to 10 of each kind of disagreement, with their coordinates. Where the
+    counts agree, either kind means `balanced` changes on a finer scale than the two
+    resolve (a sliver between the sweep's points or inside a bracket): each result is then
+    within its tolerance of *a* crossing, not of the same one.
+    """
+    search = ds.attrs["search_axis"]
+    grid = sweep_transitions(sweep, search, controller)
+    sub = ds.sel(controller=controller)
+    inside = sweep[INDICATOR].sel(controller=controller)
+    line_names = [d for d in inside.dims if d != search]
+    if sorted(line_names) != sorted(d for d in sub["boundary"].dims if d != TRANSITION_DIM):
+        raise ValueError(f"boundary: the sweep's line axes {line_names} differ from the boundary's")
+    for name in line_names:
+        if not np.allclose(sweep[name].values, ds[name].values):
+            raise ValueError(f"boundary: the sweep's {name!r} values differ from the boundary's")
+    values = np.asarray(sweep[search].values, dtype=float)
+    first = float(ds[search].values[0])
+    if values.min() < first or values.max() > float(ds[search].values[-1]):
+        raise ValueError(f"boundary: the sweep's {search!r} leaves the boundary's search range")
+    n_lines = grid.count.size
+
+    def lines_by_k(name: str) -> np.ndarray:
+        return sub[name].transpose(*line_names, TRANSITION_DIM).values.reshape(n_lines, -1)
+
+    lower, upper = lines_by_k("boundary_lower"), lines_by_k("boundary_upper")
+    count = sub["n_transitions"].transpose(*line_names).values.reshape(n_lines)
+    same = count == grid.count
+    k = min(lower.shape[1], grid.lower.shape[1])
+    diff = np.where(
+        same[:, None], np.abs(0.5 * (lower + upper)[:, :k] - grid.boundary[:, :k]), np.nan
+    )
+    start = sub[INDICATOR].sel({search: first}).transpose(*line_names).values.reshape(n_lines)
+    flips = (lower[:, :, None] < values[None, None, :]).sum(axis=1)  # NaN compares False
+    implied = start[:, None] ^ (flips % 2 == 1)
+    in_bracket = np.any((lower[:, :, None] <= values) & (values <= upper[:, :, None]), axis=1)
+    observed = inside.transpose(*line_names, search).values.reshape(n_lines, values.size)
+    checked = ~in_bracket
+    resolution = 0.5 * float(ds.attrs["tol"]) + 0.5 * grid.spacing
+    line_values = [np.asarray(sweep[name].values, dtype=float) for name in line_names]
+
+    def where(i: int) -> dict[str, float]:
+        index = np.unravel_index(i, tuple(v.size for v in line_values))
+        return {n: float(v[j]) for n, v, j in zip(line_names, line_values, index, strict=True)}
+
+    wide = [
+        {
+            **where(i),
+            "boundary": float(0.5 * (lower[i, t] + upper[i, t])),
+            "sweep_boundary": float(grid.boundary[i, t]),
+        }
+        for i, t in zip(*np.nonzero(diff > resolution), strict=True)
+    ]
+    wrong = [
+        {**where(i), search: float(values[j]), INDICATOR: bool(observed[i, j])}
+        for i, j in zip(*np.nonzero(checked & (implied != observed)), strict=True)
+    ]
+    return {
+        "lines": int(n_lines),
+        "lines_count_differs": int(np.count_nonzero(~same)),
+        "max_abs_difference": float(np.nanmax(diff)) if np.isfinite(diff).any() else None,
+        "resolution": resolution,
+        "differences_over_resolution": len(wide),
+        "sweep_points_checked": int(np.count_nonzero(checked)),
+        "sweep_points_disagreeing": len(wrong),
+        "examples": {"over_resolution": wide[:10], "disagreeing": wrong[:10]},
+    }
+
+
+MIN_RELATIVE_TOL = 1e-9
+"""The finest `tol` is this fraction of the search range: past it the brackets approach
+the axis values' float resolution, and the grid it stands for outgrows any integer."""
+
+
+def check_boundary(spec: SweepSpec, search: str, tol: Any) -> tuple[GridAxis, float]:
+    """Refuse, before any compute, a boundary search `find_boundary` cannot do; returns the
+    search axis and `tol` as a float."""
+    axis = _search_axis(spec, search)
+    tol = _check_tol(tol)
+    span = axis.stop - axis.start
+    if tol < MIN_RELATIVE_TOL * span:
+        raise ValueError(
+            f"boundary: tol {tol:g} is finer than {MIN_RELATIVE_TOL:g} of the search range "
+            f"{span:g}; use tol >= {MIN_RELATIVE_TOL * span:g}"
+        )
+    return axis, tol
+
+
+def _search_axis(spec: SweepSpec, search: str) -> GridAxis:
+    if not isinstance(spec, SweepSpec):
+        raise ValueError(f"boundary: spec must be a SweepSpec, got {type(spec).__name__}")
+    if not spec.grid:
+        raise ValueError("boundary: needs a grid spec (its grid is the coarse scan), not random")
+    names = [a.name for a in spec.grid]
+    if search not in names:
+        raise ValueError(
+            f"boundary: search axis {search!r} is not a grid axis of the spec; grid axes: "
+            + ", ".join(names)
+        )
+    axis = next(a for a in spec.grid if a.name == search)
+    if axis.count < 2 or not axis.stop > axis.start:
+        raise ValueError(
+            f"boundary: search axis {search!r} needs start < stop and count >= 2 "
+            f"(got {axis.start}:{axis.stop}:{axis.count})"
+        )
+    return axis
+
+
+def grid_equivalent_points(axis: GridAxis, tol: float) -> int:
+    """Points of a grid of spacing `tol` over the search range (same ±tol/2 resolution)."""
+    return int(math.floor((axis.stop - axis.start) / tol + 1e-9)) + 1
+
+
+def find_boundary(
+    spec: SweepSpec,
+    search: str,
+    tol: float,
+    *,
+    progress: bool = False,
+    devices: list[Any] | None = None,
+) -> Any:
+    """The boundary of the balanced region along one axis of a grid, by bisection.
+
+    Arguments:
+    - `spec`: a grid `SweepSpec`; its grid is the coarse scan, and every other setting
+      (controllers, fixed inputs, gains, `T`, `dt`, precision, `motor_reaction`, ...)
+      applies to every simulation. E.g. grid `theta_b0 = [-0.6, 0.6, 121]`,
+      `delta_m_b = [-30, 40, 36]`: 121 lines, scanned every 2 kg.
+    - `search`: the grid axis to search along (e.g. `"delta_m_b"`); the other grid axes
+      give the lines (every combination of their values).
+    - `tol`: largest final bracket width, in the search axis's units (> 0).
+    - `progress`: progress bars on stderr.
+    - `devices`: JAX devices to shard each batch over; default the local devices.
+
+    Returns the coarse sweep's `xarray.Dataset` (every SPEC metric over the spec's grid,
+    as `run_sweep(spec)` gives it, so `plot_stability_map` draws it) with, over
+    `(controller, *line axes, transition)`: `boundary` (bracket midpoint, within `tol / 2`
+    of a crossing of `balanced`, NaN-padded), `boundary_lower`, `boundary_upper` (the
+    final bracket, both simulated) and `balanced_below` (`balanced` at `boundary_lower`);
+    over `(controller, *line axes)`: `n_transitions` and `may_have_missed`. Attributes:
+    `search_axis`, `tol`, `bisection_iterations`, `n_simulations` (coarse + bisection, all
+    controllers), `n_simulations_coarse`, `n_simulations_bisection`,
+    `grid_equivalent_simulations` (a grid of spacing `tol` along the same lines) and
+    timings. Transitions narrower than the coarse spacing can be missed (module docstring).
+    """
+    axis, tol = check_boundary(spec, search, tol)
+    from tqdm import tqdm
+
+    started = time.perf_counter()
+    coarse = run_sweep(spec, progress=progress, devices=devices)
+    line_axes = [a for a in spec.grid if a.name != search]
+    line_names = [a.name for a in line_axes]
+    line_shape = tuple(a.count for a in line_axes)
+    n_lines = int(np.prod(line_shape, dtype=int))
+    mesh = np.meshgrid(*[a.values() for a in line_axes], indexing="ij")
+    line_columns = {a.name: m.ravel() for a, m in zip(line_axes, mesh, strict=True)}
+    devices = list(devices) if devices is not None else jax.local_devices()
+    engines: dict[int, Engine] = {}
+
+    def engine_for(n: int) -> Engine:
+        size = -(-min(n, MAX_CHUNK) // len(devices)) * len(devices)
+        if size not in engines:
+            engines[size] = Engine(spec, size, devices)
+        return engines[size]
+
+    results: dict[str, Transitions] = {}
+    bisection_seconds = 0.0
+    for controller in spec.controllers:
+        inside = (
+            coarse[INDICATOR]
+            .sel(controller=controller)
+            .transpose(*line_names, search)
+            .values.reshape(n_lines, axis.count)
+        )
+        n_brackets = int(np.count_nonzero(inside[:, 1:] != inside[:, :-1]))
+        engine = engine_for(max(n_brackets, 1))
+        steps = bisection_steps(float(np.max(np.diff(axis.values()))), tol) if n_brackets else 0
+        if steps:
+            engine.compile(controller)  # compiled once; timed apart from the bisection
+        bar = tqdm(total=steps, desc=f"bisect {controller}", unit="step", disable=not progress)
+
+        def evaluate(
+            line: np.ndarray, s: np.ndarray, controller=controller, engine=engine, bar=bar
+        ):
+            nonlocal bisection_seconds
+            t0 = time.perf_counter()
+            points = {name: col[line] for name, col in line_columns.items()}
+            points[search] = s
+            out = []
+            for lo in range(0, s.size, engine.chunk_size):
+                chunk = {k: v[lo : lo + engine.chunk_size] for k, v in points.items()}
+                out.append(engine.run(controller, chunk)[INDICATOR])
+            bisection_seconds += time.perf_counter() - t0
+            bar.update(1)
+            return np.concatenate(out)
+
+        try:
+            results[controller] = locate_transitions(
+                evaluate, axis.values(), tol, n_lines, inside=inside, line_shape=line_shape
+            )
+        finally:
+            bar.close()
+    return _to_dataset(
+        spec,
+        axis,
+        tol,
+        coarse,
+        results,
+        line_names,
+        line_shape,
+        {
+            "bisection_compute_seconds": bisection_seconds,
+            "bisection_compile_seconds": float(
+                sum(s for e in engines.values() for s in e.compile_seconds.values())
+            ),
+            "wall_seconds": time.perf_counter() - started,
+        },
+    )
+
+
+def _to_dataset(
+    spec: SweepSpec,
+    axis: GridAxis,
+    tol: float,
+    coarse: Any,
+    results: dict[str, Transitions],
+    line_names: list[str],
+    line_shape: tuple[int, ...],
+    timings: dict[str, float],
+) -> Any:
+    controllers = list(spec.controllers)
+    k = max(r.lower.shape[1] for r in results.values())
+
+    def stack(field: str, fill: Any) -> np.ndarray:
+        arrays = []
+        for c in controllers:
+            a = getattr(results[c], field)
+            a = np.pad(a, ((0, 0), (0, k - a.shape[1])), constant_values=fill)
+            arrays.append(a.reshape(*line_shape, k))
+        return np.stack(arrays)
+
+    dims = ("controller", *line_names, TRANSITION_DIM)
+    line_dims = ("controller", *line_names)
+    units = UNITS.get(axis.name, "1")
+    name = LONG_NAMES.get(axis.name, axis.name)
+    lower, upper = stack("lower", np.nan), stack("upper", np.nan)
+
+    def per_line(field: str) -> np.ndarray:
+        return np.stack([getattr(results[c], field).reshape(line_shape) for c in controllers])
+
+    ds = coarse.assign(
+        boundary=(dims, 0.5 * (lower + upper)),
+        boundary_lower=(dims, lower),
+        boundary_upper=(dims, upper),
+        balanced_below=(dims, stack("below", False)),
+        n_transitions=(line_dims, per_line("count").astype(np.int64)),
+        may_have_missed=(line_dims, per_line("may_have_missed")),
+    ).assign_coords(
+        {
+            TRANSITION_DIM: (
+                TRANSITION_DIM,
+                np.arange(k),
+                {"units": "1", "long_name": "index of the transition along the line"},
+            )
+        }
+    )
+    ds["boundary"].attrs.update(
+        units=units,
+        long_name=f"{name} where `balanced` changes (bracket midpoint, within tol/2)",
+    )
+    ds["boundary_lower"].attrs.update(units=units, long_name="final bracket, lower end")
+    ds["boundary_upper"].attrs.update(units=units, long_name="final bracket, upper end")
+    ds["balanced_below"].attrs.update(
+        flag_attrs("`balanced` at boundary_lower", "not_balanced balanced")
+    )
+    ds["n_transitions"].attrs.update(units="1", long_name="transitions found along the line")
+    ds["may_have_missed"].attrs.update(
+        flag_attrs(
+            "coarse scan at its resolution limit here (a single-point feature, or a transition "
+            "count unlike a neighbouring line's): transitions narrower than the coarse spacing "
+            "may be missed; they can be missed on any line",
+            "resolved at_resolution_limit",
+        )
+    )
+    n_coarse = int(spec.n_points) * len(controllers)
+    n_bisect = sum(r.bisection_evaluations for r in results.values())
+    n_lines = int(np.prod(line_shape, dtype=int))
+    grid_equivalent = n_lines * grid_equivalent_points(axis, tol) * len(controllers)
+    coarse_seconds = float(coarse.attrs["compute_seconds"])
+    ds.attrs.update(
+        {
+            "title": "jaxchair boundary",
+            "history": append_history(
+                coarse.attrs, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "find_boundary"
+            ),
+            "search_axis": axis.name,
+            "line_axes": ", ".join(line_names),
+            "tol": tol,
+            "coarse_spacing": float(np.max(np.diff(axis.values()))),
+            "bisection_iterations": max(r.iterations for r in results.values()),
+            "n_simulations": n_coarse + n_bisect,
+            "n_simulations_coarse": n_coarse,
+            "n_simulations_bisection": n_bisect,
+            "grid_equivalent_simulations": grid_equivalent,
+            "coarse_compute_seconds": coarse_seconds,
+            "coarse_compile_seconds": float(coarse.attrs["compile_seconds"]),
+            "compute_seconds": coarse_seconds + timings["bisection_compute_seconds"],
+            "compile_seconds": float(coarse.attrs["compile_seconds"])
+            + timings["bisection_compile_seconds"],
+            **timings,
+        }
+    )
+    ds.attrs.pop("wall_seconds_last_session", None)
+    return ds

@@ -1,0 +1,423 @@
+"""What a sweep computes: axes, design and fixed settings (`SweepSpec`), validated up front.
+
+A spec is plain data: it round-trips through JSON (stored with every result) and can be
+read from TOML. Every error names the offending field, before any compute starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxchair._validate import (
+    MAX_SEED,
+    boolean,
+    integer,
+    loads_toml,
+    number,
+    numbers,
+    sequence,
+    string,
+    table,
+)
+from jaxchair.control import DEFAULT_MODEL, get_controller
+from jaxchair.io._files import read_document
+from jaxchair.physics._params import PARAM_NAMES, PARAM_UNITS, TABLE_2
+from jaxchair.sim._config import SimConfig
+from jaxchair.sim._realism import (
+    ACTUATOR_NAMES,
+    NOISE_NAMES,
+    REALISM_LONG_NAMES,
+    REALISM_UNITS,
+    Actuators,
+    Sensing,
+    check_realism,
+)
+
+SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
+SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
+REALISM_INPUTS = ACTUATOR_NAMES + NOISE_NAMES
+"""Per-scenario magnitudes of the realism options: actuator limits and lag, noise stds."""
+UNITS = {
+    "theta_b0": "rad",
+    "omega_d": "rad/s",
+    "delta_m_b": "kg",
+    **PARAM_UNITS,
+    **REALISM_UNITS,
+}
+LONG_NAMES = {
+    "theta_b0": "initial pitch θ_b0",
+    "omega_d": "desired wheel speed ω_d",
+    "delta_m_b": "body-mass uncertainty Δm_b",
+    **REALISM_LONG_NAMES,
+}
+DISTRIBUTIONS = ("uniform", "normal", "lhs")
+MAX_POINTS = 2**31 - 1
+"""The most scenarios a sweep may have: each one's flat index (its noise key) is an int32."""
+PRECISIONS = ("float64", "float32")
+
+
+@dataclasses.dataclass(frozen=True)
+class GridAxis:
+    """`count` evenly spaced values from `start` to `stop` (inclusive) of input `name`."""
+
+    name: str
+    start: float
+    stop: float
+    count: int
+
+    def __post_init__(self) -> None:
+        name = string("sweep spec: grid axis name", self.name)
+        where = f"sweep spec: axis {name!r}"
+        start, stop = number(f"{where} start", self.start), number(f"{where} stop", self.stop)
+        count = integer(f"{where} count", self.count, low=1, high=MAX_POINTS)
+        if stop < start:
+            raise ValueError(f"{where}: stop {stop} < start {start}")
+        if count == 1 and stop != start:
+            raise ValueError(f"{where}: count 1 needs start == stop")
+        for field, value in (("start", start), ("stop", stop), ("count", count)):
+            object.__setattr__(self, field, value)  # NumPy scalars become plain numbers
+
+    def values(self) -> np.ndarray:
+        return np.linspace(self.start, self.stop, self.count)
+
+
+@dataclasses.dataclass(frozen=True)
+class RandomAxis:
+    """Random values of input `name`: `uniform` / `lhs` on [a, b], or `normal` (mean a, std b)."""
+
+    name: str
+    distribution: str
+    a: float
+    b: float
+
+    def __post_init__(self) -> None:
+        name = string("sweep spec: random axis name", self.name)
+        where = f"sweep spec: axis {name!r}"
+        dist = string(f"{where} distribution", self.distribution, DISTRIBUTIONS)
+        a, b = number(f"{where} a", self.a), number(f"{where} b", self.b)
+        if dist == "normal" and not b > 0:
+            raise ValueError(f"{where}: normal std must be > 0, got {b}")
+        if dist != "normal" and not b > a:
+            raise ValueError(f"{where}: high {b} must be > low {a}")
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    """A sweep: which controllers, over which inputs, with which fixed settings.
+
+    Arguments:
+    - `controllers`: controller names; each drives its default model (hsmc: conventional,
+      qsmc: pendulum). Results have a `controller` dimension.
+    - `grid`: `GridAxis` tuple for a Cartesian grid design, or
+    - `random` + `samples` + `seed`: `RandomAxis` tuple for a Monte Carlo design.
+    - `fixed`: values of inputs that are not swept. Axis and fixed names are SPEC's:
+      `theta_b0`, `omega_d`, `delta_m_b`; a physical parameter name (the plant's value,
+      the controller keeps its nominal model), e.g. `l` (rider height) with `delta_m_b`,
+      or the friction `b_w`, `b_p`; a realism magnitude: `tau_w_max`, `tau_p_max` (N·m),
+      `motor_lag` (s), `noise_theta_b`, `noise_theta_w`, `noise_theta_p`,
+      `noise_dtheta_b`, `noise_dtheta_w`, `noise_dtheta_p` (stds); a gain name (for every
+      swept controller). Actuators are compiled in only if a limit or the lag is named,
+      noise only if a noise std is swept or fixed nonzero.
+    - `params`: nominal physical parameters (plant and controller), e.g. `{"b": 0.1}`.
+    - `gains`: controller name -> gains not swept (the rest are the paper's).
+    - `T`, `dt`, `control_every`, `delay_periods`, `theta_fall`, `theta_p_max`: as in
+      `SimConfig`.
+    - `noise_seed`: scenario i's noise key is `sensing_key(noise_seed, i)` (i the flat
+      scenario index, the same for every controller).
+    - `precision`: `"float64"` (default) or `"float32"`.
+    - `motor_reaction`: the plant option of SPEC.
+    - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
+    """
+
+    controllers: tuple[str, ...] = ("hsmc", "qsmc")
+    grid: tuple[GridAxis, ...] = ()
+    random: tuple[RandomAxis, ...] = ()
+    samples: int = 0
+    seed: int = 0
+    fixed: dict[str, float] = dataclasses.field(default_factory=dict)
+    params: dict[str, float] = dataclasses.field(default_factory=dict)
+    gains: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    T: float = 20.0
+    dt: float = 1e-3
+    control_every: int = 1
+    delay_periods: int = 0
+    theta_fall: float = math.pi / 2
+    theta_p_max: float = math.pi / 2
+    noise_seed: int = 0
+    precision: str = "float64"
+    motor_reaction: bool = False
+    chunk_size: int | None = None
+    memory_budget_mb: float = 1024.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "controllers", tuple(self.controllers))
+        object.__setattr__(self, "grid", tuple(self.grid))
+        object.__setattr__(self, "random", tuple(self.random))
+        _validate(self)
+
+    # -- derived ------------------------------------------------------------------------
+    @property
+    def design(self) -> str:
+        return "grid" if self.grid else "random"
+
+    @property
+    def axes(self) -> tuple[str, ...]:
+        return tuple(a.name for a in (self.grid or self.random))
+
+    @property
+    def n_points(self) -> int:
+        return int(np.prod([a.count for a in self.grid])) if self.grid else self.samples
+
+    def _named(self, names: tuple[str, ...]) -> list[str]:
+        return [n for n in names if n in self.axes or n in self.fixed]
+
+    @property
+    def has_actuators(self) -> bool:
+        """Whether the rollout models actuators (a limit or the lag is swept or fixed)."""
+        return bool(self._named(ACTUATOR_NAMES))
+
+    @property
+    def has_noise(self) -> bool:
+        """Whether the rollout draws noise (a std is swept, or fixed nonzero)."""
+        return any(n in self.axes or self.fixed.get(n, 0.0) != 0 for n in NOISE_NAMES)
+
+    @property
+    def sim_config(self) -> SimConfig:
+        return SimConfig(
+            T=self.T,
+            dt=self.dt,
+            control_every=self.control_every,
+            delay_periods=self.delay_periods,
+            theta_fall=self.theta_fall,
+            theta_p_max=self.theta_p_max,
+        )
+
+    # -- (de)serialisation --------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["controllers"] = list(self.controllers)
+        d["grid"] = [dataclasses.asdict(a) for a in self.grid]
+        d["random"] = [dataclasses.asdict(a) for a in self.random]
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: Any) -> SweepSpec:
+        """A spec from plain data (JSON, TOML via `read_spec_toml`), checked strictly."""
+        d = table("sweep spec", d, known=[f.name for f in dataclasses.fields(cls)])
+        for field, kind, keys in (
+            ("grid", GridAxis, GRID_KEYS),
+            ("random", RandomAxis, RANDOM_KEYS),
+        ):
+            items = sequence(f"sweep spec: {field}", d.get(field, ()))
+            d[field] = tuple(_axis(f"{field}[{i}]", kind, keys, a) for i, a in enumerate(items))
+        if "controllers" in d:
+            d["controllers"] = tuple(sequence("sweep spec: controllers", d["controllers"]))
+        return cls(**d)
+
+
+GRID_KEYS = ("name", "start", "stop", "count")
+RANDOM_KEYS = ("name", "distribution", "a", "b")
+
+
+def _axis(where: str, kind: type, keys: tuple[str, ...], value: Any) -> Any:
+    """An axis from its table, which must hold exactly `keys`."""
+    value = table(f"sweep spec: {where}", value, known=keys)
+    missing = [k for k in keys if k not in value]
+    if missing:
+        raise ValueError(f"sweep spec: {where}: missing {', '.join(missing)}")
+    return kind(**value)
+
+
+def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
+    """Every name an axis or fixed value may take for these controllers."""
+    gain_sets = [set(get_controller(c).gain_names) for c in controllers]
+    common_gains = sorted(set.intersection(*gain_sets)) if gain_sets else []
+    return SCENARIO_INPUTS + PARAM_NAMES + REALISM_INPUTS + tuple(common_gains)
+
+
+def realism_objects(
+    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None
+) -> tuple[Actuators | None, Sensing | None]:
+    """`Actuators` / `Sensing` from sweep-style names (missing ones off), or `None` where
+    the option is off. `values` may hold tracers (inside the vmapped rollout)."""
+    act = None
+    if actuators:
+        act = Actuators(
+            tau_w_max=values.get("tau_w_max", math.inf),
+            tau_p_max=values.get("tau_p_max", math.inf),
+            lag=values.get("motor_lag", 0.0),
+        )
+    sensing = None
+    if noise:
+        stds = {n: values.get(n, 0.0) for n in NOISE_NAMES}
+        sensing = Sensing(**stds, key=0 if key is None else key)
+    return act, sensing
+
+
+def _normalise(spec: SweepSpec) -> None:
+    """Check every field's type, and store plain Python values (hashable, JSON-exact)."""
+
+    def put(name: str, value: Any) -> None:
+        object.__setattr__(spec, name, value)
+
+    put("controllers", tuple(string("sweep spec: controllers", c) for c in spec.controllers))
+    for field, kind in (("grid", GridAxis), ("random", RandomAxis)):
+        for i, axis in enumerate(getattr(spec, field)):
+            if not isinstance(axis, kind):
+                raise ValueError(
+                    f"sweep spec: {field}[{i}]: expected a {kind.__name__}, got {axis!r}"
+                )
+    for name in ("samples", "control_every", "delay_periods"):
+        low = 1 if name == "control_every" else 0
+        put(name, integer(f"sweep spec: {name}", getattr(spec, name), low=low))
+    for name in ("seed", "noise_seed"):
+        put(name, integer(f"sweep spec: {name}", getattr(spec, name), high=MAX_SEED))
+    for name in ("T", "dt", "theta_fall", "theta_p_max"):
+        put(name, number(f"sweep spec: {name}", getattr(spec, name), positive=True))
+    put(
+        "memory_budget_mb",
+        number("sweep spec: memory_budget_mb", spec.memory_budget_mb, positive=True),
+    )
+    put("fixed", numbers("sweep spec: fixed", spec.fixed))
+    put("params", numbers("sweep spec: params", spec.params))
+    put(
+        "gains",
+        {
+            c: numbers(f"sweep spec: gains.{c}", g)
+            for c, g in table("sweep spec: gains", spec.gains).items()
+        },
+    )
+    put("precision", string("sweep spec: precision", spec.precision, PRECISIONS))
+    put("motor_reaction", boolean("sweep spec: motor_reaction", spec.motor_reaction))
+    if spec.chunk_size is not None:
+        put("chunk_size", integer("sweep spec: chunk_size", spec.chunk_size, low=1))
+
+
+def _validate(spec: SweepSpec) -> None:
+    _normalise(spec)
+    if not spec.controllers:
+        raise ValueError("sweep spec: controllers: at least one controller is needed")
+    for name in spec.controllers:
+        get_controller(name)  # unknown names raise, naming the choices
+        DEFAULT_MODEL[name]
+    if len(set(spec.controllers)) != len(spec.controllers):
+        raise ValueError(f"sweep spec: controllers: duplicate in {list(spec.controllers)}")
+    if spec.grid and spec.random:
+        raise ValueError("sweep spec: give grid axes or random axes, not both")
+    if not spec.grid and not spec.random:
+        raise ValueError("sweep spec: no axis to sweep (give grid or random axes)")
+    known = known_inputs(spec.controllers)
+    seen: set[str] = set()
+    for axis in spec.grid + spec.random:
+        if axis.name not in known:
+            all_gains = {g for c in spec.controllers for g in get_controller(c).gain_names}
+            hint = (
+                f" (a gain of only some of {list(spec.controllers)}; sweep those controllers separately)"
+                if axis.name in all_gains
+                else ""
+            )
+            raise ValueError(
+                f"sweep spec: unknown axis {axis.name!r}{hint}; known: {', '.join(known)}"
+            )
+        if axis.name in seen:
+            raise ValueError(f"sweep spec: axis {axis.name!r} given twice")
+        seen.add(axis.name)
+    if {"m_b", "delta_m_b"} <= seen:
+        raise ValueError("sweep spec: sweep m_b or delta_m_b, not both")
+    if spec.grid:
+        n = math.prod(a.count for a in spec.grid)  # Python ints: no overflow
+        if n > MAX_POINTS:
+            counts = " x ".join(str(a.count) for a in spec.grid)
+            raise ValueError(
+                f"sweep spec: the grid has {counts} = {n:.3g} points; at most {MAX_POINTS:.3g}"
+            )
+        if spec.samples or spec.seed:
+            raise ValueError("sweep spec: samples and seed belong to a random design, not a grid")
+    elif not 1 <= spec.samples <= MAX_POINTS:
+        raise ValueError(
+            f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"
+        )
+    for name in spec.fixed:
+        if name not in known:
+            raise ValueError(f"sweep spec: unknown fixed input {name!r}; known: {', '.join(known)}")
+        if name in seen:
+            raise ValueError(f"sweep spec: {name!r} is both swept and fixed")
+    try:  # fixed realism magnitudes must be in range (limits, lag and stds >= 0)
+        check_realism(spec.fixed)
+    except ValueError as exc:
+        raise ValueError(f"sweep spec: fixed: {exc}") from None
+    nominal = TABLE_2.replace(**spec.params)
+    for controller, values in spec.gains.items():
+        if controller not in spec.controllers:
+            raise ValueError(f"sweep spec: gains given for {controller!r}, which is not swept")
+        get_controller(controller).make_gains(**values)
+    # Fixed values must themselves be valid: a plant mass <= 0 is refused here, not mid-sweep.
+    plant_fixed = {k: v for k, v in spec.fixed.items() if k in PARAM_NAMES}
+    plant = nominal.replace(**plant_fixed)
+    if "delta_m_b" in spec.fixed:
+        plant.replace(m_b=plant.m_b + spec.fixed["delta_m_b"])
+    spec.sim_config  # noqa: B018 - validates T, dt, control_every, delay, thresholds
+
+
+def read_spec_toml(path: str | Path) -> dict[str, Any]:
+    """A TOML sweep spec as the dict `SweepSpec.from_dict` takes (types checked there).
+
+    Layout: top-level settings (`controllers`, `T`, `dt`, `precision`, ...), a `[grid]`
+    table `name = [start, stop, count]`, or a `[random]` table with `samples`, `seed` and
+    `name = {distribution = "uniform", low = .., high = ..}` (normal: `mean`, `std`),
+    `[fixed]`, `[params]` and `[gains.CONTROLLER]` tables. See `experiments/*.toml`.
+    `samples` and `seed` may also stand at the top level, but not in both places.
+    """
+    doc = dict(read_document(path, "spec file", loads_toml, tomllib.TOMLDecodeError))
+    try:
+        return _toml_layout(doc)
+    except ValueError as exc:
+        raise ValueError(f"spec file {str(path)!r}: {exc}") from None
+
+
+def _toml_layout(doc: dict[str, Any]) -> dict[str, Any]:
+    grid = table("grid", doc.pop("grid", {}))
+    random = table("random", doc.pop("random", {}))
+    for key in ("grid", "random"):
+        if key in doc:
+            raise ValueError(f"{key} is a table of axes")
+    doc["grid"] = []
+    for name, value in grid.items():
+        if not (isinstance(value, list) and len(value) == 3):
+            raise ValueError(f"grid.{name} must be [start, stop, count], got {value!r}")
+        doc["grid"].append({"name": name, "start": value[0], "stop": value[1], "count": value[2]})
+    for key in ("samples", "seed"):
+        if key in random:
+            if key in doc:
+                raise ValueError(f"{key} is given both at the top level and in [random]")
+            doc[key] = random.pop(key)
+    doc["random"] = []
+    for name, value in random.items():
+        value = table(f"random.{name}", value)
+        dist = string(f"random.{name}.distribution", value.get("distribution"), DISTRIBUTIONS)
+        keys = ("mean", "std") if dist == "normal" else ("low", "high")
+        table(f"random.{name}", value, known=("distribution", *keys))
+        missing = [k for k in keys if k not in value]
+        if missing:
+            raise ValueError(f"random.{name} ({dist}) needs {', '.join(missing)}")
+        doc["random"].append(
+            {"name": name, "distribution": dist, "a": value[keys[0]], "b": value[keys[1]]}
+        )
+    return doc
+
+
+def load_spec_toml(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep spec from TOML (layout: `read_spec_toml`)."""
+    return SweepSpec.from_dict(read_spec_toml(path))

@@ -1,0 +1,545 @@
+"""The sweep engine: thousands of metrics-only rollouts, chunked, sharded and resumable.
+
+`run_sweep(spec)` compiles one vmapped metrics-only rollout per controller (once per sweep,
+never per chunk), shards each chunk over the local JAX devices (a 1-D mesh over the scenario
+axis), and, given an output folder, writes every finished chunk atomically so an interrupted
+run resumes where it stopped. The result is an `xarray.Dataset` with one dimension per grid
+axis (or `sample`), a `controller` dimension and every SPEC metric as a variable.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxchair._validate import InputError
+from jaxchair.control import DEFAULT_MODEL, get_controller
+from jaxchair.io._cf import decode as cf_decode
+from jaxchair.io._cf import encode as cf_encode
+from jaxchair.io._cf import flag_attrs, global_attrs
+from jaxchair.io._files import atomic_write_text
+from jaxchair.io._store import (
+    ChunkRejected,
+    FolderError,
+    FolderLock,
+    atomic_path,
+    check_folder,
+    chunk_identity,
+    chunk_name,
+    clean,
+    damaged,
+    fingerprint,
+    probe_lock,
+    read_chunk,
+    read_run_file,
+    run_file_body,
+    sweep_inventory,
+    warn,
+    warn_all,
+    write_chunk,
+)
+from jaxchair.physics._params import PARAM_NAMES, TABLE_2
+from jaxchair.sim._metrics import (
+    METRIC_FLAG_MEANINGS,
+    METRIC_LONG_NAMES,
+    METRIC_NAMES,
+    METRIC_NAN_MISSING,
+    METRIC_UNITS,
+)
+from jaxchair.sim._realism import check_realism
+from jaxchair.studies.engine import Engine, _dtype, check_sweep_memory, default_chunk_size
+from jaxchair.studies.spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
+
+RUN_FILE = "run.json"
+DATASET_FILE = "sweep.nc"
+SweepFolderError = FolderError
+"""An output folder that holds another (or an unfinished, damaged, foreign or locked) run:
+a `ValueError`, so the CLI reports it in one line."""
+
+
+# -- points ---------------------------------------------------------------------------
+
+
+def sample_points(spec: SweepSpec) -> dict[str, np.ndarray]:
+    """The swept inputs of every scenario, flattened: axis name -> array of `n_points`.
+
+    Grid: the Cartesian product in C order (the last axis fastest). Random: drawn from
+    `jax.random.key(spec.seed)`, one independent key per axis, so the same seed gives the
+    same samples on every machine.
+    """
+    if spec.grid:
+        mesh = np.meshgrid(*[a.values() for a in spec.grid], indexing="ij")
+        return {a.name: m.ravel() for a, m in zip(spec.grid, mesh, strict=True)}
+    keys = jax.random.split(jax.random.key(spec.seed), len(spec.random))
+    n = spec.samples
+    out = {}
+    for axis, key in zip(spec.random, keys, strict=True):
+        if axis.distribution == "uniform":
+            u = jax.random.uniform(key, (n,), dtype=jnp.float64)
+        elif axis.distribution == "lhs":
+            # Latin hypercube: one sample in each of n equal strata, strata in random order.
+            k_perm, k_u = jax.random.split(key)
+            strata = jax.random.permutation(k_perm, n)
+            u = (strata + jax.random.uniform(k_u, (n,), dtype=jnp.float64)) / n
+        else:
+            out[axis.name] = np.asarray(
+                axis.a + axis.b * jax.random.normal(key, (n,), dtype=jnp.float64)
+            )
+            continue
+        out[axis.name] = np.asarray(axis.a + (axis.b - axis.a) * u)
+    return out
+
+
+def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
+    """Refuse swept values that make a plant or gains non-physical (before any compute)."""
+    nominal = TABLE_2.replace(**spec.params)
+    n = spec.n_points
+
+    def column(value: Any) -> np.ndarray:
+        return np.broadcast_to(np.asarray(value, dtype=float), (n,))
+
+    values = {**SCENARIO_DEFAULTS, **spec.fixed, **points}
+    plant = {k: column(values[k]) for k in PARAM_NAMES if k in values}
+    plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
+    try:
+        nominal.replace(**plant)
+        check_realism({k: column(v) for k, v in values.items()})
+        for name in spec.controllers:
+            controller = get_controller(name)
+            swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}
+            if swept:
+                controller.make_gains(**{**spec.gains.get(name, {}), **swept})
+    except ValueError as exc:
+        raise InputError(f"sweep spec: swept values out of range: {exc}") from None
+
+
+# -- the compiled batch ---------------------------------------------------------------
+
+
+# -- durable folder ---------------------------------------------------------------------
+
+SWEEP_FORMAT = "jaxchair-sweep"
+CHUNKS = "chunks"
+MAX_DEVICE_PADDING = 1024
+"""A stored chunk size is at most the scenario count plus this much padding (the device
+multiple): anything larger is not one `default_chunk_size` gives."""
+_HINT = "use --overwrite to start the sweep again"
+
+
+def _chunk_path(out: Path, controller: str, index: int) -> Path:
+    return out / CHUNKS / chunk_name(controller, index)
+
+
+def _chunk_arrays(spec: SweepSpec, n: int) -> dict[str, tuple[tuple[int, ...], tuple[Any, ...]]]:
+    """The arrays a chunk of `n` scenarios holds: metrics (bool or the sweep's float type)."""
+    dtypes = (np.bool_, _float_dtype(spec))
+    return {**{m: ((n,), dtypes) for m in METRIC_NAMES}, "compute_seconds": ((), (np.float64,))}
+
+
+def _float_dtype(spec: SweepSpec) -> str:
+    """The float type a sweep computes in: float64 becomes float32 without JAX's x64 switch."""
+    return str(np.dtype(jax.dtypes.canonicalize_dtype(_dtype(spec))))
+
+
+def _layout(devices: list[Any]) -> str:
+    """The devices a chunk is sharded over, e.g. `2 x cpu` (another count, other bits)."""
+    kind = devices[0].device_kind
+    return f"{len(devices)} x {devices[0].platform}" + (
+        f" ({kind})" if kind != devices[0].platform else ""
+    )
+
+
+def _save_chunk(
+    path: Path, metrics: dict[str, np.ndarray], seconds: float, identity: dict[str, Any]
+) -> None:
+    arrays = {**metrics, "compute_seconds": np.asarray(seconds, dtype=np.float64)}
+    write_chunk(path, arrays, identity)  # atomic: a chunk file is complete or absent
+
+
+def _load_chunk(
+    path: Path, spec: SweepSpec, identity: dict[str, Any], ignore: tuple[str, ...] = ()
+) -> tuple[dict[str, np.ndarray], float] | None:
+    """A finished chunk, None if absent; `ChunkRejected` if it is damaged or not this one."""
+    n = identity["hi"] - identity["lo"]
+    arrays = read_chunk(path, identity, _chunk_arrays(spec, n), ignore=ignore)
+    if arrays is None:
+        return None
+    seconds = float(arrays.pop("compute_seconds"))
+    return arrays, seconds
+
+
+def prepare_folder_check(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> None:
+    """Refuse, before any compute, an output folder `run_sweep` would refuse (also one
+    another run holds locked)."""
+    out = Path(out)
+    if out.is_dir():
+        probe_lock(out)
+    _stored_chunk_size(out, spec, resume, overwrite)
+
+
+def _read_run_file(out: Path, spec: SweepSpec) -> int:
+    """The chunk size in `out`'s run file, validated like input; `SweepFolderError` if the
+    file is damaged or holds another sweep."""
+    path = out / RUN_FILE
+    run = read_run_file(path, SWEEP_FORMAT, ("spec", "chunk_size"), _HINT)
+    stored_spec, size = run["spec"], run["chunk_size"]
+    if not isinstance(stored_spec, dict):
+        raise damaged(path, f"its spec is a JSON {type(stored_spec).__name__}", _HINT)
+    limit = spec.n_points + MAX_DEVICE_PADDING
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size < limit:
+        raise damaged(path, f"chunk_size must be an integer in [1, {limit}), got {size!r}", _HINT)
+    if stored_spec != json.loads(spec.to_json()):
+        raise SweepFolderError(
+            f"output folder {str(out)!r} holds a different sweep; use another folder or --overwrite"
+        )
+    return size
+
+
+def _stored_chunk_size(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> int | None:
+    """The chunk size of the run `out` holds for `spec` when resuming; None for a fresh run.
+    Reads only: refuses a folder that is not a sweep's, or not one this call may use."""
+    contents = check_folder(out, sweep_inventory())
+    if contents is None or overwrite:
+        if resume and not overwrite:
+            raise SweepFolderError(f"nothing to resume in {str(out)!r}")
+        return None
+    if not (out / RUN_FILE).exists():
+        if resume:
+            raise SweepFolderError(f"nothing to resume in {str(out)!r} (no {RUN_FILE})")
+        if contents.results:
+            first = contents.results[0].relative_to(out)
+            raise SweepFolderError(
+                f"output folder {str(out)!r} has sweep files ({str(first)!r}) but no "
+                f"{RUN_FILE}; use --overwrite"
+            )
+        return None
+    size = _read_run_file(out, spec)
+    if not resume:
+        raise SweepFolderError(
+            f"output folder {str(out)!r} already holds this sweep; use --resume to finish or reuse it, or --overwrite"
+        )
+    return size
+
+
+def prepare_folder(
+    out: Path, spec: SweepSpec, chunk_size: int, resume: bool, overwrite: bool
+) -> int:
+    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its own).
+
+    Call it holding the folder's lock: it deletes (on `overwrite`, only files a sweep writes)
+    and writes `run.json`.
+    """
+    stored = _stored_chunk_size(out, spec, resume, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    # A resumed run drops only the temporary files of a killed one; a new run everything
+    # a sweep writes (a fresh folder holds at most those temporary files and a lock file).
+    clean(out, sweep_inventory(), results=stored is None)
+    if stored is not None:
+        return stored
+    body = {"spec": json.loads(spec.to_json()), "chunk_size": chunk_size}
+    atomic_write_text(out / RUN_FILE, json.dumps(run_file_body(SWEEP_FORMAT, body), indent=2))
+    return chunk_size
+
+
+# -- the sweep --------------------------------------------------------------------------
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path | None = None,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+    process_index: int = 0,
+    process_count: int = 1,
+    barrier: Callable[[str], None] | None = None,
+    devices: list[Any] | None = None,
+) -> Any:
+    """Run a sweep and return its `xarray.Dataset` (SPEC metric names as variables).
+
+    Arguments:
+    - `spec`: the `SweepSpec` (validated on construction; swept values checked here).
+    - `out`: folder for durable results: `run.json`, finished chunks, `sweep.nc`. Without it
+      everything stays in memory. The run holds the folder's lock until `sweep.nc` is
+      written; each chunk carries its identity and a checksum (`jaxchair.io._store`).
+    - `resume`: continue a run in `out` (same spec) from its finished chunks; a chunk that
+      is damaged or not this run's is recomputed, with a warning line.
+    - `overwrite`: replace whatever run `out` holds (deleting only files a sweep writes).
+    - `progress`: show a progress bar (scenarios/s, ETA) on stderr.
+    - `process_index`, `process_count`, `barrier`: multi-process runs (see
+      `jaxchair.cli`'s `--coordinator`): each process computes every `process_count`-th chunk
+      into the shared `out`; `barrier(name)` waits for all processes. Process 0 locks the
+      folder and writes the dataset; every process returns it.
+    - `devices`: JAX devices to shard each chunk over; default this process's local devices.
+    """
+    import xarray as xr  # noqa: F401 - fail early if missing
+
+    started = time.perf_counter()
+    points = sample_points(spec)
+    validate_points(spec, points)
+    devices = list(devices) if devices is not None else jax.local_devices()
+    chunk_size = default_chunk_size(spec, len(devices))
+    check_sweep_memory(spec, chunk_size)
+    if progress:  # the size of the job, before any of it is done (a mistyped size shows)
+        steps = spec.sim_config.n_steps
+        work = spec.n_points * len(spec.controllers) * steps
+        print(
+            f"jaxchair: {spec.n_points} scenarios x {len(spec.controllers)} controllers x "
+            f"{steps} steps = {work:.3g} scenario-steps",
+            file=sys.stderr,
+        )
+    out_path = Path(out) if out is not None else None
+    if process_count > 1 and out_path is None:
+        raise ValueError("a multi-process sweep needs an output folder shared by all processes")
+    with contextlib.ExitStack() as held:
+        if out_path is not None:
+            if process_index == 0:
+                _stored_chunk_size(out_path, spec, resume, overwrite)  # before creating it
+                held.enter_context(FolderLock(out_path, "jaxchair sweep"))
+                chunk_size = prepare_folder(out_path, spec, chunk_size, resume, overwrite)
+            if barrier is not None:
+                barrier("jaxchair-sweep-prepared")
+            if process_index != 0:
+                chunk_size = _read_run_file(out_path, spec)
+        return _run(
+            spec,
+            points,
+            chunk_size,
+            Engine(spec, chunk_size, devices),
+            out_path,
+            progress=progress,
+            process_index=process_index,
+            process_count=process_count,
+            barrier=barrier,
+            started=started,
+        )
+
+
+def _run(
+    spec: SweepSpec,
+    points: dict[str, np.ndarray],
+    chunk_size: int,
+    engine: Engine,
+    out_path: Path | None,
+    *,
+    progress: bool,
+    process_index: int,
+    process_count: int,
+    barrier: Callable[[str], None] | None,
+    started: float,
+) -> Any:
+    """`run_sweep` once its folder is ready (and locked): compute, assemble, save."""
+    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
+    from tqdm import tqdm
+
+    n = spec.n_points
+    n_chunks = -(-n // chunk_size)
+    # Controllers interleaved, so progress and ETA reflect the mix of fast and slow ones.
+    jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
+    mine = jobs[process_index::process_count]
+    run_id = fingerprint({"spec": json.loads(spec.to_json()), "chunk_size": chunk_size})
+    dtype, layout = _float_dtype(spec), _layout(engine.devices)
+    # Chunks this process holds (loaded on resume or just computed), with their compute
+    # seconds; assembly reads from disk only what other processes wrote.
+    results: dict[tuple[str, int], tuple[dict[str, np.ndarray], float]] = {}
+
+    def bounds(i: int) -> tuple[int, int]:
+        return i * chunk_size, min(n, (i + 1) * chunk_size)
+
+    def identity(controller: str, i: int) -> dict[str, Any]:
+        return chunk_identity(run_id, controller, i, *bounds(i), dtype, layout)
+
+    def load(job: tuple[str, int], ignore: tuple[str, ...] = ()) -> tuple[Any, str | None]:
+        """A stored chunk (None if absent or unusable), and why it is unusable."""
+        assert out_path is not None
+        path = _chunk_path(out_path, *job)
+        try:
+            return _load_chunk(path, spec, identity(*job), ignore), None
+        except ChunkRejected as exc:
+            return None, f"chunk {path.relative_to(out_path)} {exc.reason}; recomputing it"
+
+    def compute(controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
+        lo, hi = bounds(i)
+        t0 = time.perf_counter()
+        metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()}, start=lo)
+        seconds = time.perf_counter() - t0
+        if out_path is not None:
+            _save_chunk(
+                _chunk_path(out_path, controller, i), metrics, seconds, identity(controller, i)
+            )
+        return metrics, seconds
+
+    problems: list[str] = []
+    todo = []
+    for job in mine:
+        loaded, problem = load(job) if out_path is not None else (None, None)
+        if loaded is None:
+            todo.append(job)
+            problems += [problem] if problem else []
+        else:
+            results[job] = loaded
+    warn_all(problems)
+    done_count = sum(bounds(i)[1] - bounds(i)[0] for _, i in results)
+    bar = tqdm(
+        total=sum(bounds(i)[1] - bounds(i)[0] for _, i in mine),
+        initial=done_count,
+        unit="scenario",
+        unit_scale=True,
+        disable=not progress,
+        desc=f"sweep {n} x {len(spec.controllers)}"
+        + (f" [process {process_index}]" if process_count > 1 else ""),
+        smoothing=0.1,
+    )
+    try:
+        for controller in dict.fromkeys(c for c, _ in todo):
+            engine.compile(controller)  # compile time is reported apart from compute time
+        for controller, i in todo:
+            results[(controller, i)] = compute(controller, i)
+            lo, hi = bounds(i)
+            bar.update(hi - lo)
+    finally:
+        bar.close()
+    if barrier is not None:
+        barrier("jaxchair-sweep-computed")
+
+    # Assemble from memory or from the chunk files (all processes' work). Another process's
+    # chunk is checked like a resumed one (its device layout is its own) and recomputed here
+    # if it is damaged or missing.
+    columns: dict[str, dict[str, list[np.ndarray]]] = {
+        c: {m: [] for m in METRIC_NAMES} for c in spec.controllers
+    }
+    total_chunk_seconds = 0.0
+    for controller, i in jobs:
+        held = results.get((controller, i))
+        if held is None:  # another process's chunk
+            assert out_path is not None
+            held, problem = load((controller, i), ignore=("layout",))
+            if held is None:
+                path = _chunk_path(out_path, controller, i).relative_to(out_path)
+                warn(problem or f"chunk {path} is missing after the sweep; computing it")
+                held = compute(controller, i)
+        metrics, seconds = held
+        total_chunk_seconds += seconds
+        for name in METRIC_NAMES:
+            columns[controller][name].append(metrics[name])
+    ds = to_dataset(
+        spec,
+        points,
+        {c: {m: np.concatenate(v) for m, v in cols.items()} for c, cols in columns.items()},
+        attrs={
+            "compute_seconds": total_chunk_seconds,
+            "wall_seconds_last_session": time.perf_counter() - started,
+            "compile_seconds": float(sum(engine.compile_seconds.values())),
+            "chunk_size": chunk_size,
+            "devices": f"{len(engine.devices)} x {engine.devices[0].platform}"
+            + (f" per process, {process_count} processes" if process_count > 1 else ""),
+        },
+    )
+    if out_path is not None and process_index == 0:
+        save_dataset(ds, out_path / DATASET_FILE)
+    return ds
+
+
+def to_dataset(
+    spec: SweepSpec,
+    points: dict[str, np.ndarray],
+    metrics: dict[str, dict[str, np.ndarray]],
+    attrs: dict[str, Any],
+) -> Any:
+    """Label the flat per-controller metrics: grid axes as dimensions, or a `sample` dimension."""
+    import xarray as xr
+
+    from jaxchair import __version__
+
+    def axis_attrs(name: str) -> dict[str, str]:
+        return {"units": UNITS.get(name, "1"), "long_name": LONG_NAMES.get(name, name)}
+
+    if spec.grid:
+        dims = ("controller", *[a.name for a in spec.grid])
+        shape = tuple(a.count for a in spec.grid)
+        coords: dict[str, Any] = {
+            a.name: (a.name, a.values(), axis_attrs(a.name)) for a in spec.grid
+        }
+    else:
+        dims = ("controller", "sample")
+        shape = (spec.samples,)
+        coords = {
+            "sample": (
+                "sample",
+                np.arange(spec.samples),
+                {"units": "1", "long_name": "index of the random sample"},
+            )
+        }
+        coords.update({k: ("sample", v, axis_attrs(k)) for k, v in points.items()})
+    coords["controller"] = ("controller", list(spec.controllers), {"long_name": "controller"})
+    data_vars = {
+        name: (
+            dims,
+            np.stack([metrics[c][name].reshape(shape) for c in spec.controllers]),
+            metric_attrs(name),
+        )
+        for name in METRIC_NAMES
+    }
+    ds = xr.Dataset(data_vars, coords=coords)
+    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    ds.attrs.update(
+        {
+            **global_attrs("jaxchair sweep", created, "run_sweep"),
+            "spec": spec.to_json(),
+            "design": spec.design,
+            "models": json.dumps({c: DEFAULT_MODEL[c] for c in spec.controllers}),
+            "jaxchair_version": __version__,
+            "jax_version": jax.__version__,
+            "created": created,
+            **attrs,
+        }
+    )
+    return ds
+
+
+def metric_attrs(name: str) -> dict[str, Any]:
+    """A metric's CF attributes: `units` and `long_name`, or a boolean's flag attributes."""
+    if name in METRIC_FLAG_MEANINGS:
+        return flag_attrs(METRIC_LONG_NAMES[name], METRIC_FLAG_MEANINGS[name])
+    return {"units": METRIC_UNITS[name], "long_name": METRIC_LONG_NAMES[name]}
+
+
+NAN_MISSING = METRIC_NAN_MISSING | {"boundary", "boundary_lower", "boundary_upper"}
+"""Variables of sweep and boundary datasets in which NaN means "missing" (`_FillValue`):
+metrics that can be "none", and the NaN padding of a boundary's transitions."""
+
+
+def save_dataset(ds: Any, path: str | Path) -> None:
+    """Write a sweep (or boundary) dataset as CF-1.10 NetCDF-4, atomically (no temporary
+    file stays on failure); `load_dataset` reads it back as it was (`jaxchair.io._cf`)."""
+    ds, encoding = cf_encode(ds, NAN_MISSING)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+
+
+def load_dataset(path: str | Path) -> Any:
+    """Read a sweep dataset (a folder written by `run_sweep`, or the `.nc` itself)."""
+    import xarray as xr
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / DATASET_FILE
+    if not path.exists():
+        raise ValueError(f"no sweep dataset at {str(path)!r}")
+    with xr.open_dataset(path, engine="netcdf4") as ds:
+        return cf_decode(ds.load())
+
+
+def spec_of(ds: Any) -> SweepSpec:
+    """The `SweepSpec` a dataset was computed from."""
+    return SweepSpec.from_dict(json.loads(ds.attrs["spec"]))

@@ -1,0 +1,892 @@
+"""Gain refinement by gradient descent through the simulator (and a gradient-free baseline).
+
+The pieces are pure functions, composed by `tune`:
+
+- `TuneObjective`: what a run costs (tracking, energy, torque limits, falls, pendulum range),
+  per unit time so the weights compare; `mean_risk`, `cvar_risk`, `softmax_risk` aggregate
+  the per-scenario costs of a batch into one number.
+- `ScenarioBox`: the distribution scenarios are drawn from (θ_b0, Δm_b, ω_d, plant
+  parameters), sampled with explicit `jax.random` keys.
+- `scenario_cost`: one run's cost, as a `lax.scan` of checkpointed segments of the closed
+  loop, so a 20 s, 1 kHz gradient keeps O(√N) steps of residuals instead of N.
+- `batch_value_and_grad`: per-scenario values and gradients (vmapped), so a scenario whose
+  gradient is not finite is dropped and counted rather than turning the batch's into NaN.
+- `tune` (optax, Adam by default) and `cmaes_search` (pycma), on the same objective and the
+  same budget of simulated scenario-steps.
+
+Gains are optimised in log space (`log_gains` / `gains_from_log`): they stay positive and a
+step changes each by a relative amount whatever its scale. A controller whose law is not
+differentiable (HSMC's sign) is trained through a smooth stand-in that the caller names
+(`train_controller`); validation and every reported number use the exact law.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from jaxchair._validate import MAX_INT, MAX_SEED, integer, number
+from jaxchair.control import Controller
+from jaxchair.io._files import gains_to_dict
+from jaxchair.physics._model import Model
+from jaxchair.physics._params import PARAM_NAMES, TABLE_2, PhysicalParams
+from jaxchair.sim._config import SimConfig
+from jaxchair.sim._loop import Scenario, cast_floats, closed_loop, make_scenario
+from jaxchair.sim._metrics import Metrics, metrics_finalize
+from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
+from jaxchair.studies.spec import realism_objects
+
+# --------------------------------------------------------------------------------------
+# Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.
+
+
+def mean_risk() -> Callable[[Array], Array]:
+    """The expected cost: the batch mean."""
+
+    def mean(costs: Array) -> Array:
+        return jnp.mean(costs)
+
+    mean.__name__ = "mean"
+    return mean
+
+
+def cvar_risk(alpha: float = 0.8) -> Callable[[Array], Array]:
+    """CVaR_α: the mean of the worst (1 − α) fraction of the batch (at least one scenario)."""
+    if not 0.0 <= alpha < 1.0:
+        raise ValueError(f"cvar_risk: alpha must be in [0, 1), got {alpha!r}")
+
+    def cvar(costs: Array) -> Array:
+        k = max(1, math.ceil((1.0 - alpha) * costs.shape[0]))
+        return jnp.mean(jax.lax.top_k(costs, k)[0])
+
+    cvar.__name__ = f"cvar{alpha:g}"
+    return cvar
+
+
+def softmax_risk(temperature: float = 1.0) -> Callable[[Array], Array]:
+    """A smooth worst case: `temperature · log mean exp(cost / temperature)` (→ max as T → 0)."""
+    if not temperature > 0:
+        raise ValueError(f"softmax_risk: temperature must be > 0, got {temperature!r}")
+
+    def softmax(costs: Array) -> Array:
+        n = costs.shape[0]
+        return temperature * (jax.nn.logsumexp(costs / temperature) - jnp.log(n))
+
+    softmax.__name__ = f"softmax{temperature:g}"
+    return softmax
+
+
+NOISE_INDEX = "noise_index"
+"""The input column `sample_box` adds when its box has noise: each scenario's key index."""
+
+RISKS: dict[str, Callable[..., Callable[[Array], Array]]] = {
+    "mean": mean_risk,
+    "cvar": cvar_risk,
+    "softmax": softmax_risk,
+}
+
+
+# --------------------------------------------------------------------------------------
+# The objective.
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneObjective:
+    """What a run costs: a sum of time averages (each term is 1 where a run sits at its scale).
+
+    Arguments:
+    - `tau_w_max`, `tau_p_max`: the motor limits (N·m); exceeding them is penalised and a
+      run that exceeds them does not count as balanced within limits.
+    - `theta_b_scale`: pitch that costs 1 (rad): `w_theta_b · mean((θ_b / scale)²)`.
+    - `speed_scale`: wheel-speed error that costs 1 (rad/s).
+    - `power_scale`: power that costs 1 (W): `w_energy · mean((P_w² + P_p²) / scale²)`.
+    - `w_theta_b`, `w_speed`, `w_energy`: weights of tracking and energy.
+    - `w_torque`: weight of `mean(log1p(relu(|τ| / τ_max − 1)²))` over both motors: quadratic
+      just past a limit, logarithmic far past it (a run that throws thousands of N·m before
+      it falls should cost like a failure, not swamp the batch).
+    - `w_peak_torque`: weight of the peak-torque term (`peak_torque_cost`), added once per
+      run: the limits judge the peak, which the time average above barely sees.
+    - `w_fall`: weight of the smooth fall penalty `(|θ_b| / θ_fall)⁴` while upright and 1
+      after a fall, so a run that falls later costs less and a tilt heading for the ground
+      costs more before it gets there.
+    - `w_pendulum`: weight of the pendulum barrier `min((|θ_p| / θ_p_max)⁴, 1)` (PM only),
+      held at 1 from the first time the pendulum leaves its range: SPEC counts such a run
+      as not balanced. The default makes an overrun cost what a fall costs, so the tuner
+      cannot buy fewer falls with more overruns (or the reverse) and call it progress.
+    - `w_terminal`: weight of `log1p((θ_b(T) / 0.02)² + (θ̇_b(T) / 0.05)²)`: SPEC's
+      `balanced` test at the horizon, softened.
+    - `theta_p_max`: the pendulum range (rad) used by `w_pendulum`.
+    """
+
+    tau_w_max: float = 150.0
+    tau_p_max: float = 50.0
+    theta_b_scale: float = 0.1
+    speed_scale: float = 10.0
+    power_scale: float = 1000.0
+    w_theta_b: float = 1.0
+    w_speed: float = 0.1
+    w_energy: float = 0.01
+    w_torque: float = 50.0
+    w_peak_torque: float = 30.0
+    w_fall: float = 10.0
+    w_pendulum: float = 250.0
+    w_terminal: float = 1.0
+    theta_p_max: float = math.pi / 2
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            positive = f.name.endswith(("_max", "_scale"))
+            value = number(f"TuneObjective.{f.name}", getattr(self, f.name), low=0.0)
+            if positive and value == 0:
+                raise ValueError(f"TuneObjective.{f.name}: must be > 0, got 0")
+            object.__setattr__(self, f.name, value)
+
+
+def running_cost(
+    record: dict,
+    omega_d: Array,
+    objective: TuneObjective,
+    config: SimConfig,
+    overrun: Array | bool = False,
+) -> Array:
+    """The integrand of `scenario_cost` at one sample instant (`record` from `closed_loop`;
+    `overrun`: the pendulum has already left its range in this run)."""
+    q, dq, tau, power = record["q"], record["dq"], record["tau"], record["power"]
+    alive = record["alive"]
+    o = objective
+    theta_b, speed_error = q[0], dq[1] - omega_d
+    limits = jnp.asarray([o.tau_w_max, o.tau_p_max][: tau.shape[0]], tau.dtype)
+    excess = jax.nn.relu(jnp.abs(tau) / limits - 1.0)
+    live = (
+        o.w_theta_b * (theta_b / o.theta_b_scale) ** 2
+        + o.w_speed * (speed_error / o.speed_scale) ** 2
+        + o.w_energy * jnp.sum((power / o.power_scale) ** 2)
+        + o.w_torque * jnp.sum(jnp.log1p(excess**2))
+        + o.w_fall * (jnp.abs(theta_b) / config.theta_fall) ** 4
+    )
+    if q.shape[0] == 3:
+        # Like a fall: a smooth barrier inside the range, its full value once the pendulum
+        # has left it (SPEC: such a run is not balanced, whatever it does afterwards).
+        barrier = jnp.minimum((q[2] / o.theta_p_max) ** 4, 1.0)
+        live = live + o.w_pendulum * jnp.where(overrun, 1.0, barrier)
+    # After a fall the state is frozen (closed_loop): what remains costs what a fall costs,
+    # the tracking and pendulum terms at the frozen state included.
+    fallen = o.w_fall + o.w_theta_b * (config.theta_fall / o.theta_b_scale) ** 2
+    return jnp.where(alive, live, fallen)
+
+
+def _segment_length(n_steps: int, checkpoint_every: int | None) -> int:
+    """Steps per checkpointed segment: a divisor of `n_steps` near √n (or the one asked)."""
+    if checkpoint_every is not None:
+        if checkpoint_every < 1 or n_steps % checkpoint_every:
+            raise ValueError(
+                f"checkpoint_every: {checkpoint_every!r} must be a positive divisor of the "
+                f"{n_steps} steps of the horizon"
+            )
+        return checkpoint_every
+    target = max(1, round(math.sqrt(n_steps)))
+    divisors = [d for d in range(1, n_steps + 1) if n_steps % d == 0]
+    return min(divisors, key=lambda d: (abs(d - target), d))
+
+
+def scenario_cost(
+    model: Model,
+    controller: Controller,
+    scenario: Scenario,
+    gains: Any,
+    objective: TuneObjective = TuneObjective(),
+    config: SimConfig = SimConfig(),
+    checkpoint_every: int | None = None,
+) -> tuple[Array, Metrics]:
+    """One run's cost under `objective` and its SPEC metrics (pure, differentiable in `gains`).
+
+    Arguments:
+    - `model`, `controller`, `scenario`, `gains`, `config`: as in `simulate`.
+    - `objective`: the cost's weights and limits.
+    - `checkpoint_every`: steps per `jax.checkpoint` segment (default ≈ √N): reverse mode
+      stores one carry per segment and recomputes a segment's steps while going back.
+
+    Returns `(cost, metrics)`; differentiate with `has_aux=True`.
+    """
+    gains = cast_floats(gains, scenario.initial.q.dtype)
+    sim = closed_loop(model, controller, config)
+    omega_d = scenario.reference.omega_d
+    seg = _segment_length(config.n_steps, checkpoint_every)
+
+    def one_step(c, _):
+        carry, total = c
+        overrun = carry.metrics.max_abs_theta_p > config.theta_p_max
+        carry, rec = sim.step(carry, scenario, gains)
+        return (carry, total + running_cost(rec, omega_d, objective, config, overrun)), None
+
+    @jax.checkpoint
+    def segment(c):
+        return jax.lax.scan(one_step, c, None, length=seg)[0]
+
+    def outer(c, _):
+        return segment(c), None
+
+    zero = jnp.zeros((), scenario.initial.q.dtype)
+    (carry, total), _ = jax.lax.scan(
+        outer, (sim.init(scenario, gains), zero), None, length=config.n_steps // seg
+    )
+    final = carry.state
+    terminal = jnp.log1p(
+        (final.q[0] / config.balance_theta_b) ** 2 + (final.dq[0] / config.balance_dtheta_b) ** 2
+    )
+    metrics = metrics_finalize(carry.metrics, final, omega_d, config)
+    cost = total / config.n_steps + objective.w_terminal * terminal
+    return cost + peak_torque_cost(metrics, objective), metrics
+
+
+def peak_torque_cost(metrics: Metrics, objective: TuneObjective) -> Array:
+    """`w_peak_torque · Σ log1p((relu(peak|τ| / τ_max − 1) / 0.05)²)` over both motors.
+
+    The limits are a verdict on the peak (a run counts as balanced within limits only if
+    no sample exceeds them), and a time average cannot see a 1 ms spike at t = 0; this
+    term can. 5 % over a limit costs 0.69 w, twice the limit 6 w. Zero for a run that fell.
+    """
+    o = objective
+    cost = jnp.log1p((jax.nn.relu(metrics.peak_abs_tau_w / o.tau_w_max - 1.0) / 0.05) ** 2)
+    # CM runs have no pendulum motor (peak 0); NaN would mean no sample at all.
+    over_p = jax.nn.relu(jnp.nan_to_num(metrics.peak_abs_tau_p) / o.tau_p_max - 1.0)
+    # Only for runs that stay up: a fall already costs what a failure costs, and the torque
+    # thrown while falling says nothing about the gains' torque demand when they work.
+    return jnp.where(metrics.fell, 0.0, o.w_peak_torque * (cost + jnp.log1p((over_p / 0.05) ** 2)))
+
+
+def within_limits(metrics: Metrics, objective: TuneObjective) -> Array:
+    """SPEC's `balanced`, and the motors never past `objective`'s limits."""
+    ok = metrics.balanced & (metrics.peak_abs_tau_w <= objective.tau_w_max)
+    return ok & ~(metrics.peak_abs_tau_p > objective.tau_p_max)  # NaN (CM) passes
+
+
+# --------------------------------------------------------------------------------------
+# Scenario distributions.
+
+
+@dataclasses.dataclass(frozen=True)
+class ScenarioBox:
+    """A box of scenarios, each input uniform on its `(low, high)` (or fixed at a number).
+
+    Arguments:
+    - `theta_b0`: initial pitch (rad).
+    - `delta_m_b`: body-mass uncertainty (kg).
+    - `omega_d`: desired wheel speed (rad/s).
+    - `params`: further plant-only physical parameters, name -> `(low, high)` or number,
+      e.g. `{"l": (0.25, 0.35)}` (rider height); the controller keeps its nominal model.
+    - `realism`: fixed realism magnitudes by their sweep names (`tau_w_max`, `tau_p_max`:
+      real torque saturation; `motor_lag`; `noise_theta_b` … `noise_dtheta_p`: measurement
+      noise, drawn afresh for every scenario of every batch), e.g.
+      `{"tau_w_max": 150.0, "noise_theta_b": 0.002}`; empty: the paper's ideal chair.
+    """
+
+    theta_b0: tuple[float, float] | float = (-0.6, 0.6)
+    delta_m_b: tuple[float, float] | float = (-30.0, 40.0)
+    omega_d: tuple[float, float] | float = 10.0
+    params: dict[str, tuple[float, float] | float] = dataclasses.field(default_factory=dict)
+    realism: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @property
+    def has_actuators(self) -> bool:
+        return any(k in ACTUATOR_NAMES for k in self.realism)
+
+    @property
+    def has_noise(self) -> bool:
+        return any(k in NOISE_NAMES for k in self.realism)
+
+    def __post_init__(self) -> None:
+        unknown_realism = sorted(set(self.realism) - set(ACTUATOR_NAMES) - set(NOISE_NAMES))
+        if unknown_realism:
+            raise ValueError(
+                f"ScenarioBox.realism: unknown option(s) {unknown_realism}; known: "
+                f"{list(ACTUATOR_NAMES) + list(NOISE_NAMES)}"
+            )
+        check_realism(self.realism)
+        unknown = sorted(set(self.params) - set(PARAM_NAMES))
+        if unknown:
+            raise ValueError(
+                f"ScenarioBox.params: unknown parameter(s) {unknown}; known: {list(PARAM_NAMES)}"
+            )
+        ranges = self.ranges()
+        for name, value in ranges.items():
+            lo, hi = value
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+                raise ValueError(f"ScenarioBox.{name}: need finite low <= high, got {value!r}")
+        # The plant at the box's corners must be physical, as `sweep` and `simulate` demand:
+        # every parameter rule is a lower bound, so the low corner decides (m_b: its own low
+        # value, or the nominal one, plus the lowest Δm_b).
+        if "m_b" in self.params and ranges["delta_m_b"] != (0.0, 0.0):
+            # As in a sweep: an absolute plant mass and a mass error are two names for one
+            # quantity (set delta_m_b to 0 to give m_b itself).
+            raise ValueError("ScenarioBox: give an m_b range or a delta_m_b range, not both")
+        low = {k: ranges[k][0] for k in self.params}
+        low["m_b"] = low.get("m_b", TABLE_2.m_b) + ranges["delta_m_b"][0]
+        try:
+            TABLE_2.replace(**low)
+            TABLE_2.replace(**{k: ranges[k][1] for k in self.params})
+        except ValueError as exc:
+            raise ValueError(
+                f"ScenarioBox: the plant at the box's corner is not physical: {exc}"
+            ) from None
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """Every input as a `(low, high)` pair (a fixed value is `(v, v)`)."""
+
+        def pair(name: str, v: Any) -> tuple[float, float]:
+            if not isinstance(v, (tuple, list)):
+                v = number(f"ScenarioBox.{name}", v)
+                return v, v
+            if len(v) != 2:
+                raise ValueError(f"ScenarioBox.{name}: expected (low, high) or a number, got {v!r}")
+            return number(f"ScenarioBox.{name} low", v[0]), number(f"ScenarioBox.{name} high", v[1])
+
+        out = {"theta_b0": pair("theta_b0", self.theta_b0)}
+        out["delta_m_b"] = pair("delta_m_b", self.delta_m_b)
+        out["omega_d"] = pair("omega_d", self.omega_d)
+        out.update({k: pair(k, v) for k, v in self.params.items()})
+        return out
+
+
+def sample_box(key: Array, box: ScenarioBox, n: int, dtype: Any = None) -> dict[str, Array]:
+    """`n` scenarios' inputs drawn uniformly from `box` (one column per input)."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    ranges = box.ranges()
+    keys = jax.random.split(key, len(ranges) + 1)
+    columns = {
+        name: jax.random.uniform(k, (n,), dtype, lo, hi)
+        for k, (name, (lo, hi)) in zip(keys[1:], ranges.items(), strict=True)
+    }
+    if box.has_noise:  # each scenario's noise key: sensing_key(0, index), index drawn here
+        columns[NOISE_INDEX] = jax.random.randint(keys[0], (n,), 0, jnp.iinfo(jnp.int32).max)
+    return columns
+
+
+def scenarios_from_inputs(
+    model: Model,
+    inputs: dict[str, Array],
+    nominal: PhysicalParams = TABLE_2,
+    dtype: Any = None,
+    realism: dict[str, float] | None = None,
+) -> Scenario:
+    """A batch of scenarios (leading axis) from input columns (`sample_box`'s output), with
+    the fixed realism magnitudes `realism` (a `ScenarioBox.realism`) on every scenario."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    realism = dict(realism or {})
+    has_actuators = any(k in ACTUATOR_NAMES for k in realism)
+    has_noise = any(k in NOISE_NAMES for k in realism)
+
+    def one(values: dict[str, Array]) -> Scenario:
+        plant = {k: v - getattr(nominal, k) for k, v in values.items() if k in PARAM_NAMES}
+        key = sensing_key(0, values[NOISE_INDEX]) if has_noise else None
+        actuators, sensing = realism_objects(realism, has_actuators, has_noise, key)
+        return make_scenario(
+            model,
+            theta_b0=values["theta_b0"],
+            omega_d=values["omega_d"],
+            delta_m_b=values["delta_m_b"],
+            nominal=nominal,
+            plant_deltas=plant,
+            dtype=dtype,
+            actuators=actuators,
+            sensing=sensing,
+        )
+
+    return jax.vmap(one)(inputs)
+
+
+# --------------------------------------------------------------------------------------
+# Log-space gains.
+
+
+def log_gains(controller: Controller, gains: Any, names: tuple[str, ...]) -> Array:
+    """The optimiser's variables: log of the gains named in `names` (all must be > 0)."""
+    values = gains_to_dict(gains)
+    bad = [n for n in names if not values[n] > 0]
+    if bad:
+        raise ValueError(
+            f"cannot tune gain(s) {bad} of {controller.name!r} from a value <= 0 (gains are "
+            f"tuned in log space); start from positive values or leave them out of --tune"
+        )
+    return jnp.log(jnp.asarray([values[n] for n in names]))
+
+
+def gains_from_log(
+    controller: Controller, base: Any, names: tuple[str, ...], log_values: Array
+) -> Any:
+    """`base` with the gains in `names` replaced by `exp(log_values)` (traceable)."""
+    values = {n: getattr(base, n) for n in controller.gain_names}
+    values.update({n: jnp.exp(log_values[i]) for i, n in enumerate(names)})
+    # Unflatten, not the constructor: under jit the values are tracers, and validation
+    # already ran on `base`.
+    treedef = jax.tree_util.tree_structure(base)
+    return jax.tree_util.tree_unflatten(treedef, [values[f.name] for f in dataclasses.fields(base)])
+
+
+# --------------------------------------------------------------------------------------
+# Batched values and gradients.
+
+
+class BatchValue(NamedTuple):
+    """One batch's aggregated objective and what went into it."""
+
+    value: Array  # the risk measure of the finite per-scenario costs
+    grad: Array  # d value / d log-gains (zeros where nothing was finite)
+    costs: Array  # per-scenario costs (NaN where not finite)
+    n_dropped: Array  # scenarios whose cost or gradient was not finite
+
+
+def batch_value_and_grad(
+    cost_fn: Callable[[Array, Scenario], Array],
+    risk: Callable[[Array], Array],
+    scenario_clip: float | None = None,
+) -> Callable[[Array, Scenario], BatchValue]:
+    """Aggregate per-scenario costs and gradients, dropping any that are not finite.
+
+    Arguments:
+    - `cost_fn(log_gains, scenario) -> cost`: one scenario's cost.
+    - `risk`: per-scenario costs -> one number (`mean_risk()`, `cvar_risk()`, ...).
+    - `scenario_clip`: if set, each scenario's gradient is scaled down to at most this
+      many times the batch's median gradient norm before aggregation. Gradients through
+      a long rollout of a chaotic run (a spinning pendulum) can be orders of magnitude
+      larger than the rest and point anywhere; this keeps one of them from steering the
+      step. `None`: the exact gradient of `risk`.
+
+    The gradient of `risk` is assembled as Σ_i ∂risk/∂J_i ∇J_i from per-scenario
+    gradients (vmapped), so one scenario's NaN never reaches the others' sum.
+    """
+    per_scenario = jax.vmap(jax.value_and_grad(cost_fn), in_axes=(None, 0))
+
+    def run(log_values: Array, scenarios: Scenario) -> BatchValue:
+        costs, grads = per_scenario(log_values, scenarios)
+        finite = jnp.isfinite(costs) & jnp.all(jnp.isfinite(grads), axis=-1)
+        n_finite = jnp.sum(finite)
+        # Dropped scenarios get the worst finite cost (so a CVaR still sees a bad batch) and
+        # no gradient.
+        worst = jnp.max(jnp.where(finite, costs, -jnp.inf))
+        filled = jnp.where(finite, costs, jnp.where(n_finite > 0, worst, 0.0))
+        value, weights = jax.value_and_grad(risk)(filled)
+        weights = jnp.where(finite, weights, 0.0)
+        grads = jnp.where(finite[:, None], grads, 0.0)
+        if scenario_clip is not None:
+            norms = jnp.linalg.norm(grads, axis=-1)
+            median = jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
+            limit = jnp.where(n_finite > 0, scenario_clip * median, jnp.inf)  # none: no clip
+            grads = grads * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-300))[:, None]
+        grad = jnp.sum(weights[:, None] * grads, axis=0)
+        return BatchValue(
+            value=value,
+            grad=grad,
+            costs=jnp.where(finite, costs, jnp.nan),
+            n_dropped=costs.shape[0] - n_finite,
+        )
+
+    return run
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation with the exact law.
+
+
+def evaluate_fn(
+    model: Model,
+    controller: Controller,
+    objective: TuneObjective = TuneObjective(),
+    config: SimConfig = SimConfig(),
+) -> Callable[[Any, Scenario], tuple[Array, Metrics, Array]]:
+    """`(gains, scenarios) -> (costs, metrics, within_limits)` over a batch (not jitted)."""
+
+    def one(gains: Any, scenario: Scenario):
+        cost, metrics = scenario_cost(model, controller, scenario, gains, objective, config)
+        return cost, metrics, within_limits(metrics, objective)
+
+    return jax.vmap(one, in_axes=(None, 0))
+
+
+# --------------------------------------------------------------------------------------
+# Optimisers.
+
+
+def default_optimizer(learning_rate: float = 0.05, steps: int = 60, clip_norm: float = 1.0) -> Any:
+    """Adam on log-gains after global-norm clipping, its rate cosine-decayed to 10 %."""
+    import optax
+
+    schedule = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
+    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(schedule))
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    """How a search runs (both `tune` and `cmaes_search`).
+
+    Arguments:
+    - `steps`: optimiser steps (gradient) or generations (CMA-ES: derived from the budget).
+    - `batch`: training scenarios per step, drawn afresh each step from the box.
+    - `validation`: held-out validation scenarios (one fixed batch, exact law).
+    - `eval_every`: validate every this many steps (and at the last).
+    - `patience`: stop after this many validations without improvement (0: never).
+    - `seed`: the root of every key (training batches, validation batch, CMA-ES).
+    - `checkpoint_every`: steps per `jax.checkpoint` segment (default ≈ √N).
+    - `scenario_clip`: per-scenario gradient clipping at this multiple of the batch's
+      median norm (see `batch_value_and_grad`); `None` for the plain gradient.
+    """
+
+    steps: int = 60
+    batch: int = 64
+    validation: int = 256
+    eval_every: int = 5
+    patience: int = 0
+    seed: int = 0
+    checkpoint_every: int | None = None
+    scenario_clip: float | None = 3.0
+
+    def __post_init__(self) -> None:
+        if self.scenario_clip is not None:
+            clip = number("TuneSettings.scenario_clip", self.scenario_clip, positive=True)
+            object.__setattr__(self, "scenario_clip", clip)
+        for name, low in (("steps", 1), ("batch", 1), ("validation", 1), ("eval_every", 1)):
+            object.__setattr__(
+                self, name, integer(f"TuneSettings.{name}", getattr(self, name), low=low)
+            )
+        for name, high in (("patience", MAX_INT), ("seed", MAX_SEED)):
+            value = integer(f"TuneSettings.{name}", getattr(self, name), high=high)
+            object.__setattr__(self, name, value)
+        if self.checkpoint_every is not None:
+            every = integer("TuneSettings.checkpoint_every", self.checkpoint_every, low=1)
+            object.__setattr__(self, "checkpoint_every", every)
+
+
+class TuneResult(NamedTuple):
+    """What a search found and how it got there.
+
+    - `gains`: the best gains by validation (balanced-within-limits fraction, then
+      objective), as the controller's gains pytree.
+    - `best`: the history record of those gains.
+    - `history`: one dict per step (objective, gains; validation numbers where evaluated).
+    - `scenario_steps`: simulated training scenario-steps (the budget; validation excluded).
+    - `seconds`: wall time, compilation included.
+    """
+
+    gains: Any
+    best: dict
+    history: list[dict]
+    scenario_steps: int
+    seconds: float
+
+
+def _batch_sharding(n: int) -> Any:
+    """Split a batch of `n` scenarios over the local devices (CPU cores as host devices),
+    or `None` where it does not divide evenly or there is one device."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or n % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+
+
+def _batch_sampler(
+    model: Model, box: ScenarioBox, n: int, nominal: PhysicalParams, dtype: Any
+) -> Callable[[Array], Scenario]:
+    """`key -> n scenarios from box`, jitted, laid out over the local devices: every
+    computation on the batch is then split between them by jit's sharding propagation."""
+
+    def draw(key: Array) -> Scenario:
+        inputs = sample_box(key, box, n, dtype)
+        return scenarios_from_inputs(model, inputs, nominal, dtype, box.realism)
+
+    return jax.jit(draw, out_shardings=_batch_sharding(n))
+
+
+class _Validator:
+    """The fixed validation batch and the exact-law evaluation, compiled once."""
+
+    def __init__(self, model, controller, objective, config, box, settings, dtype, nominal):
+        key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 1)
+        draw = _batch_sampler(model, box, settings.validation, nominal, dtype)
+        self.scenarios = draw(key)
+        self.run = jax.jit(evaluate_fn(model, controller, objective, config))
+
+    def __call__(self, gains: Any, risk: Callable[[Array], Array]) -> dict[str, float]:
+        costs, metrics, ok = self.run(gains, self.scenarios)
+        finite = np.isfinite(np.asarray(costs))
+        filled = np.where(finite, np.asarray(costs), np.nanmax(np.where(finite, costs, -np.inf)))
+        return {
+            "val_objective": float(risk(jnp.asarray(filled))),
+            "val_balanced_within_limits": float(np.mean(np.asarray(ok))),
+            "val_balanced": float(np.mean(np.asarray(metrics.balanced))),
+            "val_fell": float(np.mean(np.asarray(metrics.fell))),
+        }
+
+
+def _better(record: dict, best: dict | None) -> bool:
+    if best is None:
+        return True
+    key = (record["val_balanced_within_limits"], -record["val_objective"])
+    return key > (best["val_balanced_within_limits"], -best["val_objective"])
+
+
+def _progress(total: int, enabled: bool, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, desc=desc, unit="step", leave=False)
+
+
+def _run_search(
+    *,
+    controller: Controller,
+    base: Any,
+    names: tuple[str, ...],
+    iterations: int,
+    steps_per_iteration: int,
+    current: Callable[[], Array],
+    advance: Callable[[int], dict[str, Any]],
+    validate: Callable[[Any], dict[str, float]],
+    settings: TuneSettings,
+    bar: Any,
+    on_record: Callable[[dict, dict | None], None] | None,
+    started: float,
+) -> TuneResult:
+    """The loop both searches share: validate on schedule, step, record, keep the best,
+    stop early; `current()` gives the log-gains now, `advance(i)` takes step `i`."""
+    history: list[dict] = []
+    best: dict | None = None
+    stale = 0
+    for i in range(iterations + 1):
+        now = gains_from_log(controller, base, names, current())
+        record: dict[str, Any] = {"step": i, "gains": gains_to_dict(now)}
+        evaluate = i % settings.eval_every == 0 or i == iterations
+        if evaluate:
+            record.update(validate(now))
+        if i < iterations:
+            record.update(advance(i))
+        record["scenario_steps"] = min(i + 1, iterations) * steps_per_iteration
+        record["seconds"] = time.perf_counter() - started
+        history.append(record)
+        if evaluate:
+            if _better(record, best):
+                best, stale = record, 0
+            else:
+                stale += 1
+        if on_record is not None:
+            on_record(record, best)
+        bar.update(1 if i < iterations else 0)
+        bar.set_postfix(
+            obj=f"{record.get('objective', float('nan')):.3g}",
+            val=f"{best['val_balanced_within_limits']:.2f}",
+        )
+        if settings.patience and stale >= settings.patience:
+            break
+    bar.close()
+    assert best is not None
+    return TuneResult(
+        gains=controller.make_gains(**best["gains"]),
+        best=best,
+        history=history,
+        scenario_steps=history[-1]["scenario_steps"],
+        seconds=time.perf_counter() - started,
+    )
+
+
+def tune(
+    model: Model,
+    controller: Controller,
+    *,
+    box: ScenarioBox = ScenarioBox(),
+    objective: TuneObjective = TuneObjective(),
+    risk: Callable[[Array], Array] | None = None,
+    settings: TuneSettings = TuneSettings(),
+    optimizer: Any = None,
+    gains: Any = None,
+    names: tuple[str, ...] | None = None,
+    train_controller: Controller | None = None,
+    config: SimConfig = SimConfig(),
+    train_config: SimConfig | None = None,
+    nominal: PhysicalParams = TABLE_2,
+    dtype: Any = None,
+    progress: bool = False,
+    on_record: Callable[[dict, dict | None], None] | None = None,
+) -> TuneResult:
+    """Refine `controller`'s gains by gradient descent through the simulator.
+
+    Arguments:
+    - `model`, `controller`: the plant and the exact law every validation uses.
+    - `box`: the scenario distribution; each step draws `settings.batch` fresh scenarios.
+    - `objective`, `risk`: the per-scenario cost and its aggregate (default `mean_risk()`).
+    - `settings`: steps, batch sizes, validation cadence, early stopping, seed.
+    - `optimizer`: an optax `GradientTransformation` on log-gains (default
+      `default_optimizer(steps=settings.steps)`: clipped Adam, cosine schedule).
+    - `gains`: the starting gains (default the paper's); `names`: those to tune (default all).
+    - `train_controller`: the law differentiated (default `controller`); for HSMC pass
+      `hsmc(switching=smooth_sign(w))`. It must take the same gains.
+    - `config`: horizon and step of validation (and of training unless `train_config`).
+    - `train_config`: a cheaper training horizon, e.g. `SimConfig(T=10)`; validation keeps
+      `config`, so what is reported is never judged on the shorter horizon.
+    - `nominal`, `dtype`: the controller's model parameters, float type.
+    - `progress`: a tqdm bar on stderr.
+    - `on_record(record, best)`: called after each step (e.g. to save the history).
+    """
+    started = time.perf_counter()
+    risk = mean_risk() if risk is None else risk
+    gains = controller.default_gains if gains is None else gains
+    names = controller.gain_names if names is None else tuple(names)
+    train_controller = controller if train_controller is None else train_controller
+    if train_controller.gains_type is not controller.gains_type:
+        raise ValueError("train_controller must take the same gains type as controller")
+    optimizer = default_optimizer(steps=settings.steps) if optimizer is None else optimizer
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    train_config = config if train_config is None else train_config
+
+    def cost(log_values: Array, scenario: Scenario):
+        g = gains_from_log(controller, gains, names, log_values)
+        c, _ = scenario_cost(
+            model, train_controller, scenario, g, objective, train_config, settings.checkpoint_every
+        )
+        return c
+
+    value_and_grad = jax.jit(batch_value_and_grad(cost, risk, settings.scenario_clip))
+
+    draw = _batch_sampler(model, box, settings.batch, nominal, dtype)
+
+    validate = _Validator(model, controller, objective, config, box, settings, dtype, nominal)
+    state = {"params": log_gains(controller, gains, names).astype(dtype)}
+    state["opt"] = optimizer.init(state["params"])
+    train_key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 0)
+
+    def advance(step: int) -> dict[str, Any]:
+        out = value_and_grad(state["params"], draw(jax.random.fold_in(train_key, step)))
+        updates, state["opt"] = optimizer.update(out.grad, state["opt"], state["params"])
+        state["params"] = state["params"] + updates
+        return {
+            "objective": float(out.value),
+            "dropped": int(out.n_dropped),
+            "grad_norm": float(jnp.linalg.norm(out.grad)),
+        }
+
+    return _run_search(
+        controller=controller,
+        base=gains,
+        names=names,
+        iterations=settings.steps,
+        steps_per_iteration=settings.batch * train_config.n_steps,
+        current=lambda: state["params"],
+        advance=advance,
+        validate=lambda g: validate(g, risk),
+        settings=settings,
+        bar=_progress(settings.steps, progress, f"tune {controller.name}"),
+        on_record=on_record,
+        started=started,
+    )
+
+
+def cmaes_search(
+    model: Model,
+    controller: Controller,
+    *,
+    budget: int,
+    box: ScenarioBox = ScenarioBox(),
+    objective: TuneObjective = TuneObjective(),
+    risk: Callable[[Array], Array] | None = None,
+    settings: TuneSettings = TuneSettings(),
+    popsize: int | None = None,
+    per_candidate: int | None = None,
+    sigma0: float = 0.5,
+    gains: Any = None,
+    names: tuple[str, ...] | None = None,
+    config: SimConfig = SimConfig(),
+    train_config: SimConfig | None = None,
+    nominal: PhysicalParams = TABLE_2,
+    dtype: Any = None,
+    progress: bool = False,
+    on_record: Callable[[dict, dict | None], None] | None = None,
+) -> TuneResult:
+    """The gradient-free baseline: CMA-ES (pycma) on log-gains, same objective and budget.
+
+    Each generation evaluates `popsize` candidates with the exact law on one fresh batch of
+    `per_candidate` scenarios (common random numbers; default 8: with fewer, the ranking of
+    candidates over this box is mostly noise), and runs as many whole generations as
+    `budget` allows, never more. Validation, selection and
+    history are `tune`'s.
+
+    Arguments:
+    - `budget`: simulated training scenario-steps (e.g. a `tune` run's `scenario_steps`).
+    - `popsize`: candidates per generation (default pycma's 4 + 3 ln n).
+    - `per_candidate`: scenarios each candidate is judged on per generation.
+    - `sigma0`: initial step size in log-gain units (0.5: about ×1.6).
+    - The rest as in `tune` (`settings.steps` is not used; the budget decides).
+    """
+    import cma
+
+    started = time.perf_counter()
+    risk = mean_risk() if risk is None else risk
+    gains = controller.default_gains if gains is None else gains
+    names = controller.gain_names if names is None else tuple(names)
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    train_config = config if train_config is None else train_config
+    x0 = np.asarray(log_gains(controller, gains, names), dtype=np.float64)
+    options = {"seed": settings.seed + 1, "verbose": -9}
+    if popsize is not None:
+        options["popsize"] = popsize
+    es = cma.CMAEvolutionStrategy(x0, sigma0, options)
+    lam = es.popsize
+    per_candidate = 8 if per_candidate is None else per_candidate
+    steps_per_generation = lam * per_candidate * train_config.n_steps
+    generations = budget // steps_per_generation
+    if generations < 1:
+        raise ValueError(
+            f"cmaes_search: a budget of {budget} scenario-steps is less than one generation "
+            f"({lam} candidates × {per_candidate} scenarios × {train_config.n_steps} steps)"
+        )
+
+    def candidate_costs(log_values: Array, scenarios: Scenario) -> Array:
+        g = gains_from_log(controller, gains, names, log_values)
+        return jax.vmap(
+            lambda s: scenario_cost(
+                model, controller, s, g, objective, train_config, settings.checkpoint_every
+            )[0]
+        )(scenarios)
+
+    population_costs = jax.jit(jax.vmap(candidate_costs, in_axes=(0, None)))
+
+    draw = _batch_sampler(model, box, per_candidate, nominal, dtype)
+
+    validate = _Validator(model, controller, objective, config, box, settings, dtype, nominal)
+    train_key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 2)
+
+    def current() -> Array:
+        return jnp.asarray(es.result.xfavorite if es.countiter else x0, dtype)
+
+    def advance(generation: int) -> dict[str, Any]:
+        candidates = es.ask()
+        scenarios = draw(jax.random.fold_in(train_key, generation))
+        costs = np.asarray(population_costs(jnp.asarray(np.stack(candidates), dtype), scenarios))
+        finite = np.isfinite(costs)
+        worst = np.max(costs[finite]) if finite.any() else 0.0
+        values = [
+            float(risk(jnp.asarray(np.where(f, c, worst))))
+            for c, f in zip(costs, finite, strict=True)
+        ]
+        es.tell(candidates, values)
+        return {"objective": float(np.min(values)), "dropped": int(np.sum(~finite))}
+
+    return _run_search(
+        controller=controller,
+        base=gains,
+        names=names,
+        iterations=generations,
+        steps_per_iteration=steps_per_generation,
+        current=current,
+        advance=advance,
+        validate=lambda g: validate(g, risk),
+        settings=settings,
+        bar=_progress(generations, progress, f"cma-es {controller.name}"),
+        on_record=on_record,
+        started=started,
+    )
