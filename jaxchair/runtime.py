@@ -15,13 +15,10 @@ def use_wide_vectors() -> None:
     """Let XLA:CPU vectorize with 512-bit registers where the CPU has them (AVX-512),
     unless XLA_FLAGS already sets a preferred width.
 
-    LLVM's default preference on x86 is 256 bits even on AVX-512 CPUs. The sweep engine is
-    elementwise arithmetic over scenarios, and 512 bits measured ~2x on it (BENCHMARKS.md).
-    A CPU without AVX-512 keeps its own widest vectors. The bits do not change: without
-    fast-math XLA does not reassociate, the multiply-adds LLVM contracts into FMAs are the
-    same pairs at any width (they depend on the fusions, which the width does not change),
-    and IEEE arithmetic gives the same result lane by lane (tested). Like `use_cpu_cores`,
-    it must run before JAX's backend starts.
+    LLVM prefers 256 bits on x86 even on AVX-512 CPUs; the engine's elementwise arithmetic
+    runs about twice as fast at 512, with bitwise-equal results (tested; measurements in
+    docs/benchmarks.md). A CPU without AVX-512 keeps its own widest vectors. Like
+    `use_cpu_cores`, it must run before JAX's backend starts.
     """
     flags = os.environ.get("XLA_FLAGS", "").split()
     if not any(f.startswith(VECTOR_WIDTH_FLAG) for f in flags):

@@ -11,11 +11,11 @@ import jax
 def fusion_barrier(pred: Any, fn: Callable[..., Any], *args: Any) -> Any:
     """`fn(*args)`, computed behind a conditional XLA cannot see through.
 
-    XLA:CPU fuses a float64 sine or cosine into every consumer and so evaluates it several
-    times (43 sines per QSMC step where the source has 10). A conditional is a fusion
-    boundary: its result is computed once and read by all consumers. `pred` must be true
-    and, to keep the conditional, unbatched and not a compile-time constant (the scan's step
-    counter, `step >= 0`); `None` calls `fn` directly. Measured: 2.3x on the QSMC step.
+    XLA:CPU fuses a value such as a sine into every consumer and so evaluates it several
+    times; a conditional is a fusion boundary, so its result is computed once and read by
+    all consumers (measurements in docs/benchmarks.md). `pred` must be true and, to keep the
+    conditional, unbatched and not a compile-time constant (the scan's step counter,
+    `step >= 0`); `None` calls `fn` directly.
     """
     if pred is None:
         return fn(*args)

@@ -1,5 +1,5 @@
 """Closed-form inverses and solves of the small symmetric matrices the models produce, on
-scalars; and `fusion_barrier`.
+scalars.
 
 The mass matrices are 2×2 and 3×3 and symmetric. Written element by element (adjugates,
 Cramer's rule) they compile to a few fused elementwise loops under `vmap`; stacked matrices
@@ -63,8 +63,8 @@ def symmetric_solve_3x3(
     """x with the symmetric M x = f, by Cramer's rule: x = adj(M) f / det M.
 
     The models' accelerations (Eq. 7) use this, not `symmetric_inverse_3x3` times f: with
-    the division in each component XLA compiles an RK4 stage's q̈ to a single fused loop,
-    and the QSMC step ran ~9 % faster (measured on one pinned core, float64, batch 4096).
+    the division in each component XLA compiles an RK4 stage's q̈ to a single fused loop
+    (docs/benchmarks.md).
     """
     c11 = m22 * m33 - m23 * m23
     c12 = m13 * m23 - m12 * m33

@@ -24,10 +24,8 @@ def product(*factors: Any) -> Any:
     `known_zero`: the term is left out at trace time.
 
     XLA must keep `0 · x` (it is NaN for an infinite x), so without this Table 2's b = 0
-    would still cost the pendulum model's b-terms in every RK4 stage. Leaving them out also
-    keeps the float32 step's largest fusions under XLA:CPU's "compute-bound" threshold, where
-    it would split them into parallel tasks (BENCHMARKS.md). A traced parameter (a swept
-    or differentiated b) keeps every term.
+    would still cost the pendulum model's b-terms in every RK4 stage (docs/benchmarks.md).
+    A traced parameter (a swept or differentiated b) keeps every term.
     """
     if any(known_zero(f) for f in factors):
         return 0.0

@@ -1,16 +1,11 @@
 """`sincos`: sine and cosine from exact range reductions and one odd polynomial.
 
-XLA:CPU evaluates a float64 `sin` or `cos` elementwise at about 4–7 ns per element on this
-project's machine, where a multiply-add costs a fraction of a nanosecond: with 10 + 10 of
-them per QSMC step they were most of the step's time. `sincos` is straight-line arithmetic
-that XLA vectorizes: sin x = (−1)^k S(x − kπ) with k the nearest integer to x/π, and
-cos x = (−1)^(j+1) S(x − (2j+1)π/2) with j = ⌊x/π⌋, where both reductions are Cody–Waite
-(π/2 in three parts, so n · part is exact for the n we meet) and S is an odd polynomial
-for sin on [−π/2, π/2], Chebyshev-fitted: to r¹⁷ in float64 (approximation error below
-2e-18), to r¹¹ in float32 (below 2e-10). Each of sin and cos costs
-one reduction and one polynomial, with no quadrant selects; an earlier Cephes-style
-version (π/4 reduction, two polynomials per value) ran the QSMC step ~8 % slower, and
-Taylor to r²¹ in float64 a few % slower (BENCHMARKS.md).
+XLA:CPU's own float64 `sin` and `cos` were most of a step's time; this is straight-line
+arithmetic that XLA vectorizes (measurements in docs/benchmarks.md). sin x =
+(−1)^k S(x − kπ) with k the nearest integer to x/π, and cos x = (−1)^(j+1) S(x − (2j+1)π/2)
+with j = ⌊x/π⌋: both reductions are Cody–Waite (π/2 in three parts, so n · part is exact for
+the n we meet), and S is an odd polynomial for sin on [−π/2, π/2], Chebyshev-fitted to r¹⁷
+in float64 and r¹¹ in float32.
 
 Accuracy (tested against NumPy): within 2.3e-16 of the correctly rounded value in float64
 and 1.2e-7 in float32 for |x| up to 1e6; beyond ~1e9 (where a pitch angle has long since

@@ -27,10 +27,9 @@ from jaxchair.sim._metrics import (
 from jaxchair.sim._realism import sensing_key
 from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec, realism_objects
 
-# Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario
-# (2.25 MiB at 16384, float64: `jaxchair bench`, "mem MiB"); the margin covers the inputs,
-# the 20 result arrays, their host copies and the chunk file. A 10^6-scenario sweep peaked
-# at 0.95 GB RSS (README).
+# Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario;
+# the margin covers the inputs, the 20 result arrays, their host copies and the chunk file
+# (measured peaks: docs/benchmarks.md).
 BYTES_PER_SCENARIO = 16 * 1024
 # Larger chunks run faster on CPU (QSMC on the 121 x 71 grid, one device: 7.6e5 steps/s at
 # 2148 per chunk, 1.0e6 at 8591); past this, progress and crash losses get too coarse.
@@ -130,19 +129,10 @@ def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:
 
 
 SCAN_BLOCK_BYTES = 4096
-"""Bytes of one per-scenario column in a block (CPU devices): a chunk of more scenarios per
-device than `scan_block` gives is cut into blocks that one compiled call loops over
+"""Bytes of one per-scenario column in a block (CPU devices): a chunk with more scenarios
+per device than `scan_block` gives is cut into blocks that one compiled call loops over
 (`lax.map`), with bitwise-equal metrics, so that the step's ~150 columns stay in a core's
-L2 cache (2 MiB here). Measured on this 2-core machine (QSMC, batch 16384, two host
-devices, 512-bit vectors, blocks alternating in one process): float64 blocks of 512
-(4 KiB) ran 2.85-3.02e7 scenario-steps/s in three runs, against 2.56-2.87e7 for 1024,
-2.6e7 for 2048, 2.8e7 for 256 and 2.3e7 unblocked; float32 blocks of 1024 (4 KiB) ran
-5.0-5.2e7 in two runs, against 4.7e7 for 2048 and 4.1e7 for 512. (At 256-bit vectors,
-earlier, 4096 had been best.) XLA:CPU split some of the float32 step's fused loops into
-parallel tasks at these sizes until zero parameters' terms were left out and QSMC's M̂⁻¹
-moved behind its barrier; now none is split at 2, 4 or 8 KiB, and against 4 KiB those
-ran 0.98x and 1.02x in float32, 1.02x and 0.94x in float64 (paired medians, one process
-each), so the 4 KiB blocks stay (BENCHMARKS.md)."""
+L2 cache. 4 KiB was the fastest size measured (docs/benchmarks.md)."""
 
 
 def scan_block(dtype: Any) -> int:
