@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
                     str(k): int((counts == k).sum()) for k in sorted(set(counts.tolist()))
                 },
                 "lines_may_have_missed": int(ds["may_have_missed"].sum()),
-                "agreement_with_dense": jc.compare_to_sweep(ds, dense, "hsmc"),
+                "agreement_with_dense": jc.studies.boundary.compare_to_sweep(ds, dense, "hsmc"),
             }
         )
         examples = rows[-1]["agreement_with_dense"]["examples"]["over_resolution"]
@@ -164,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     png = args.out.with_suffix(".png")
     import matplotlib.pyplot as plt
 
-    fig = jc.plot_boundary_map(boundaries[0][0], dense, path=png)
+    fig = jc.plotting.plot_boundary_map(boundaries[0][0], dense, path=png)
     plt.close(fig)
     print(json.dumps({k: result[k] for k in ("dense_grid", "bisection")}, indent=2))
     print(f"wrote {args.out} and {png}")

@@ -122,7 +122,7 @@ def load_tuned(controller: str, gains_dir: Path) -> tuple[dict[str, float] | Non
     path = gains_dir / TUNED_FILE.format(controller=controller)
     if not path.exists():
         return None, {"file": str(path), "status": "not tuned (no file)"}
-    gains = jc.gains_to_dict(jc.load_gains(path, jc.get_controller(controller)))
+    gains = jc.io.gains_to_dict(jc.load_gains(path, jc.get_controller(controller)))
     info = {
         "file": str(path),
         "status": "tuned",
@@ -177,7 +177,7 @@ def row_metrics(ds: Any, condition: str) -> dict[str, Any]:
     ds = ds.isel(controller=0)
     balanced = np.asarray(ds["balanced"]).astype(bool)
     counts = heldout_fraction(ds, jc.TuneObjective(**LIMITS))
-    pendulum = jc.DEFAULT_MODEL[str(ds["controller"].values)] == "pendulum"
+    pendulum = jc.control.DEFAULT_MODEL[str(ds["controller"].values)] == "pendulum"
 
     def median(values: Any) -> float | None:
         kept = np.asarray(values)[balanced]
@@ -373,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     tuned_info = {}
     for controller in args.controllers:
         tuned, tuned_info[controller] = load_tuned(controller, args.gains_dir)
-        paper = jc.gains_to_dict(jc.get_controller(controller).default_gains)
+        paper = jc.io.gains_to_dict(jc.get_controller(controller).default_gains)
         gain_sets[controller] = {"paper": paper, "tuned": tuned}
 
     rows: list[dict[str, Any]] = []
@@ -435,7 +435,7 @@ def main(argv: list[str] | None = None) -> int:
     study = {
         "command": " ".join(["python", "experiments/comparison_study.py", *(argv or sys.argv[1:])]),
         "settings": {
-            "controllers": {c: jc.DEFAULT_MODEL[c] for c in args.controllers},
+            "controllers": {c: jc.control.DEFAULT_MODEL[c] for c in args.controllers},
             "grid": {
                 name: {"low": lo, "high": hi, "count": count}
                 for (name, (lo, hi)), count in zip(SCENARIO_GRID.items(), grid, strict=True)

@@ -1167,7 +1167,7 @@ def build_cases() -> list[Case]:
         code = (
             "import sys, numpy as np, jaxchair as jc\n"
             "np.savez(sys.argv[1], compute_seconds=np.asarray(0.1), "
-            "**{m: np.array(['x', 'y', 'z']) for m in jc.METRIC_NAMES})\n"
+            "**{m: np.array(['x', 'y', 'z']) for m in jc.sim.METRIC_NAMES})\n"
             "print('{}')"
         )
         ctx.py_json(code, str(out / "chunks/qsmc-000000.npz"))

@@ -39,13 +39,15 @@ def measure(batch: int, T: float, checkpoint_every: int | None) -> dict:
 
     def cost(log_values, scenario):
         gains = tune_lib.gains_from_log(controller, controller.default_gains, names, log_values)
-        return jc.scenario_cost(
+        return jc.studies.tune.scenario_cost(
             model, controller, scenario, gains, jc.TuneObjective(), config, checkpoint_every
         )[0]
 
     draw = tune_lib._batch_sampler(model, box, batch, jc.TABLE_2, jnp.float64)
     scenarios = draw(jax.random.PRNGKey(0))
-    fn = jax.jit(jc.batch_value_and_grad(cost, jc.mean_risk(), scenario_clip=3.0))
+    fn = jax.jit(
+        jc.studies.tune.batch_value_and_grad(cost, jc.studies.tune.mean_risk(), scenario_clip=3.0)
+    )
     x = tune_lib.log_gains(controller, controller.default_gains, names)
     start = time.perf_counter()
     jax.block_until_ready(fn(x, scenarios))

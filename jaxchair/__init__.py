@@ -3,11 +3,22 @@
 Models, controllers and the integrator are pure functions over pytrees; apply `jax.jit`
 and `jax.vmap` at the edge. The library keeps the caller's dtype: enable float64 with
 `jax.config.update("jax_enable_x64", True)` for numbers quoted against SPEC.
+
+The top level holds what a study needs; the layers are subpackages:
+`jaxchair.physics` (models, Table 2), `jaxchair.control` (controllers), `jaxchair.sim`
+(closed loop, metrics, realism), `jaxchair.studies` (engine, sweep, boundary, tune,
+reproduce), `jaxchair.io`, `jaxchair.plotting` and `jaxchair.runtime` (XLA settings).
+Importing jaxchair changes no process-wide setting.
 """
 
+from jaxchair import control as control
+from jaxchair import io as io
+from jaxchair import physics as physics
+from jaxchair import plotting as plotting
+from jaxchair import runtime as runtime
+from jaxchair import sim as sim
+from jaxchair import studies as studies
 from jaxchair.control import (
-    CONTROLLERS,
-    DEFAULT_MODEL,
     Controller,
     HSMCGains,
     LQRConventionalGains,
@@ -18,178 +29,84 @@ from jaxchair.control import (
     lqr_cm,
     lqr_pm,
     qsmc,
-    register_controller,
-    smooth_sign,
 )
-from jaxchair.io._files import gains_to_dict, load_gains, save_gains
-from jaxchair.physics._model import (
+from jaxchair.io import load_gains, save_gains
+from jaxchair.physics import (
+    TABLE_2,
     ChairState,
     Model,
-    forward_dynamics,
-    lagrangian_terms,
-    total_energy,
-)
-from jaxchair.physics._params import (
-    PARAM_NAMES,
-    PARAM_UNITS,
-    TABLE_2,
     PhysicalParams,
     Reference,
-    desired_at,
-    perturbed,
+    conventional,
+    get_model,
+    pendulum,
 )
-from jaxchair.physics._registry import MODELS, get_model
-from jaxchair.physics.conventional import conventional, conventional_terms
-from jaxchair.physics.pendulum import pendulum, pendulum_terms
-from jaxchair.plotting import (
-    OUTCOMES,
-    outcome_codes,
-    plot_boundary,
-    plot_boundary_map,
-    plot_metric_map,
-    plot_stability_map,
-    plot_tuning_history,
-    plot_tuning_maps,
-    sweep_summary_lines,
-    write_sweep_figures,
-)
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._loop import (
+from jaxchair.sim import (
     PAPER_CASES,
+    Actuators,
+    Metrics,
     Scenario,
-    SimCarry,
+    Sensing,
+    SimConfig,
     SimResult,
-    Simulator,
-    cast_floats,
     closed_loop,
     make_scenario,
     simulate,
 )
-from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
-from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
-from jaxchair.sim._rk4 import plant_step, rk4_step
-from jaxchair.studies.boundary import (
-    Transitions,
-    compare_to_sweep,
-    find_boundary,
-    locate_transitions,
-    sweep_transitions,
-)
-from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec, load_spec_toml
-from jaxchair.studies.sweep import load_dataset, run_sweep, sample_points, save_dataset, spec_of
-from jaxchair.studies.tune import (
-    ScenarioBox,
-    TuneObjective,
-    TuneResult,
-    TuneSettings,
-    batch_value_and_grad,
-    cmaes_search,
-    cvar_risk,
-    default_optimizer,
-    mean_risk,
-    scenario_cost,
-    softmax_risk,
-    tune,
-)
-from jaxchair.studies.tune_job import TuneJob, run_tune_job
-from jaxchair.studies.variants import VARIANTS, Variant
+from jaxchair.studies.boundary import find_boundary
+from jaxchair.studies.reproduce import reproduce
+from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec
+from jaxchair.studies.sweep import load_dataset, run_sweep, save_dataset
+from jaxchair.studies.tune import ScenarioBox, TuneObjective, TuneSettings, tune
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ScenarioBox",
-    "TuneJob",
-    "TuneObjective",
-    "TuneResult",
-    "TuneSettings",
-    "batch_value_and_grad",
-    "cmaes_search",
-    "cvar_risk",
-    "default_optimizer",
-    "mean_risk",
-    "run_tune_job",
-    "gains_to_dict",
-    "load_gains",
-    "save_gains",
-    "plot_tuning_history",
-    "plot_tuning_maps",
-    "scenario_cost",
-    "softmax_risk",
-    "tune",
-    "CONTROLLERS",
-    "DEFAULT_MODEL",
-    "METRIC_NAMES",
-    "MODELS",
-    "OUTCOMES",
-    "PAPER_CASES",
-    "PARAM_NAMES",
-    "PARAM_UNITS",
+    # physics
     "TABLE_2",
     "ChairState",
-    "GridAxis",
-    "RandomAxis",
-    "SweepSpec",
+    "Model",
+    "PhysicalParams",
+    "Reference",
+    "conventional",
+    "get_model",
+    "pendulum",
+    # control
     "Controller",
     "HSMCGains",
     "LQRConventionalGains",
     "LQRPendulumGains",
-    "Metrics",
-    "Model",
-    "PhysicalParams",
     "QSMCGains",
-    "Reference",
-    "Scenario",
-    "SimCarry",
-    "SimConfig",
-    "SimResult",
-    "Simulator",
-    "Transitions",
-    "cast_floats",
-    "closed_loop",
-    "compare_to_sweep",
-    "conventional",
-    "conventional_terms",
-    "desired_at",
-    "find_boundary",
-    "forward_dynamics",
     "get_controller",
-    "get_model",
     "hsmc",
-    "lagrangian_terms",
     "lqr_cm",
     "lqr_pm",
-    "load_dataset",
-    "load_spec_toml",
-    "locate_transitions",
-    "outcome_codes",
-    "plot_boundary",
-    "plot_boundary_map",
-    "plot_metric_map",
-    "plot_stability_map",
-    "run_sweep",
-    "sample_points",
-    "save_dataset",
-    "spec_of",
-    "sweep_summary_lines",
-    "sweep_transitions",
-    "write_sweep_figures",
-    "make_scenario",
-    "metrics_to_python",
-    "pendulum",
-    "pendulum_terms",
-    "perturbed",
-    "plant_step",
     "qsmc",
-    "register_controller",
-    "rk4_step",
-    "simulate",
-    "smooth_sign",
-    "total_energy",
-    "ACTUATOR_NAMES",
-    "NOISE_NAMES",
-    "VARIANTS",
+    # simulation
+    "PAPER_CASES",
     "Actuators",
+    "Metrics",
+    "Scenario",
     "Sensing",
-    "Variant",
-    "sensing_key",
+    "SimConfig",
+    "SimResult",
+    "closed_loop",
+    "make_scenario",
+    "simulate",
+    # studies
+    "GridAxis",
+    "RandomAxis",
+    "ScenarioBox",
+    "SweepSpec",
+    "TuneObjective",
+    "TuneSettings",
+    "find_boundary",
+    "load_dataset",
+    "reproduce",
+    "run_sweep",
+    "save_dataset",
+    "tune",
+    # files
+    "load_gains",
+    "save_gains",
 ]

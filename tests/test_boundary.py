@@ -46,7 +46,7 @@ def indicator(intervals: np.ndarray):
 def test_bisection_finds_every_transition_to_tol(tol, coarse):
     evaluate, calls = indicator(INTERVALS)
     values = np.linspace(0.0, 10.0, coarse)
-    tr = jc.locate_transitions(evaluate, values, tol, len(INTERVALS))
+    tr = jc.studies.boundary.locate_transitions(evaluate, values, tol, len(INTERVALS))
     assert tr.count.tolist() == [len(e) for e in EXPECTED]
     assert tr.lower.shape == (len(INTERVALS), 4)
     for i, expected in enumerate(EXPECTED):
@@ -66,7 +66,9 @@ def test_bisection_finds_every_transition_to_tol(tol, coarse):
 
 def test_coarse_spacing_finer_than_tol_needs_no_bisection():
     evaluate, calls = indicator(INTERVALS)
-    tr = jc.locate_transitions(evaluate, np.linspace(0.0, 10.0, 101), 0.5, len(INTERVALS))
+    tr = jc.studies.boundary.locate_transitions(
+        evaluate, np.linspace(0.0, 10.0, 101), 0.5, len(INTERVALS)
+    )
     assert tr.iterations == 0 and len(calls) == 1
     assert tr.count.tolist() == [len(e) for e in EXPECTED]
 
@@ -84,7 +86,7 @@ def test_feature_narrower_than_coarse_spacing_is_missed_and_edges_flagged():
         ]
     )
     evaluate, _ = indicator(intervals)
-    tr = jc.locate_transitions(evaluate, np.arange(11.0), 0.01, len(intervals))
+    tr = jc.studies.boundary.locate_transitions(evaluate, np.arange(11.0), 0.01, len(intervals))
     assert tr.count.tolist() == [2, 2, 2, 2, 2]
     np.testing.assert_allclose(tr.boundary[0], [5.2, 8.8], atol=0.005)  # sliver missed
     np.testing.assert_allclose(tr.boundary[4], [4.8, 5.3], atol=0.005)
@@ -92,7 +94,9 @@ def test_feature_narrower_than_coarse_spacing_is_missed_and_edges_flagged():
     # a count change between neighbouring lines flags both (here on a 2 x 2 grid of lines)
     rows = np.array([[4.0, 6.0, np.nan, np.nan]] * 3 + [[np.nan] * 4])
     evaluate, _ = indicator(rows)
-    tr = jc.locate_transitions(evaluate, np.arange(11.0), 0.01, 4, line_shape=(2, 2))
+    tr = jc.studies.boundary.locate_transitions(
+        evaluate, np.arange(11.0), 0.01, 4, line_shape=(2, 2)
+    )
     assert tr.may_have_missed.tolist() == [False, True, True, True]
 
 
@@ -132,7 +136,7 @@ def case(request):
 
 def test_bisection_boundary_agrees_with_fine_grid(case):
     controller, boundary, fine = case
-    grid = jc.sweep_transitions(fine, "delta_m_b", controller)
+    grid = jc.studies.boundary.sweep_transitions(fine, "delta_m_b", controller)
     found = boundary["n_transitions"].sel(controller=controller).values
     assert found.tolist() == grid.count.tolist()
     assert found.sum() >= len(found)  # the example has a boundary on every line
@@ -141,7 +145,7 @@ def test_bisection_boundary_agrees_with_fine_grid(case):
         np.testing.assert_allclose(b[i, :n], grid.boundary[i, :n], atol=TOL / 2 + FINE / 2)
     width = boundary["boundary_upper"] - boundary["boundary_lower"]
     assert float(width.max()) <= TOL
-    report = jc.compare_to_sweep(boundary, fine, controller)
+    report = jc.studies.boundary.compare_to_sweep(boundary, fine, controller)
     assert report["lines_count_differs"] == 0
     assert report["max_abs_difference"] <= TOL / 2 + FINE / 2 == report["resolution"]
     assert report["differences_over_resolution"] == 0
@@ -177,7 +181,7 @@ def test_dataset_holds_the_coarse_sweep_and_round_trips(case, tmp_path):
     assert boundary["boundary"].dims == ("controller", "theta_b0", "transition")
     assert boundary["balanced"].dims == ("controller", "theta_b0", "delta_m_b")
     assert boundary["boundary"].attrs["units"] == "kg"
-    assert jc.spec_of(boundary).grid[1].count == COARSE
+    assert jc.studies.sweep.spec_of(boundary).grid[1].count == COARSE
     assert boundary.attrs["search_axis"] == "delta_m_b" and boundary.attrs["tol"] == TOL
     path = tmp_path / "boundary.nc"
     jc.save_dataset(boundary, path)
@@ -191,7 +195,7 @@ def test_dataset_holds_the_coarse_sweep_and_round_trips(case, tmp_path):
 @pytest.mark.parametrize(("x", "y"), [(None, None), ("delta_m_b", "theta_b0")])
 def test_overlay_draws_the_boundary_on_the_map(case, tmp_path, x, y):
     controller, boundary, fine = case
-    fig = jc.plot_boundary_map(boundary, fine, x=x, y=y, path=tmp_path / "map.png")
+    fig = jc.plotting.plot_boundary_map(boundary, fine, x=x, y=y, path=tmp_path / "map.png")
     assert (tmp_path / "map.png").stat().st_size > 0
     drawn = [line for line in fig.axes[0].lines if line.get_label().startswith("boundary")]
     points = np.concatenate([np.column_stack(line.get_data()) for line in drawn])
@@ -219,7 +223,7 @@ def test_bad_tol_is_refused(tol, message):
         jc.find_boundary(spec, "delta_m_b", tol)
     evaluate, _ = indicator(INTERVALS)
     with pytest.raises(ValueError, match=message):
-        jc.locate_transitions(evaluate, np.arange(3.0), tol, len(INTERVALS))
+        jc.studies.boundary.locate_transitions(evaluate, np.arange(3.0), tol, len(INTERVALS))
 
 
 @pytest.mark.parametrize(
@@ -248,7 +252,9 @@ def test_random_design_and_bad_coarse_values_are_refused():
         jc.find_boundary(spec, "delta_m_b", 0.1)
     evaluate, _ = indicator(INTERVALS)
     with pytest.raises(ValueError, match="increasing"):
-        jc.locate_transitions(evaluate, np.array([0.0, 2.0, 1.0]), 0.1, len(INTERVALS))
+        jc.studies.boundary.locate_transitions(
+            evaluate, np.array([0.0, 2.0, 1.0]), 0.1, len(INTERVALS)
+        )
 
 
 def test_grid_equivalent_counts_the_equal_resolution_grid():

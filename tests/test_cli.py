@@ -121,7 +121,7 @@ def test_simulate_writes_npz_and_json_matching_the_library(capsys, tmp_path):
     doc = json.loads(js.read_text())
     assert doc["controller"] == "hsmc" and doc["model"] == "conventional"
     assert doc["inputs"] == {"theta_b0": 0.15, "omega_d": 5.0, "delta_m_b": 3.0}
-    assert set(doc["metrics"]) == set(jaxchair.METRIC_NAMES)
+    assert set(doc["metrics"]) == set(jaxchair.sim.METRIC_NAMES)
     assert doc["metrics"]["t_fall"] is None  # NaN is null in strict JSON
 
     with np.load(npz, allow_pickle=False) as data:
@@ -139,7 +139,7 @@ def test_simulate_writes_npz_and_json_matching_the_library(capsys, tmp_path):
     result = jaxchair.simulate(
         model, controller, scenario, config=jaxchair.SimConfig(T=0.5), record=True
     )
-    metrics = jaxchair.metrics_to_python(result.metrics)
+    metrics = jaxchair.sim.metrics_to_python(result.metrics)
     assert doc["metrics"]["peak_abs_tau_w"] == pytest.approx(metrics["peak_abs_tau_w"], rel=1e-12)
     np.testing.assert_allclose(traj["q"], np.asarray(result.trajectory["q"]), rtol=1e-12)
     assert abs(traj["dq_final"][1] - metrics["final_dtheta_w"]) < 1e-12
@@ -196,7 +196,7 @@ def test_reproduce_short_horizon_writes_everything(capsys, tmp_path):
     for case in summary.values():
         assert set(case) == {"hsmc", "qsmc"}
         for metrics in case.values():
-            assert set(metrics) == set(jaxchair.METRIC_NAMES)
+            assert set(metrics) == set(jaxchair.sim.METRIC_NAMES)
     for number in range(2, 22):
         case = 1 if number < 12 else 2
         assert len(list((out_dir / f"case{case}").glob(f"fig{number:02d}_*.png"))) == 1

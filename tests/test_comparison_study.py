@@ -71,7 +71,7 @@ def test_quick_study_writes_table_maps_and_settings(tmp_path):
     assert len([line for line in md.splitlines() if line.startswith("| lqr_cm |")]) == 2 + 4
 
     settings = json.loads((out / "study.json").read_text())
-    assert settings["settings"]["gains"]["lqr_cm"]["tuned"] == jc.gains_to_dict(tuned)
+    assert settings["settings"]["gains"]["lqr_cm"]["tuned"] == jc.io.gains_to_dict(tuned)
     assert settings["settings"]["gains"]["hsmc"]["tuned"] is None
     assert settings["settings"]["grid"]["theta_b0"]["count"] == 3
     assert settings["settings"]["conditions"]["all"]["delay_periods"] == 1

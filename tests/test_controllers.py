@@ -37,7 +37,7 @@ def surface_rates(model, controller, gains, nominal, q, dq, t, omega):
         state = jc.ChairState(q=q, dq=dq)
         reference = jc.Reference(omega_d=omega)
         tau, diag = controller.control(state, t, reference, nominal, gains)
-        ddq = jc.forward_dynamics(model, state, tau, nominal)
+        ddq = jc.physics.forward_dynamics(model, state, tau, nominal)
         e2, e4 = dq[0], dq[1] - omega
         return diag["sigma1"], diag["sigma2"], gains.c1 * e2 + ddq[0], gains.c2 * e4 + ddq[1], tau
 
@@ -57,7 +57,7 @@ def test_surfaces_match_eq_5():
 @pytest.mark.parametrize("width", [None, 0.1])
 def test_hsmc_reaching_law(width):
     model = jc.conventional()
-    controller = jc.hsmc() if width is None else jc.hsmc(switching=jc.smooth_sign(width))
+    controller = jc.hsmc() if width is None else jc.hsmc(switching=jc.control.smooth_sign(width))
     gains = jc.HSMCGains(c1=1.5, c2=0.05, alpha=1.0, beta=0.03, k1=1.0, k2=0.36)
     q, dq, t, omega = random_inputs(2, seed=0)
     s1, s2, ds1, ds2, tau = surface_rates(model, controller, gains, jc.TABLE_2, q, dq, t, omega)
@@ -107,7 +107,7 @@ def test_qsmc_matches_printed_eq_23():
         state = jc.ChairState(q=q, dq=dq)
         reference = jc.Reference(omega_d=omega)
         tau, diag = controller.control(state, t, reference, jc.TABLE_2, gains)
-        mass, h, g = jc.pendulum_terms(q, dq, jc.TABLE_2)
+        mass, h, g = jc.physics.pendulum_terms(q, dq, jc.TABLE_2)
         inv = jnp.linalg.inv(mass)  # LAPACK: independent of the closed forms
         hg = h + g
         s1, s2 = diag["sigma1"], diag["sigma2"]
@@ -137,18 +137,18 @@ def test_qsmc_singular_decoupling_gives_zero_torque():
 
 
 def test_smooth_sign():
-    f = jc.smooth_sign(0.5)
+    f = jc.control.smooth_sign(0.5)
     np.testing.assert_allclose(f(jnp.array([-10.0, 0.0, 0.25])), np.tanh([-20.0, 0.0, 0.5]))
     for width in (0.0, -1.0):
         with pytest.raises(ValueError, match="width"):
-            jc.smooth_sign(width)
+            jc.control.smooth_sign(width)
     assert jc.hsmc().options["switching"] == "sign"
 
 
 @pytest.mark.parametrize(
     ("model_name", "controller", "gain"),
     [
-        ("conventional", jc.hsmc(switching=jc.smooth_sign(0.05)), "k2"),
+        ("conventional", jc.hsmc(switching=jc.control.smooth_sign(0.05)), "k2"),
         ("pendulum", jc.qsmc(), "c1"),
     ],
     ids=["hsmc-smooth", "qsmc"],

@@ -31,8 +31,8 @@ def energy_trace(model, state, torques, params, dt, n_steps):
     """Energies and states after each of `n_steps` RK4 steps of the plant alone."""
 
     def body(s, _):
-        s = jc.plant_step(model, s, torques, params, dt)
-        return s, (jc.total_energy(model, s, params), s)
+        s = jc.sim.plant_step(model, s, torques, params, dt)
+        return s, (jc.physics.total_energy(model, s, params), s)
 
     _, (energy, states) = jax.lax.scan(body, state, None, length=n_steps)
     return energy, states
@@ -43,7 +43,7 @@ def test_energy_conserved_to_fourth_order(name):
     model = jc.get_model(name)
     x0 = hanging_state(name)
     zeros = jnp.zeros(model.n_inputs)
-    e0 = float(jc.total_energy(model, x0, PARAMS))
+    e0 = float(jc.physics.total_energy(model, x0, PARAMS))
 
     drifts = {}
     for dt in (2.5e-3, 1.25e-3):
@@ -83,7 +83,7 @@ def test_work_equals_energy_gain(name, motor_reaction):
     q_end = jax.tree_util.tree_map(lambda a: a[-1], states).q
     force = np.asarray(model.generalized_force(torques, PARAMS))
     work = float(force @ np.asarray(q_end - x0.q))
-    gain = float(energy[-1] - jc.total_energy(model, x0, PARAMS))
+    gain = float(energy[-1] - jc.physics.total_energy(model, x0, PARAMS))
     assert abs(work) > 0.1  # the torques do real work
     np.testing.assert_allclose(gain, work, rtol=0, atol=1e-9)
     # The other reading of Q would get the energy wrong: the check is sharp.
@@ -99,7 +99,7 @@ def test_free_motion_without_gravity(name):
     x0 = jc.ChairState(q=x0_q(name), dq=jnp.ones(model.n_dof) * 2.0)
     zeros = jnp.zeros(model.n_inputs)
     energy, states = jax.jit(lambda x: energy_trace(model, x, zeros, params, 1e-3, 1000))(x0)
-    e0 = float(jc.total_energy(model, x0, params))
+    e0 = float(jc.physics.total_energy(model, x0, params))
     assert float(jnp.max(jnp.abs(energy - e0))) / e0 < 1e-10
 
     def momentum(q, dq):

@@ -179,20 +179,20 @@ def test_spec_file_types_are_strict(tmp_path, toml, needle):
     # A setting goes before the [grid] table, a table after it.
     path.write_text(grid + toml if toml.startswith("[") else f"{toml}\n{grid}")
     with pytest.raises(ValueError, match=re.escape(needle)):
-        jc.load_spec_toml(path)
+        jc.studies.spec.load_spec_toml(path)
 
 
 def test_random_table_seed_and_misspelt_keys(tmp_path):
     axis = 'theta_b0 = {distribution = "uniform", low = 0, high = 1}'
     path = tmp_path / "spec.toml"
     path.write_text(f"seed = 7\n[random]\nsamples = 3\n{axis}\n")
-    assert jc.load_spec_toml(path).seed == 7  # the top-level seed is not replaced by 0
+    assert jc.studies.spec.load_spec_toml(path).seed == 7  # the top-level seed is not replaced by 0
     path.write_text(f"seed = 7\n[random]\nseed = 3\nsamples = 3\n{axis}\n")
     with pytest.raises(ValueError, match="seed is given both"):
-        jc.load_spec_toml(path)
+        jc.studies.spec.load_spec_toml(path)
     path.write_text(f"[random]\nsamples = 3\n{axis[:-1]}, hgih = 2}}\n")
     with pytest.raises(ValueError, match="unknown key\\(s\\) 'hgih'"):
-        jc.load_spec_toml(path)
+        jc.studies.spec.load_spec_toml(path)
 
 
 def test_deep_documents_are_refused_without_recursing(tmp_path):

@@ -50,7 +50,7 @@ def scipy_replay(model, plant, traj, x0):
     @jax.jit
     def rhs(x, tau):
         state = jc.ChairState(q=x[:n], dq=x[n:])
-        return jnp.concatenate([x[n:], jc.forward_dynamics(model, state, tau, plant)])
+        return jnp.concatenate([x[n:], jc.physics.forward_dynamics(model, state, tau, plant)])
 
     x = np.asarray(x0, dtype=np.float64)
     out = [x]
@@ -101,8 +101,8 @@ def test_rk4_replay_converges_at_fourth_order(model_name, controller_name):
     @jax.jit
     def replay(x0, taus):
         def body(x, tau):
-            half = jc.plant_step(model, x, tau, scenario.plant, DT / 2)
-            fine = jc.plant_step(model, half, tau, scenario.plant, DT / 2)
+            half = jc.sim.plant_step(model, x, tau, scenario.plant, DT / 2)
+            fine = jc.sim.plant_step(model, half, tau, scenario.plant, DT / 2)
             return fine, jnp.concatenate([fine.q, fine.dq])
 
         return jax.lax.scan(body, x0, taus)[1]

@@ -248,7 +248,7 @@ def test_closed_loop_linearization_is_stable(controller_name, model_name, seed):
     np.testing.assert_allclose(policy.trim_acceleration, 0.0, atol=1e-12)
 
 
-@pytest.mark.skipif("b_w" not in jc.PARAM_NAMES, reason="the model has no axle friction")
+@pytest.mark.skipif("b_w" not in jc.physics.PARAM_NAMES, reason="the model has no axle friction")
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 def test_feedforward_holds_the_speed_against_axle_friction(controller_name, model_name):
     """With friction b_w the reference needs torque u0 = [b_w ω_d(, 0)], computed from the
@@ -296,7 +296,7 @@ def paper_case_runs(request):
     controller, model = setup(controller_name, model_name)
     run = jax.jit(lambda s: jc.simulate(model, controller, s, config=CONFIG, record=True))
     results = {case: run(jc.make_scenario(model, **jc.PAPER_CASES[case])) for case in (1, 2)}
-    metrics = {case: jc.metrics_to_python(r.metrics) for case, r in results.items()}
+    metrics = {case: jc.sim.metrics_to_python(r.metrics) for case, r in results.items()}
     return controller_name, metrics, results[1].trajectory
 
 
@@ -326,7 +326,7 @@ def test_lqr_balances_case_2(paper_case_runs):
 def test_simulation_applies_the_prepared_policy(paper_case_runs):
     """The first held torque is u0 − K x̃(0) of `prepare`'s policy (Case 1's x̃(0))."""
     name, _, trajectory = paper_case_runs
-    model_name = jc.DEFAULT_MODEL[name]
+    model_name = jc.control.DEFAULT_MODEL[name]
     policy = jitted_prepare(name)(
         jc.TABLE_2, jc.Reference(omega_d=20.0), setup(name, model_name)[0].default_gains
     )
@@ -374,8 +374,8 @@ def test_rollout_gradient_matches_finite_differences(controller_name, model_name
 def test_registry_and_make_gains(controller_name, model_name):
     controller = jc.get_controller(controller_name)
     assert controller.name == controller_name and controller.model == model_name
-    assert jc.DEFAULT_MODEL[controller_name] == model_name
-    assert controller_name in jc.CONTROLLERS
+    assert jc.control.DEFAULT_MODEL[controller_name] == model_name
+    assert controller_name in jc.control.CONTROLLERS
     assert controller.options == {"motor_reaction": False}
     assert jc.get_controller(controller_name, motor_reaction=True).options["motor_reaction"]
     n_dof = jc.get_model(model_name).n_dof

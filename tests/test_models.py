@@ -58,7 +58,7 @@ def test_lagrangian_matches_closed_form(name):
     @jax.jit
     @jax.vmap
     def both(q, dq, p):
-        return model.dynamics_terms(q, dq, p), jc.lagrangian_terms(model, q, dq, p)
+        return model.dynamics_terms(q, dq, p), jc.physics.lagrangian_terms(model, q, dq, p)
 
     (mass, coriolis, gravity), (mass_el, coriolis_el, gravity_el) = both(q, dq, params)
     assert mass.shape == (N_SAMPLES, model.n_dof, model.n_dof)
@@ -80,7 +80,9 @@ def test_lagrangian_detects_a_wrong_term(name):
     @jax.jit
     @jax.vmap
     def both(q, dq, p, p_wrong):
-        return model.dynamics_terms(q, dq, p)[0], jc.lagrangian_terms(model, q, dq, p_wrong)[0]
+        return model.dynamics_terms(q, dq, p)[0], jc.physics.lagrangian_terms(
+            model, q, dq, p_wrong
+        )[0]
 
     mass, mass_wrong = both(q, dq, params, wrong)
     with pytest.raises(AssertionError):
@@ -210,13 +212,13 @@ def test_forward_dynamics_matches_solve(name, motor_reaction):
     @jax.vmap
     def both(q, dq, tau, p):
         state = jc.ChairState(q=q, dq=dq)
-        mass, coriolis, gravity = jc.lagrangian_terms(model, q, dq, p)
+        mass, coriolis, gravity = jc.physics.lagrangian_terms(model, q, dq, p)
         tau_w = tau[0]
         force = jnp.concatenate(
             [jnp.stack([-tau_w if motor_reaction else 0.0 * tau_w, tau_w]), tau[1:]]
         )
         return (
-            jc.forward_dynamics(model, state, tau, p),
+            jc.physics.forward_dynamics(model, state, tau, p),
             jnp.linalg.solve(mass, force - coriolis - gravity),
         )
 
@@ -234,7 +236,7 @@ def test_motor_reaction_adds_body_torque(name):
     def delta(q, dq, tau, p):
         state = jc.ChairState(q=q, dq=dq)
         mass = plain.dynamics_terms(q, dq, p)[0]
-        diff = jc.forward_dynamics(reaction, state, tau, p) - jc.forward_dynamics(
+        diff = jc.physics.forward_dynamics(reaction, state, tau, p) - jc.physics.forward_dynamics(
             plain, state, tau, p
         )
         unit = jnp.zeros(plain.n_dof).at[0].set(-tau[0])
@@ -295,8 +297,8 @@ def test_symmetric_inverse_of_mass_matrices(name):
 
 
 def test_model_registry():
-    assert set(jc.MODELS) == {"conventional", "pendulum"}
-    for name in jc.MODELS:
+    assert set(jc.physics.MODELS) == {"conventional", "pendulum"}
+    for name in jc.physics.MODELS:
         assert jc.get_model(name).name == name
     with pytest.raises(ValueError, match="tricycle"):
         jc.get_model("tricycle")
@@ -334,7 +336,7 @@ def test_zero_parameters_drop_terms_not_dynamics(name):
     rng = np.random.default_rng(7)
     q, dq = (jnp.asarray(v) for v in random_states(rng, model.n_dof, N_SAMPLES))
     tau = jnp.asarray(rng.normal(0.0, 50.0, size=(N_SAMPLES, model.n_inputs)))
-    table_2 = jc.cast_floats(jc.TABLE_2, jnp.float64)
+    table_2 = jc.sim.cast_floats(jc.TABLE_2, jnp.float64)
     assert known_zero(table_2.b) and known_zero(table_2.b_w) and known_zero(table_2.b_p)
 
     def closed_over(params):  # the parameters stay concrete: zero terms are dropped
@@ -348,14 +350,14 @@ def test_zero_parameters_drop_terms_not_dynamics(name):
     assert_close_per_sample(dropped, kept, rtol=1e-14, name="q̈")
 
     # The same concrete parameters with b, b_w, b_p nonzero keep more multiplies.
-    offset = jc.cast_floats(jc.TABLE_2.replace(b=0.1, b_w=0.2, b_p=0.1), jnp.float64)
+    offset = jc.sim.cast_floats(jc.TABLE_2.replace(b=0.1, b_w=0.2, b_p=0.1), jnp.float64)
     one = (q[0], dq[0], tau[0])
     n_zero = _count_multiplies(closed_over(table_2), *one)
     n_nonzero = _count_multiplies(closed_over(offset), *one)
     assert n_zero < n_nonzero
 
     # Left-out terms keep the caller's dtype: float32 in, float32 out.
-    table_2_f32 = jc.cast_floats(jc.TABLE_2, jnp.float32)
+    table_2_f32 = jc.sim.cast_floats(jc.TABLE_2, jnp.float32)
     q32, dq32, tau32 = (jnp.asarray(v[0], jnp.float32) for v in (q, dq, tau))
     assert model.acceleration(q32, dq32, tau32, table_2_f32).dtype == jnp.float32
     assert model.friction_force(dq32, table_2_f32).dtype == jnp.float32

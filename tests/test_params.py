@@ -19,10 +19,10 @@ def names(cls, field):
 
 
 def test_param_names_and_defaults():
-    assert jc.PARAM_NAMES == (
+    assert jc.physics.PARAM_NAMES == (
         "m_w", "m_b", "m_p", "J_w", "J_b", "J_p", "r", "l", "l_p", "b", "g", "b_w", "b_p"
     )  # fmt: skip
-    assert set(jc.PARAM_UNITS) == set(jc.PARAM_NAMES)
+    assert set(jc.physics.PARAM_UNITS) == set(jc.physics.PARAM_NAMES)
     table_2 = dict(
         m_w=16.0, m_b=48.0, m_p=15.45, J_w=0.64, J_b=0.0, J_p=0.19,
         r=0.26, l=0.3, l_p=0.2, b=0.0, g=9.81, b_w=0.0, b_p=0.0,
@@ -46,21 +46,21 @@ def test_negative_inertia_or_length_rejected(field):
     assert getattr(jc.PhysicalParams(**{field: 0.0}), field) == 0.0
 
 
-@pytest.mark.parametrize("field", jc.PARAM_NAMES)
+@pytest.mark.parametrize("field", jc.physics.PARAM_NAMES)
 @pytest.mark.parametrize("bad", [np.nan, np.inf, "heavy", 1 + 2j])
 def test_non_numbers_rejected(field, bad):
     with pytest.raises(ValueError, match=names("PhysicalParams", field)):
         jc.PhysicalParams(**{field: bad})
 
 
-@pytest.mark.parametrize("field", jc.PARAM_NAMES)
+@pytest.mark.parametrize("field", jc.physics.PARAM_NAMES)
 def test_nan_inside_a_batch_rejected(field):
     good = getattr(jc.TABLE_2, field) + 1.0
     with pytest.raises(ValueError, match=names("PhysicalParams", field)):
         jc.PhysicalParams(**{field: jnp.array([good, jnp.nan, good])})
 
 
-@pytest.mark.parametrize("field", jc.PARAM_NAMES)
+@pytest.mark.parametrize("field", jc.physics.PARAM_NAMES)
 def test_two_dimensional_rejected(field):
     value = getattr(jc.TABLE_2, field) + 1.0
     with pytest.raises(ValueError, match=names("PhysicalParams", field)):
@@ -78,17 +78,17 @@ def test_mismatched_batch_shapes_rejected():
 
 def test_replace_and_perturbed():
     assert jc.TABLE_2.replace(m_b=60.0).m_b == 60.0
-    assert jc.perturbed(jc.TABLE_2, m_b=20.0).m_b == 68.0
-    assert jc.perturbed(jc.TABLE_2, m_b=-20.0, l=0.05).l == pytest.approx(0.35)
+    assert jc.physics.perturbed(jc.TABLE_2, m_b=20.0).m_b == 68.0
+    assert jc.physics.perturbed(jc.TABLE_2, m_b=-20.0, l=0.05).l == pytest.approx(0.35)
     assert jc.TABLE_2.m_b == 48.0  # frozen, unchanged
     with pytest.raises(ValueError, match=names("PhysicalParams", "m_b")):
-        jc.perturbed(jc.TABLE_2, m_b=-60.0)  # plant mass -12 kg
+        jc.physics.perturbed(jc.TABLE_2, m_b=-60.0)  # plant mass -12 kg
     with pytest.raises(ValueError, match=names("PhysicalParams", "m_b")):
-        jc.perturbed(jc.TABLE_2, m_b=-48.0)  # plant mass 0
+        jc.physics.perturbed(jc.TABLE_2, m_b=-48.0)  # plant mass 0
     with pytest.raises(ValueError, match=names("PhysicalParams", "r")):
         jc.TABLE_2.replace(r=0.0)
     with pytest.raises(ValueError, match="mass"):
-        jc.perturbed(jc.TABLE_2, mass=1.0)
+        jc.physics.perturbed(jc.TABLE_2, mass=1.0)
     with pytest.raises(ValueError, match="mass"):
         jc.TABLE_2.replace(mass=1.0)
     with pytest.raises(ValueError, match=names("PhysicalParams", "m_b")):
@@ -185,8 +185,8 @@ def test_unknown_names_rejected():
     with pytest.raises(ValueError, match="unicycle"):
         jc.get_model("unicycle")
     # The paper's pairings (other registered controllers, e.g. LQR, come on top).
-    assert {"hsmc": "conventional", "qsmc": "pendulum"}.items() <= jc.DEFAULT_MODEL.items()
-    assert {"hsmc", "qsmc"} <= set(jc.CONTROLLERS)
+    assert {"hsmc": "conventional", "qsmc": "pendulum"}.items() <= jc.control.DEFAULT_MODEL.items()
+    assert {"hsmc", "qsmc"} <= set(jc.control.CONTROLLERS)
 
 
 # --- pytrees -----------------------------------------------------------------------------
@@ -194,8 +194,8 @@ def test_unknown_names_rejected():
 
 def test_params_pytree_leaves():
     leaves = jax.tree_util.tree_leaves(jc.TABLE_2)
-    assert len(leaves) == len(jc.PARAM_NAMES) == 13
-    assert leaves == [getattr(jc.TABLE_2, n) for n in jc.PARAM_NAMES]
+    assert len(leaves) == len(jc.physics.PARAM_NAMES) == 13
+    assert leaves == [getattr(jc.TABLE_2, n) for n in jc.physics.PARAM_NAMES]
     rebuilt = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(jc.TABLE_2), leaves)
     assert rebuilt == jc.TABLE_2
     assert len(jax.tree_util.tree_leaves(jc.QSMCGains())) == 6
@@ -219,7 +219,7 @@ def test_params_through_vmap():
     q, dq = jnp.array([0.2, 0.0]), jnp.array([0.5, 1.0])
 
     def gravity_torque(p):
-        return jc.conventional_terms(q, dq, p)[2][0]
+        return jc.physics.conventional_terms(q, dq, p)[2][0]
 
     out = jax.vmap(gravity_torque, in_axes=(in_axes,))(batch)
     expected = [float(gravity_torque(jc.TABLE_2.replace(m_b=float(m)))) for m in m_b]
@@ -227,15 +227,17 @@ def test_params_through_vmap():
     np.testing.assert_allclose(out, -m_b * 9.81 * 0.3 * np.sin(0.2), rtol=1e-14)
 
     # perturbed() under vmap: validation skips tracers, the arithmetic is traced.
-    plant_m_b = jax.vmap(lambda d: jc.perturbed(jc.TABLE_2, m_b=d).m_b)(jnp.array([-20.0, 20.0]))
+    plant_m_b = jax.vmap(lambda d: jc.physics.perturbed(jc.TABLE_2, m_b=d).m_b)(
+        jnp.array([-20.0, 20.0])
+    )
     np.testing.assert_array_equal(plant_m_b, [28.0, 68.0])
 
 
 def test_params_gradient():
     """d/dm_b of M11 = m_b l² + J_b is l²: the parameters are differentiable leaves."""
-    grads = jax.grad(lambda p: jc.conventional_terms(jnp.zeros(2), jnp.zeros(2), p)[0][0, 0])(
-        jc.cast_floats(jc.TABLE_2, jnp.float64)
-    )
+    grads = jax.grad(
+        lambda p: jc.physics.conventional_terms(jnp.zeros(2), jnp.zeros(2), p)[0][0, 0]
+    )(jc.sim.cast_floats(jc.TABLE_2, jnp.float64))
     assert float(grads.m_b) == pytest.approx(0.09)
     assert float(grads.J_b) == pytest.approx(1.0)
     assert float(grads.m_w) == 0.0

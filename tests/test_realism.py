@@ -68,7 +68,7 @@ def _plant_fn(model_name):
     model = jc.get_model(model_name)
 
     def one(q, dq, tau):
-        s = jc.plant_step(model, jc.ChairState(q=q, dq=dq), tau, jc.TABLE_2, DT)
+        s = jc.sim.plant_step(model, jc.ChairState(q=q, dq=dq), tau, jc.TABLE_2, DT)
         return s.q, s.dq
 
     return jax.jit(jax.vmap(one))
@@ -129,7 +129,7 @@ def test_saturation_never_exceeded(model_name, controller_name, lag):
     exceeded = np.any(np.abs(cmd) > limits, axis=1)
     assert exceeded.any()  # the limits bite (without lag: at some instants, not all)
     assert lag > 0 or not exceeded.all()
-    m = jc.metrics_to_python(result.metrics)
+    m = jc.sim.metrics_to_python(result.metrics)
     assert m["saturated_fraction"] == pytest.approx(exceeded[alive].mean(), rel=1e-12)
     assert 0 < m["saturated_fraction"] <= 1
     # peak_abs_tau_* report the applied torque, at most the limit.
@@ -161,7 +161,7 @@ def test_motor_lag_is_a_first_order_response(model_name, controller_name):
     # The lag changes the run; the metrics are of the applied torque.
     paper = run(model_name, controller_name)[0]
     assert float(result.metrics.energy_w) != float(paper.metrics.energy_w)
-    m = jc.metrics_to_python(result.metrics)
+    m = jc.sim.metrics_to_python(result.metrics)
     assert m["energy_w"] == pytest.approx(np.sum(np.abs(traj["power"][:, 0])) * DT, rel=1e-12)
     assert m["saturated_fraction"] == 0.0
 
@@ -195,7 +195,7 @@ def test_noise_is_seeded_and_reaches_the_controller_only(model_name, controller_
     # ... the plant moves from its true state, and the metrics are of the true state.
     q_next, _ = plant_steps(model_name, traj["q"], traj["dq"], traj["tau"])
     np.testing.assert_allclose(q_next[:-1], traj["q"][1:], rtol=1e-12, atol=1e-14)
-    m = jc.metrics_to_python(noisy[0].metrics)
+    m = jc.sim.metrics_to_python(noisy[0].metrics)
     true_max = max(np.max(np.abs(traj["q"][:, 0])), abs(float(noisy[0].final_state.q[0])))
     assert m["max_abs_theta_b"] == true_max
 
@@ -204,7 +204,7 @@ def test_noise_is_independent_per_scenario_under_vmap():
     model, controller = jc.pendulum(), jc.qsmc()
 
     def one(index):
-        sensing = jc.Sensing(**NOISE, key=jc.sensing_key(5, index))
+        sensing = jc.Sensing(**NOISE, key=jc.sim.sensing_key(5, index))
         scenario = jc.make_scenario(model, **jc.PAPER_CASES[1], sensing=sensing)
         return jc.simulate(model, controller, scenario, config=SHORT).trajectory["q_meas"]
 
@@ -271,7 +271,7 @@ def test_friction_dissipates_energy_at_the_right_rate(model_name):
     def rate(q, dq):
         """dE/dt along the motion, by autodiff of the paper's T + U (no torque)."""
         ddq = model.acceleration(q, dq, zero, params)
-        energy = lambda q_, dq_: jc.total_energy(model, jc.ChairState(q=q_, dq=dq_), params)  # noqa: E731
+        energy = lambda q_, dq_: jc.physics.total_energy(model, jc.ChairState(q=q_, dq=dq_), params)  # noqa: E731
         return jax.jvp(energy, (q, dq), (dq, ddq))[1]
 
     expected = dissipation(model_name, np.asarray(dq), 0.7, 0.4)
@@ -295,13 +295,13 @@ def test_friction_dissipates_energy_at_the_right_rate(model_name):
     x0 = jc.ChairState(q=jnp.asarray(q[0]), dq=jnp.asarray(dq[0]))
 
     def body(s, _):
-        s = jc.plant_step(model, s, zero, params, DT)
-        return s, (jc.total_energy(model, s, params), s.dq)
+        s = jc.sim.plant_step(model, s, zero, params, DT)
+        return s, (jc.physics.total_energy(model, s, params), s.dq)
 
     _, (energy, rates) = jax.jit(lambda x: jax.lax.scan(body, x, None, length=1000))(x0)
     power = dissipation(model_name, np.concatenate([np.asarray(dq[:1]), rates]), 0.7, 0.4)
     dissipated = np.sum((power[1:] + power[:-1]) / 2) * DT  # trapezoid, O(dt²)
-    gained = float(energy[-1] - jc.total_energy(model, x0, params))
+    gained = float(energy[-1] - jc.physics.total_energy(model, x0, params))
     assert gained < -1.0
     np.testing.assert_allclose(gained, dissipated, rtol=1e-5)
 
@@ -325,7 +325,7 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
     )
     assert spec.has_actuators and spec.has_noise
     ds = jc.run_sweep(spec, progress=False)
-    assert set(jc.METRIC_NAMES) <= set(ds.data_vars) and "saturated_fraction" in ds
+    assert set(jc.sim.METRIC_NAMES) <= set(ds.data_vars) and "saturated_fraction" in ds
     for controller in spec.controllers:
         for index, (l, dm, noise) in enumerate(
             [(0.3, 0.0, 0.0), (0.36, 10.0, 0.01), (0.36, 0.0, 0.01)]
@@ -339,7 +339,7 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
                 config=spec.sim_config,
                 record=False,
                 actuators=jc.Actuators(tau_w_max=60.0),
-                sensing=jc.Sensing(noise_theta_b=noise, key=jc.sensing_key(4, flat)),
+                sensing=jc.Sensing(noise_theta_b=noise, key=jc.sim.sensing_key(4, flat)),
             )
             point = ds.sel(controller=controller, l=l, delta_m_b=dm, noise_theta_b=noise)
             for name in ("max_abs_theta_b", "peak_abs_tau_w", "energy_w", "saturated_fraction"):
@@ -376,11 +376,11 @@ def test_swept_negative_limit_refused_before_compute():
 
 
 def test_variants_name_options_every_command_has():
-    names = set(jc.VARIANTS)
+    names = set(jc.studies.variants.VARIANTS)
     assert {"saturated", "noisy", "delayed", "friction", "motor_reaction", "realistic"} <= names
     from jaxchair.studies.reproduce import variant_options
 
-    config, options = variant_options(jc.VARIANTS["realistic"], 20.0, 1e-3)
+    config, options = variant_options(jc.studies.variants.VARIANTS["realistic"], 20.0, 1e-3)
     assert config.control_every == 5 and config.delay_periods == 1
     assert options["motor_reaction"] and options["plant_deltas"]["b_w"] > 0
     assert float(options["actuators"].tau_w_max) == 60.0 and options["actuators"].lag > 0
@@ -446,7 +446,7 @@ def test_sweep_cli_realism_axes(tmp_path):
     argv += ["--delay-periods", "1", "--axis", "b_w=0:0.5:2", "--out", str(out)]
     assert main(argv) == 0
     ds = jc.load_dataset(out)
-    spec = jc.spec_of(ds)
+    spec = jc.studies.sweep.spec_of(ds)
     assert spec.axes == ("tau_w_max", "b_w") and spec.fixed["noise_theta_b"] == 0.005
     assert spec.noise_seed == 2 and spec.delay_periods == 1 and spec.has_noise
     fraction = ds["saturated_fraction"].sel(controller="qsmc").values

@@ -51,7 +51,7 @@ def runs(request):
     for key, scenario in scenarios.items():
         assert scenario.initial.q.dtype == np.float64
         result = run(scenario)
-        results[key] = (jc.metrics_to_python(result.metrics), result.trajectory)
+        results[key] = (jc.sim.metrics_to_python(result.metrics), result.trajectory)
     return request.param, results
 
 

@@ -144,7 +144,7 @@ def next_states(model, scenario, q, dq, tau):
     """One plant RK4 step from each recorded state with its recorded torque."""
 
     def one(q, dq, tau):
-        s = jc.plant_step(model, jc.ChairState(q=q, dq=dq), tau, scenario.plant, DT)
+        s = jc.sim.plant_step(model, jc.ChairState(q=q, dq=dq), tau, scenario.plant, DT)
         return s.q, s.dq
 
     return jax.jit(jax.vmap(one))(q, dq, tau)
@@ -251,7 +251,7 @@ def test_fall_metrics_only_before_fall(model_name, controller_name, case, horizo
     scenario = jc.make_scenario(model, **case)
     config = jc.SimConfig(T=horizon)
     result = runner(model, controller, config, record=True)(scenario, None)
-    m = jc.metrics_to_python(result.metrics)
+    m = jc.sim.metrics_to_python(result.metrics)
     traj = jax.tree_util.tree_map(np.asarray, result.trajectory)
     alive = traj["alive"]
 
@@ -323,7 +323,7 @@ def test_absurd_gains_fall_with_finite_metrics(model_name, controller_name, gain
     normal = controller.default_gains
     absurd = controller.make_gains(**gains)
     run = runner(model, controller, config, record=False)
-    m = jc.metrics_to_python(run(scenario, absurd).metrics)
+    m = jc.sim.metrics_to_python(run(scenario, absurd).metrics)
     assert m["fell"] and not m["balanced"]
     assert m["diverged"] is diverges
     assert np.isfinite(m["t_fall"]) and m["t_fall"] <= config.T
@@ -363,7 +363,7 @@ def test_nonfinite_state_is_diverged_and_isolated(model_name, controller_name, d
     run = runner(model, controller, config, record=False)
     normal = jc.make_scenario(model, **jc.PAPER_CASES[1])
     bad = with_initial(normal, dq=dq0)
-    m = jc.metrics_to_python(run(bad, None).metrics)
+    m = jc.sim.metrics_to_python(run(bad, None).metrics)
     assert m["fell"] and m["diverged"] and not m["balanced"]
     assert m["t_fall"] == pytest.approx(DT)
     # Frozen at its last finite state (the initial one).
@@ -390,6 +390,6 @@ def test_diverged_metrics_are_finite(model_name, controller_name, dq0, gains):
     model, controller = setup(model_name, controller_name)
     run = runner(model, controller, jc.SimConfig(T=0.1), record=False)
     bad = with_initial(jc.make_scenario(model, **jc.PAPER_CASES[1]), dq=dq0)
-    m = jc.metrics_to_python(run(bad, controller.make_gains(**gains)).metrics)
+    m = jc.sim.metrics_to_python(run(bad, controller.make_gains(**gains)).metrics)
     assert m["diverged"]
     assert_finite_metrics(m, controller_name)

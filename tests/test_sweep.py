@@ -66,8 +66,8 @@ def test_dataset_is_labelled_with_spec_names(small_ds):
     assert list(small_ds["controller"].values) == ["hsmc", "qsmc"]
     np.testing.assert_allclose(small_ds["theta_b0"], [-0.3, 0.0, 0.3])
     assert small_ds["delta_m_b"].attrs["units"] == "kg"
-    assert set(small_ds.data_vars) == set(jc.METRIC_NAMES)
-    assert jc.spec_of(small_ds) == SMALL
+    assert set(small_ds.data_vars) == set(jc.sim.METRIC_NAMES)
+    assert jc.studies.sweep.spec_of(small_ds) == SMALL
     for key in ("jaxchair_version", "jax_version", "compute_seconds", "created"):
         assert key in small_ds.attrs
 
@@ -84,7 +84,7 @@ def test_sweep_point_equals_single_simulate(small_ds, controller, theta_b0, delt
         record=False,
     )
     point = small_ds.sel(controller=controller, theta_b0=theta_b0, delta_m_b=delta_m_b)
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         np.testing.assert_allclose(
             point[name].values, single.metrics[name], rtol=1e-12, atol=0, err_msg=name
         )
@@ -97,8 +97,8 @@ def test_random_designs_are_reproducible_and_well_formed():
         jc.RandomAxis("omega_d", "lhs", 0.0, 20.0),
     )
     spec = jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=7, T=0.1)
-    a, b = jc.sample_points(spec), jc.sample_points(spec)
-    other = jc.sample_points(
+    a, b = jc.studies.sweep.sample_points(spec), jc.studies.sweep.sample_points(spec)
+    other = jc.studies.sweep.sample_points(
         jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=8, T=0.1)
     )
     for name in a:
@@ -121,7 +121,9 @@ def test_random_sweep_dataset_has_sample_dimension():
     )
     ds = jc.run_sweep(spec, progress=False)
     assert ds["fell"].dims == ("controller", "sample")
-    np.testing.assert_array_equal(ds["theta_b0"].values, jc.sample_points(spec)["theta_b0"])
+    np.testing.assert_array_equal(
+        ds["theta_b0"].values, jc.studies.sweep.sample_points(spec)["theta_b0"]
+    )
     first = run_scenario(
         controller="hsmc", theta_b0=float(ds["theta_b0"][0]), config=spec.sim_config, record=False
     )
@@ -161,14 +163,14 @@ def test_diverging_scenario_is_marked_and_isolated():
     ds = jc.run_sweep(spec, progress=False).sel(controller="qsmc")
     bad, good = ds.sel(rho1=1e200), ds.sel(rho1=0.2)
     assert bool(bad["fell"]) and bool(bad["diverged"])
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         if name not in ("t_fall", "min_abs_det"):
             assert np.isfinite(float(bad[name])), name
             assert np.isfinite(float(good[name])), name
     single = run_scenario(
         controller="qsmc", gains=jc.QSMCGains(rho1=0.2), config=spec.sim_config, record=False
     )
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         np.testing.assert_allclose(
             float(good[name]), single.metrics[name], rtol=1e-12, err_msg=name
         )
@@ -282,7 +284,7 @@ def test_toml_spec(tmp_path):
         "[grid]\ntheta_b0 = [-0.6, 0.6, 121]\ndelta_m_b = [-30, 40, 71]\n"
         "[fixed]\nomega_d = 10.0\n[gains.qsmc]\nrho1 = 0.3\n"
     )
-    spec = jc.load_spec_toml(path)
+    spec = jc.studies.spec.load_spec_toml(path)
     assert (
         spec.controllers == ("qsmc",) and spec.n_points == 121 * 71 and spec.precision == "float32"
     )
@@ -290,13 +292,13 @@ def test_toml_spec(tmp_path):
     assert spec.gains == {"qsmc": {"rho1": 0.3}} and spec.fixed == {"omega_d": 10.0}
     path.write_text("[grid]\ntheta_b0 = [0, 1]\n")
     with pytest.raises(ValueError, match=r"grid.theta_b0 must be \[start, stop, count\]"):
-        jc.load_spec_toml(path)
+        jc.studies.spec.load_spec_toml(path)
 
 
 def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
     """Identical verdicts; numbers equal to 1e-12 (XLA compiles other vector code for another
     device count or batch shape, which can move the last bit)."""
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         if a[name].dtype == bool:
             np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
         else:
@@ -331,7 +333,7 @@ def test_wide_vectors_change_no_bit(tmp_path, precision):
         assert r.returncode == 0, r.stderr
     a, b = jc.load_dataset(tmp_path / "wide"), jc.load_dataset(tmp_path / "narrow")
     assert a["fell"].values.any() and not a["fell"].values.all()  # both outcomes compared
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
 
 
@@ -465,7 +467,7 @@ def test_blocked_chunks_equal_one_batch_bit_for_bit(n, n_devices, blocks):
     assert (looped is fn) == (blocks == 1)
     points = {"theta_b0": jnp.linspace(-0.5, 0.5, n)}
     plain, split = jax.jit(fn)(points), jax.jit(looped)(points)
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         np.testing.assert_array_equal(
             np.asarray(getattr(split, name)), np.asarray(getattr(plain, name)), err_msg=name
         )

@@ -24,7 +24,7 @@ SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), 
 
 TRAINED = {
     "qsmc": ("pendulum", {}),
-    "hsmc": ("conventional", {"switching": jc.smooth_sign(0.05)}),
+    "hsmc": ("conventional", {"switching": jc.control.smooth_sign(0.05)}),
 }
 
 

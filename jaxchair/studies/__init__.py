@@ -10,3 +10,27 @@
 - `jaxchair.studies.reproduce`: the paper's Section 5 and its claims.
 - `jaxchair.studies.runner`: one scenario by names, as the command line runs it.
 """
+
+from jaxchair.studies import (
+    boundary,
+    engine,
+    reproduce,
+    runner,
+    spec,
+    sweep,
+    tune,
+    tune_job,
+    variants,
+)
+
+__all__ = [
+    "boundary",
+    "engine",
+    "reproduce",
+    "runner",
+    "spec",
+    "sweep",
+    "tune",
+    "tune_job",
+    "variants",
+]
