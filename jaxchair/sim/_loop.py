@@ -32,7 +32,8 @@ from jaxchair.sim._metrics import (
     metrics_init,
     metrics_update,
 )
-from jaxchair.sim._realism import Actuators, Sensing, lag_path, measure, saturate
+from jaxchair.sim._paths import Tick, actuator_path, sensor_path
+from jaxchair.sim._realism import Actuators, Sensing
 from jaxchair.sim._rk4 import plant_step
 
 
@@ -143,10 +144,10 @@ class SimCarry:
 
     `control_gains` holds what the controller's `prepare` made of the gains at `init`
     (`None` for controllers without one, which read the gains passed to `step`).
-    `torques` are the commanded torques held since the last control instant. The realism
-    options add (each `None` while its option is off): `applied`, the actuators' torque
-    at the step's start (motor lag); `seen`, the measurement the held command was computed
-    from; `history`, the ring buffer of the last `delay_periods` measurements.
+    `torques` are the commanded torques held since the last control instant. Where the
+    scenario has a sensor or actuator path (`jaxchair.sim._paths`), `seen` is the reading
+    the held command was computed from and `sensor_state`, `actuator_state` are the
+    paths' states; each is `None` where its path is empty.
     """
 
     state: ChairState
@@ -155,9 +156,9 @@ class SimCarry:
     diagnostics: Any
     metrics: MetricsAccumulator
     control_gains: Any = None
-    applied: Any = None
     seen: Any = None
-    history: Any = None
+    sensor_state: Any = None
+    actuator_state: Any = None
 
 
 class Simulator(NamedTuple):
@@ -206,34 +207,39 @@ def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains:
 def closed_loop(model: Model, controller: Controller, config: SimConfig = SimConfig()) -> Simulator:
     """Build the `(init, step)` pair of `controller` driving `model` (SPEC, "Simulation").
 
-    The controller runs at the start of every `config.control_every`-th step on the state
-    it sees there; its torques are held until it runs again (zero-order hold). What it sees
-    is the plant's state, unless the scenario has `sensing` (noise) or the config a
-    `delay_periods` (the measurement of that many control instants earlier). Scenario
-    `actuators` saturate the held command and lag it before it reaches the plant.
+    The controller runs at the start of every `config.control_every`-th step on what the
+    sensor path gives it (the plant's state; with the scenario's `sensing`, noise; with
+    the config's `delay_periods`, the reading of that many control instants earlier). Its
+    torques are held until it runs again (zero-order hold) and pass the actuator path (the
+    scenario's `actuators`: saturation, then lag) before they reach the plant.
     """
     check_pairing(model, controller)
-    every, delay = config.control_every, config.delay_periods
+    every = config.control_every
+
+    def paths(scenario: Scenario):  # static: which stages this scenario compiles in
+        return (
+            sensor_path(scenario.sensing, config.delay_periods),
+            actuator_path(scenario.actuators, config.dt),
+        )
 
     def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
         return controller.control(state, t, scenario.reference, scenario.nominal, gains)
 
-    def observes(scenario: Scenario) -> bool:  # static: does the controller see a measurement?
-        return scenario.sensing is not None or delay > 0
-
     def init(scenario: Scenario, gains: Any) -> SimCarry:
+        sensor, actuator = paths(scenario)
         state = scenario.initial
         t0 = jnp.zeros_like(state.q[0])
         step0 = jnp.array(0, dtype=jnp.int32)
+        tick = Tick(step=step0, instant=step0)
         control_gains = None
         if controller.prepare is not None:
             control_gains = controller.prepare(scenario.nominal, scenario.reference, gains)
             gains = control_gains
-        seen = measure(state, scenario.sensing, step0)
+        seen, sensor_state = (state, None) if sensor is None else sensor.init(state, tick)
         torques, diagnostics = run_controller(seen, t0, scenario, gains)
-        history = None
-        if delay > 0:  # before `delay` periods have passed the controller sees x(0)'s reading
-            history = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (delay, *x.shape)), seen)
+        actuator_state = None
+        if actuator is not None:
+            actuator_state = actuator.init(torques, tick)[1]
         return SimCarry(
             state=state,
             step=step0,
@@ -241,53 +247,47 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             diagnostics=diagnostics,
             metrics=metrics_init(state, config),
             control_gains=control_gains,
-            applied=None if scenario.actuators is None else jnp.zeros_like(torques),
-            seen=seen if observes(scenario) else None,
-            history=history,
+            seen=None if sensor is None else seen,
+            sensor_state=sensor_state,
+            actuator_state=actuator_state,
         )
 
     def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
+        sensor, actuator = paths(scenario)
         if controller.prepare is not None:
             gains = carry.control_gains
         state = carry.state
         dtype = state.q.dtype
         t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
         dt = jnp.asarray(config.dt, dtype)
+        tick = Tick(step=carry.step, instant=carry.step // every)
 
         def control_now():
-            if not observes(scenario):
+            if sensor is None:
                 return (*run_controller(state, t, scenario, gains), None, None)
-            measured = measure(state, scenario.sensing, carry.step)
-            history = carry.history
-            seen = measured
-            if delay > 0:  # ring buffer: slot i holds the reading of control instant ≡ i
-                slot = (carry.step // every) % delay
-                seen = jax.tree_util.tree_map(lambda h: h[slot], history)
-                history = jax.tree_util.tree_map(lambda h, m: h.at[slot].set(m), history, measured)
-            return (*run_controller(seen, t, scenario, gains), seen, history)
+            seen, sensor_state = sensor.apply(state, carry.sensor_state, tick)
+            return (*run_controller(seen, t, scenario, gains), seen, sensor_state)
 
         if every == 1:
-            torques, diagnostics, seen, history = control_now()
+            torques, diagnostics, seen, sensor_state = control_now()
         else:
-            torques, diagnostics, seen, history = jax.lax.cond(
+            torques, diagnostics, seen, sensor_state = jax.lax.cond(
                 carry.step % every == 0,
                 control_now,
-                lambda: (carry.torques, carry.diagnostics, carry.seen, carry.history),
+                lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
             )
         # The barrier keeps XLA from fusing the controller's arithmetic with what follows
         # it, which differs with and without actuators: "off" actuators (inf limits, zero
         # lag) then reproduce the paper's loop bit for bit, not only to rounding.
         torques = jax.lax.optimization_barrier(torques)
-        actuators = scenario.actuators
-        saturated, applied = None, None
-        if actuators is None:
+        saturated, actuator_state = None, None
+        if actuator is None:
             drive, sample_torques = torques, torques
         else:
-            target, exceeded = saturate(torques, actuators)
-            drive = jax.lax.optimization_barrier(lag_path(target, carry.applied, actuators, dt))
-            sample_torques, applied = drive[0], drive[2]
+            out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
+            drive, sample_torques = out.stages, out.stages[0]
             # Counted at control instants only (a held command is not a new sample).
-            saturated = (carry.step % every == 0, exceeded)
+            saturated = (carry.step % every == 0, out.exceeded)
         next_state = plant_step(
             model,
             state,
@@ -322,7 +322,7 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             "alive": carry.metrics.alive,
             **diagnostics,
         }
-        if actuators is not None:
+        if actuator is not None:
             record["tau_cmd"] = torques
         if seen is not None:
             record["q_meas"], record["dq_meas"] = seen.q, seen.dq
@@ -333,9 +333,9 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             diagnostics=diagnostics,
             metrics=acc,
             control_gains=carry.control_gains,
-            applied=applied,
             seen=seen,
-            history=history,
+            sensor_state=sensor_state,
+            actuator_state=actuator_state,
         )
         return new_carry, record
 
