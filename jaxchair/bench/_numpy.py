@@ -4,7 +4,8 @@ The same equations as the library (Appendix A's closed-form M, H, G of the pendu
 QSMC's Eqs. 5, 22, 23 with the 2×2 solve and M̂⁻¹ elements of the nominal model; Section
 3.1 and HSMC's Eqs. 10-17 for the conventional chair), the same fixed-step RK4 with the
 torques held over each step (zero-order hold), and the same metrics-only accumulation as
-`jaxchair.sim._metrics` (alive masking, freezing at the fall, the finite-sample rule).
+`jaxchair.sim._metrics` (in `_numpy_metrics`: alive masking, freezing at the fall, the
+finite-sample rule). One step is the library's: controller, RK4 plant step, metrics update.
 
 It is vectorized over scenarios as a structure of arrays: one 1-D array per state
 component and per varying parameter, closed-form inverses and solves, no Python loop over scenarios
@@ -23,21 +24,23 @@ from typing import Any
 
 import numpy as np
 
+from jaxchair.bench._numpy_metrics import State, metrics_finalize, metrics_init, metrics_update
 from jaxchair.control.hsmc import HSMCGains
 from jaxchair.control.qsmc import QSMCGains
 from jaxchair.physics._params import PARAM_NAMES, TABLE_2
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import METRIC_NAMES
 
-State = list[np.ndarray]  # [q_0, .., q_{n-1}, dq_0, .., dq_{n-1}], each of shape (n_scenarios,)
 Integrator = Callable[..., State]
 
 PAIRINGS = {"qsmc": "pendulum", "hsmc": "conventional"}
 _GAINS = {"qsmc": QSMCGains, "hsmc": HSMCGains}
 
 
-def _gain_defaults(controller: str) -> dict[str, float]:
-    return {f.name: float(f.default) for f in dataclasses.fields(_GAINS[controller])}
+def controller_gains(controller: str, gains: dict[str, float] | None, dtype: Any) -> dict:
+    """The paper's gains of `controller` with the `gains` overrides, as `dtype` scalars."""
+    values = {f.name: float(f.default) for f in dataclasses.fields(_GAINS[controller])}
+    values.update(gains or {})
+    return {k: np.asarray(v, dtype=dtype) for k, v in values.items()}
 
 
 class Params:
@@ -345,150 +348,45 @@ def simulate_numpy(
     theta_b0, delta_m_b, omega_d = np.broadcast_arrays(
         *(np.atleast_1d(np.asarray(v, dtype=dtype)) for v in (theta_b0, delta_m_b, omega_d))
     )
-    n_scen = theta_b0.shape[0]
-    model = PAIRINGS[controller]
-    nominal_values = {k: float(getattr(TABLE_2, k)) for k in PARAM_NAMES}
-    nominal_values.update(nominal or {})
-    plant_values: dict[str, Any] = dict(nominal_values)
-    plant_values.update(plant or {})
-    # The plant's body mass: nominal (or overridden) m_b plus Δm_b, in the run's dtype.
-    plant_values["m_b"] = np.asarray(plant_values["m_b"], dtype=dtype) + delta_m_b
-    plant_coeffs = _COEFFS[model](Params(plant_values, dtype))
-    nominal_coeffs = _COEFFS[model](Params(nominal_values, dtype))
-    g = {**_gain_defaults(controller), **(gains or {})}
-    g = {k: np.asarray(v, dtype=dtype) for k, v in g.items()}
+    plant_coeffs, nominal_coeffs = model_coeffs(
+        PAIRINGS[controller], delta_m_b, dtype, nominal, plant
+    )
+    g = controller_gains(controller, gains, dtype)
     control = _CONTROL[controller]
     step_fn = integrator or rk4_step
-
     n = plant_coeffs.n_dof
-    zero = np.zeros(n_scen, dtype=dtype)
-    x: State = [theta_b0.copy()] + [zero.copy() for _ in range(2 * n - 1)]
+    x: State = [theta_b0.copy()] + [np.zeros(theta_b0.shape, dtype) for _ in range(2 * n - 1)]
+    acc = metrics_init(x, n)
     dt = np.asarray(config.dt, dtype=dtype)
-    dt_py = config.dt  # the library adds/multiplies a Python float (weakly typed) here
-    theta_fall, balance_b = config.theta_fall, config.balance_theta_b
-
-    acc = {
-        "alive": np.ones(n_scen, dtype=bool),
-        "diverged": np.zeros(n_scen, dtype=bool),
-        "t_fall": zero + np.nan,
-        "max_abs_theta_b": np.abs(x[0]),
-        "max_abs_theta_p": np.abs(x[2]) if n == 3 else zero.copy(),
-        "last_unsettled_t": zero.copy(),
-        "sum_sq_speed_error": zero.copy(),
-        "n_samples": zero.copy(),
-        "peak_abs_tau_w": zero.copy(),
-        "peak_abs_tau_p": zero.copy(),
-        "peak_abs_power_w": zero.copy(),
-        "peak_abs_power_p": zero.copy(),
-        "energy_w": zero.copy(),
-        "energy_p": zero.copy(),
-        "min_abs_det": zero + np.inf,
-    }
     torques, det = None, None
     with np.errstate(all="ignore"):  # diverging scenarios are masked, as in the library
         for k in range(config.n_steps):
             t = np.asarray(k, dtype=dtype) * dt
-            if k % config.control_every == 0:
+            if k % config.control_every == 0:  # the torques are held in between
                 torques, det = control(nominal_coeffs, x, t, omega_d, g)
-            alive = acc["alive"]
             x_next = step_fn(
-                plant_coeffs, x, torques, dt, motor_reaction=motor_reaction, t=t, alive=alive
+                plant_coeffs, x, torques, dt, motor_reaction=motor_reaction, t=t, alive=acc["alive"]
             )
-            finite = np.isfinite(x_next[0])
-            for xi in x_next[1:]:
-                finite &= np.isfinite(xi)
-            abs_b_next = np.abs(x_next[0])
-            fell_now = alive & (~finite | (abs_b_next >= theta_fall))
-
-            tau_w = torques[0]
-            tau_p = torques[1] if len(torques) > 1 else zero
-            power_w = tau_w * x[n + 1]
-            power_p = tau_p * (x[n + 2] if n == 3 else zero)
-            speed_error = x[n + 1] - omega_d
-            sample = (
-                alive
-                & np.isfinite(tau_w)
-                & np.isfinite(tau_p)
-                & np.isfinite(power_w)
-                & np.isfinite(power_p)
-            )
-            visit = alive & finite
-            t_next = t + dt_py
-
-            acc["diverged"] = acc["diverged"] | (alive & ~finite)
-            acc["t_fall"] = np.where(fell_now, t_next, acc["t_fall"])
-            acc["max_abs_theta_b"] = np.where(
-                visit, np.maximum(acc["max_abs_theta_b"], abs_b_next), acc["max_abs_theta_b"]
-            )
-            if n == 3:
-                acc["max_abs_theta_p"] = np.where(
-                    visit,
-                    np.maximum(acc["max_abs_theta_p"], np.abs(x_next[2])),
-                    acc["max_abs_theta_p"],
-                )
-            acc["last_unsettled_t"] = np.where(
-                visit & (abs_b_next > balance_b), t_next, acc["last_unsettled_t"]
-            )
-            for name, value in (
-                ("sum_sq_speed_error", speed_error**2),
-                ("n_samples", 1.0),
-                ("energy_w", np.abs(power_w) * dt_py),
-                ("energy_p", np.abs(power_p) * dt_py),
-            ):
-                acc[name] = np.where(sample, acc[name] + value, acc[name])
-            for name, value in (
-                ("peak_abs_tau_w", tau_w),
-                ("peak_abs_tau_p", tau_p),
-                ("peak_abs_power_w", power_w),
-                ("peak_abs_power_p", power_p),
-            ):
-                acc[name] = np.where(sample, np.maximum(acc[name], np.abs(value)), acc[name])
-            if det is not None:
-                acc["min_abs_det"] = np.where(
-                    alive & np.isfinite(det),
-                    np.minimum(acc["min_abs_det"], np.abs(det)),
-                    acc["min_abs_det"],
-                )
-            acc["alive"] = alive & ~fell_now
-            # A fallen run is frozen where it fell, a diverged one at its last finite state.
-            keep = visit & alive
+            acc, keep = metrics_update(acc, t, x, torques, det, x_next, omega_d, config)
             x = [np.where(keep, new, old) for new, old in zip(x_next, x, strict=True)]
+        return metrics_finalize(acc, x, omega_d, config)
 
-        fell = ~acc["alive"]
-        overrun = acc["max_abs_theta_p"] > config.theta_p_max
-        final_b, final_db, final_dw = x[0], x[n], x[n + 1]
-        balanced = (
-            ~fell
-            & (np.abs(final_b) < config.balance_theta_b)
-            & (np.abs(final_db) < config.balance_dtheta_b)
-            & ~overrun
-        )
-        n_samples = np.maximum(acc["n_samples"], 1.0)
-        out = {
-            "fell": fell,
-            "diverged": acc["diverged"],
-            "balanced": balanced,
-            "pendulum_overrun": overrun,
-            "t_fall": acc["t_fall"],
-            "max_abs_theta_b": acc["max_abs_theta_b"],
-            "max_abs_theta_p": acc["max_abs_theta_p"],
-            "final_theta_b": final_b,
-            "final_dtheta_b": final_db,
-            "final_dtheta_w": final_dw,
-            "final_speed_error": final_dw - omega_d,
-            "rms_speed_error": np.sqrt(acc["sum_sq_speed_error"] / n_samples),
-            "settling_time": acc["last_unsettled_t"],
-            "peak_abs_tau_w": acc["peak_abs_tau_w"],
-            "peak_abs_tau_p": acc["peak_abs_tau_p"],
-            "peak_abs_power_w": acc["peak_abs_power_w"],
-            "peak_abs_power_p": acc["peak_abs_power_p"],
-            "energy_w": acc["energy_w"],
-            "energy_p": acc["energy_p"],
-            "min_abs_det": np.where(np.isinf(acc["min_abs_det"]), np.nan, acc["min_abs_det"]),
-            "saturated_fraction": np.zeros_like(acc["energy_w"]),  # no torque limits here
-        }
-    assert tuple(out) == METRIC_NAMES
-    return {k: np.asarray(v) for k, v in out.items()}
+
+def model_coeffs(
+    model: str,
+    delta_m_b: np.ndarray,
+    dtype: np.dtype,
+    nominal: dict[str, float] | None = None,
+    plant: dict[str, Any] | None = None,
+) -> tuple[Any, Any]:
+    """The plant's and the controller's coefficients of `model`: Table 2 with the `nominal`
+    overrides for both, the `plant` ones for the plant only, whose m_b also gets Δm_b."""
+    nominal_values = {k: float(getattr(TABLE_2, k)) for k in PARAM_NAMES}
+    nominal_values.update(nominal or {})
+    plant_values: dict[str, Any] = {**nominal_values, **(plant or {})}
+    plant_values["m_b"] = np.asarray(plant_values["m_b"], dtype=dtype) + delta_m_b
+    coeffs = _COEFFS[model]
+    return coeffs(Params(plant_values, dtype)), coeffs(Params(nominal_values, dtype))
 
 
 def solve_ivp_integrator(rtol: float = 1e-10, atol: float = 1e-10, method: str = "RK45"):
