@@ -12,19 +12,13 @@ import numpy as np
 import pytest
 
 import jaxchair as jc
+from jaxchair.bench import format_table, run_bench
+from jaxchair.bench._checks import WRONG, compare_metrics
 from jaxchair.bench._numpy import pendulum_terms_numpy, simulate_numpy, solve_ivp_integrator
-from jaxchair.bench._run import (
-    CONTROLLER,
-    WRONG,
-    _EngineRunner,
-    compare_metrics,
-    format_table,
-    judge_target,
-    paired_ratio,
-    repeat_spread,
-    run_bench,
-    target_evidence,
-)
+from jaxchair.bench._scenarios import CONTROLLER
+from jaxchair.bench._table import target_evidence
+from jaxchair.bench._targets import judge_target
+from jaxchair.bench._timing import _EngineRunner, paired_ratio, repeat_spread
 
 from .helpers import random_states
 
@@ -254,9 +248,8 @@ def _split_fusions(precision: str) -> int:
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_no_fusion_of_the_engine_is_split_into_parallel_tasks(precision):
     """XLA:CPU splits a fused loop it calls compute-bound (flops > bytes) into tasks for its
-    intra-op pool, which costs more than it gains when every core already runs a device;
-    the float32 step had 5 such loops before zero parameters' terms were left out and
-    QSMC's M̂⁻¹ moved behind its barrier (BENCHMARKS.md, third session)."""
+    intra-op pool, which costs more than it gains when every core already runs a device
+    (BENCHMARKS.md)."""
     assert _split_fusions(precision) == 0
 
 

@@ -1,5 +1,5 @@
 """The benchmark's sweep-level measurements: what a user's real sweeps cost and whether
-float32 changes their science.
+float32 changes their science (`measure_sweeps` runs those the settings ask for).
 
 - `grid_agreement`: the stability grid of `experiments/stability_grid.toml` (121 × 71,
   T = 20 s, both controllers) swept in float64 and in float32: how many `balanced`
@@ -19,9 +19,16 @@ import os
 import subprocess
 import sys
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from jaxchair.bench._machine import peak_rss_mib
+from jaxchair.bench._scenarios import CONTROLLER, bench_spec, steps_for_batch
+
+if TYPE_CHECKING:
+    from jaxchair.bench._settings import BenchSettings
 
 # experiments/stability_grid.toml, repeated here because the bench runs from an installed
 # package, which has no experiments folder (tests/test_bench.py checks the two agree).
@@ -29,6 +36,29 @@ GRID_THETA_B0 = (-0.6, 0.6)
 GRID_DELTA_M_B = (-30.0, 40.0)
 GRID_OMEGA_D = 10.0
 GRID_CONTROLLERS = ("hsmc", "qsmc")
+
+
+def measure_sweeps(s: BenchSettings, engine_ok: bool, say: Callable[[str], None]) -> dict[str, Any]:
+    """bench.json's `sweeps` for the settings `s`: the cached compile of the largest batch's
+    engine, then the `grid` and the `memory_sweep` unless None; each None if not run, and
+    none is run unless the engine runs and passed its check (`engine_ok`)."""
+    sweeps: dict[str, Any] = {"cached_compile_s": None, "grid": None, "memory": None}
+    if not engine_ok:
+        return sweeps
+    big = s.largest_batch
+    spec = bench_spec(big, steps_for_batch(big, s.T), s.dtypes[0], s.seed)
+    sweeps["cached_compile_s"] = cached_compile_seconds(spec, CONTROLLER)
+    say(f"jaxchair cached compile: {sweeps['cached_compile_s']} s")
+    if s.grid is not None:
+        counts, T = s.grid[:2], s.grid[2]
+        say(f"stability grid {counts[0]} x {counts[1]}, T = {T} s, float64 and float32 ...")
+        sweeps["grid"] = g = grid_agreement(counts, T)
+        say(f"  {g['differ']} of {g['scenarios']} balanced verdicts differ")
+    if s.memory_sweep is not None:
+        say(f"{s.memory_sweep[0]}-scenario sweep in a fresh process ...")
+        sweeps["memory"] = sweep_peak_rss(*s.memory_sweep)
+        say(f"  peak RSS {sweeps['memory']['peak_rss_mib']:.0f} MiB")
+    return sweeps
 
 
 def grid_spec(counts: tuple[int, int], T: float, precision: str) -> Any:
@@ -114,7 +144,6 @@ print(json.dumps(_memory_child(int(sys.argv[1]), float(sys.argv[2]))))
 
 def _memory_child(samples: int, T: float) -> dict[str, Any]:
     """In the child process: run the sweep, report its peak RSS (MiB) and seconds."""
-    from jaxchair.bench._run import bench_spec, peak_rss_mib, steps_for_batch
     from jaxchair.studies.sweep import run_sweep
 
     # The bench's scenarios, chunked as a user's sweep would be (not one chunk of all).

@@ -1,0 +1,143 @@
+"""The ratios between the timed rows, and the issue's targets judged on them."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from jaxchair.bench._timing import paired_ratio, repeat_spread
+
+# The issue's targets (float64, at the largest batch: 16384 in the issue): what each says,
+# its threshold, and whether a larger measurement is the better one.
+TARGETS = {
+    "jaxchair_vs_numpy": (">= 10x the NumPy baseline (float64, batch {batch})", 10, True),
+    "jaxchair_vs_scipy": (
+        ">= 1000x the scipy loop per scenario-step (float64, batch {batch})",
+        1000,
+        True,
+    ),
+    "float32_vs_float64": (">= 1.7x (jaxchair, batch {batch})", 1.7, True),
+    "first_compile_s": ("<= 5 s (first compile in a fresh process, no cache)", 5, False),
+    "cached_compile_s": ("<= 1 s (a compile again, from the persistent cache)", 1, False),
+    "float32_verdicts": (">= 99.5 % same balanced verdict in float32, stability grid", 0.995, True),
+    "sweep_peak_rss_gib": ("<= 2 GiB peak RSS of a 10^6-scenario sweep", 2, False),
+}
+
+Rows = list[dict[str, Any]]
+
+
+def judge_target(name: str, measured: float | None, batch: int, **evidence: Any) -> dict:
+    """A target's entry in the result: its text, threshold, the measurement and verdict."""
+    text, threshold, larger_better = TARGETS[name]
+    met = None
+    if measured is not None:
+        met = measured >= threshold if larger_better else measured <= threshold
+    return {
+        "target": text.format(batch=batch),
+        "threshold": threshold,
+        "measured": measured,
+        "met": met,
+        **evidence,
+    }
+
+
+def _by_key(rows: Rows) -> dict[tuple[str, str, int | None], dict[str, Any]]:
+    return {(r["impl"], r["dtype"], r["batch"]): r for r in rows}
+
+
+def _engine_rows(by_key: dict, batch: int) -> tuple[dict | None, dict | None]:
+    """The engine's float64 and float32 rows at `batch` (None where absent)."""
+    return by_key.get(("jaxchair", "float64", batch)), by_key.get(("jaxchair", "float32", batch))
+
+
+def engine_rate(rows: Rows, batch: int) -> float | None:
+    """The engine's rate at `batch`: of its float64 row if it has one, else float32's."""
+    f64, f32 = _engine_rows(_by_key(rows), batch)
+    return (f64 or f32 or {}).get("steps_per_s")
+
+
+def rate_ratios(rows: Rows, batch: int) -> dict[str, Any]:
+    """Fill in the rows' `vs_numpy` (same dtype and batch) and `vs_scipy`; bench.json's
+    `ratios`: the engine's against each baseline, and float32's over float64's at `batch`."""
+    by_key = _by_key(rows)
+    scipy_rate = next((r["steps_per_s"] for r in rows if r["impl"] == "scipy"), None)
+    ratios: dict[str, Any] = {"jaxchair_vs_numpy": [], "jaxchair_vs_scipy": []}
+    for r in rows:
+        if r["impl"] != "jaxchair" or r["steps_per_s"] is None:
+            continue
+        base = by_key.get(("numpy", r["dtype"], r["batch"]))
+        if base and base["steps_per_s"]:
+            r["vs_numpy"] = r["steps_per_s"] / base["steps_per_s"]
+            ratios["jaxchair_vs_numpy"].append(
+                {
+                    "dtype": r["dtype"],
+                    "batch": r["batch"],
+                    "ratio": r["vs_numpy"],
+                    "paired": paired_ratio(r, base),
+                }
+            )
+        if scipy_rate:
+            r["vs_scipy"] = r["steps_per_s"] / scipy_rate
+            ratios["jaxchair_vs_scipy"].append(
+                {"dtype": r["dtype"], "batch": r["batch"], "ratio": r["vs_scipy"]}
+            )
+    for r in rows:
+        if r["impl"] == "numpy" and r["steps_per_s"] and scipy_rate:
+            r["vs_scipy"] = r["steps_per_s"] / scipy_rate
+    f64, f32 = _engine_rows(by_key, batch)
+    ratio = (
+        f32["steps_per_s"] / f64["steps_per_s"]
+        if f64 and f32 and f64["steps_per_s"] and f32["steps_per_s"]
+        else None
+    )
+    paired = paired_ratio(f32, f64) if f64 and f32 else None
+    ratios["float32_vs_float64"] = {"batch": batch, "ratio": ratio, "paired": paired}
+    return ratios
+
+
+def judge_targets(
+    rows: Rows,
+    ratios: dict[str, Any],
+    sweeps: dict[str, Any],
+    first_compile_s: float | None,
+    batch: int,
+) -> dict[str, dict[str, Any]]:
+    """Every target, judged at `batch` on the rows (after `rate_ratios`), the sweep-level
+    measurements and this process's first compile, with the evidence of the speed ones."""
+    by_key = _by_key(rows)
+    f64, f32 = _engine_rows(by_key, batch)
+    np64 = by_key.get(("numpy", "float64", batch))
+    f32_vs_f64 = ratios["float32_vs_float64"]
+    g, mem = sweeps["grid"], sweeps["memory"]
+    targets = {
+        "jaxchair_vs_numpy": judge_target(
+            "jaxchair_vs_numpy",
+            (f64 or {}).get("vs_numpy"),
+            batch,
+            paired=paired_ratio(f64, np64) if f64 and np64 else None,
+            spread={"jaxchair": repeat_spread(f64), "numpy": repeat_spread(np64)},
+        ),
+        "jaxchair_vs_scipy": judge_target("jaxchair_vs_scipy", (f64 or {}).get("vs_scipy"), batch),
+        "float32_vs_float64": judge_target(
+            "float32_vs_float64",
+            f32_vs_f64["ratio"],
+            batch,
+            paired=f32_vs_f64["paired"],
+            spread={"float32": repeat_spread(f32), "float64": repeat_spread(f64)},
+        ),
+        "first_compile_s": judge_target(
+            "first_compile_s",
+            mem and mem["cold_compile_s"],
+            batch,
+            in_this_process=first_compile_s,
+        ),
+        "cached_compile_s": judge_target("cached_compile_s", sweeps["cached_compile_s"], batch),
+        "float32_verdicts": judge_target("float32_verdicts", g and g["agree_fraction"], batch),
+        "sweep_peak_rss_gib": judge_target(
+            "sweep_peak_rss_gib", mem and mem["peak_rss_mib"] / 1024, batch
+        ),
+    }
+    if g:
+        targets["float32_verdicts"]["target"] += f" {g['grid'][0]} x {g['grid'][1]}"
+    if mem and mem["samples"] != 1_000_000:
+        targets["sweep_peak_rss_gib"]["target"] += f" (here {mem['samples']} scenarios)"
+    return targets
