@@ -6,7 +6,7 @@ A controller is a `Controller`: a NamedTuple holding one pure function
 
 plus what a caller needs to drive it (its gains type with paper defaults, the model its
 equations are written for). Adding a controller is one new module in this package that
-calls `register_controller` with a factory; the package imports every module in it.
+calls `register_controller` with a factory, imported by the package's `__init__`.
 """
 
 from __future__ import annotations
@@ -70,7 +70,9 @@ class Controller(NamedTuple):
 
 
 CONTROLLERS: dict[str, Callable[..., Controller]] = {}
+"""Controller factories by registry name, filled by `register_controller`."""
 DEFAULT_MODEL: dict[str, str] = {}
+"""Each registered controller's model (its plant by default), by controller name."""
 
 
 def register_controller(name: str, model: str) -> Callable[[Callable[..., Controller]], Any]:

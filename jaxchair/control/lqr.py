@@ -48,7 +48,7 @@ class LQRConventionalGains:
     """LQR weights for the conventional chair, state x̃ = [θ_b, θ_w − θ_wd, θ̇_b, θ̇_w − ω_d].
 
     Q = diag(q_theta_b, q_theta_w, q_dtheta_b, q_dtheta_w), R = r_w. The defaults are tuned
-    on SPEC's two cases (see the comment above this class); all weights must be > 0.
+    on SPEC's two cases (docs/controllers.md says how); all weights must be > 0.
 
     Arguments:
     - `q_theta_b`: pitch (rad⁻²).
@@ -73,8 +73,8 @@ class LQRPendulumGains:
     """LQR weights for the chair with the pendulum, x̃ = [θ_b, θ_w − θ_wd, θ_p, θ̇_b, θ̇_w − ω_d, θ̇_p].
 
     Q = diag(q_theta_b, q_theta_w, q_theta_p, q_dtheta_b, q_dtheta_w, q_dtheta_p),
-    R = diag(r_w, r_p). The defaults are tuned on SPEC's two cases (see the comment above
-    `LQRConventionalGains`); all weights must be > 0.
+    R = diag(r_w, r_p). The defaults are tuned on SPEC's two cases (docs/controllers.md
+    says how); all weights must be > 0.
 
     Arguments:
     - `q_theta_b`: pitch (rad⁻²).

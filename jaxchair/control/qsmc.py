@@ -51,7 +51,7 @@ class QSMCGains:
 def qsmc() -> Controller:
     """QSMC, Eqs. (5), (22), (23).
 
-    Eq. (23) is the solution of [[M⁻¹12, M⁻¹13], [M⁻¹22, M⁻¹23]] [τ_w, τ_p]ᵀ = [F1, F2]ᵀ;
+    Eq. (23) is the solution of `[[M⁻¹12, M⁻¹13], [M⁻¹22, M⁻¹23]] [τ_w, τ_p]ᵀ = [F1, F2]ᵀ`;
     it is computed as that 2×2 solve (no division by M⁻¹23, which can vanish). Its
     determinant is reported as the diagnostic `decoupling_det`; where it is exactly zero the
     torques are set to zero rather than inf, and the run's `min_abs_det` metric shows it.

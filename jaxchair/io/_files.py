@@ -79,6 +79,7 @@ def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) ->
 
 
 def gains_to_dict(gains: Any) -> dict[str, float]:
+    """A gains pytree as `{name: float}`, the `gains` table of a gains file."""
     return {k: float(v) for k, v in as_dict(gains).items()}
 
 

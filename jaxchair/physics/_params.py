@@ -42,6 +42,7 @@ PARAM_UNITS = {
     "b_w": "N m s/rad",
     "b_p": "N m s/rad",
 }
+"""Each physical parameter's unit, as written in datasets (UDUNITS)."""
 
 
 @pytree_dataclass
@@ -98,6 +99,7 @@ class PhysicalParams:
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(_PARAM_RULES)
+"""The `PhysicalParams` field names, the names `--param` and sweep axes use."""
 TABLE_2 = PhysicalParams()
 """The paper's Table 2, the nominal model every controller uses by default."""
 

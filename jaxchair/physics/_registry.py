@@ -9,6 +9,7 @@ from jaxchair.physics.conventional import conventional
 from jaxchair.physics.pendulum import pendulum
 
 MODELS: dict[str, Callable[..., Model]] = {"conventional": conventional, "pendulum": pendulum}
+"""Model factories by name."""
 
 
 def get_model(name: str, motor_reaction: bool = False) -> Model:
