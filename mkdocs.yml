@@ -1,0 +1,89 @@
+site_name: jaxchair
+site_description: A JAX simulator for robustness studies of a two-wheeled robotic wheelchair
+docs_dir: docs
+# The Griffe extension beside the pages is build code, not a page.
+exclude_docs: |
+  *.py
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - navigation.top
+    - content.code.copy
+    - toc.follow
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - md_in_html
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.details
+  - pymdownx.superfences
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.snippets:
+      # BENCHMARKS.md stays at the repository root and is included into benchmarks.md.
+      base_path: [!relative $config_dir]
+      check_paths: true
+
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            # The docstrings are Markdown (`Arguments:` then a list), not Google/NumPy sections.
+            docstring_style: null
+            extensions:
+              - docs/griffe_lists.py:ListBreaks
+            show_root_heading: true
+            show_root_full_path: true
+            show_source: false
+            show_bases: false
+            members_order: source
+            filters: ["!^_"]
+            heading_level: 2
+            separate_signature: true
+            show_signature_annotations: true
+            signature_crossrefs: false
+            merge_init_into_class: true
+            show_if_no_docstring: false
+            group_by_category: false
+            inherited_members: false
+
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Guide:
+      - Physics: physics.md
+      - Controllers: controllers.md
+      - Simulation and realism: simulation-and-realism.md
+      - Sweeps: sweeps.md
+      - Tuning: tuning.md
+      - Boundaries: boundaries.md
+      - Command line: cli.md
+  - Results:
+      - Findings: findings.md
+      - Benchmarks: benchmarks.md
+  - API reference:
+      - Top level: api/jaxchair.md
+      - jaxchair.physics: api/physics.md
+      - jaxchair.control: api/control.md
+      - jaxchair.sim: api/sim.md
+      - jaxchair.studies: api/studies.md
+      - io, plotting, runtime: api/io-plotting-runtime.md
+  - Changelog: changelog.md
