@@ -30,7 +30,7 @@ OMEGA_D = np.array([10.0, 10.0, 10.0, 20.0])
 
 
 def library_metrics(controller: str, dtype=jnp.float64) -> dict[str, np.ndarray]:
-    model = jc.get_model(jc.DEFAULT_MODEL[controller])
+    model = jc.get_model(jc.control.DEFAULT_MODEL[controller])
     ctrl = jc.get_controller(controller)
 
     def one(theta_b0, delta_m_b, omega_d):
@@ -40,7 +40,7 @@ def library_metrics(controller: str, dtype=jnp.float64) -> dict[str, np.ndarray]
         return jc.simulate(model, ctrl, s, config=CONFIG, record=False).metrics
 
     m = jax.jit(jax.vmap(one))(*(jnp.asarray(v, dtype) for v in (THETA_B0, DELTA_M_B, OMEGA_D)))
-    return {name: np.asarray(getattr(m, name)) for name in jc.METRIC_NAMES}
+    return {name: np.asarray(getattr(m, name)) for name in jc.sim.METRIC_NAMES}
 
 
 @pytest.fixture(scope="module")
@@ -50,10 +50,10 @@ def reference() -> dict[str, np.ndarray]:
 
 def test_numpy_baseline_gives_the_library_metrics(reference):
     got = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, config=CONFIG)
-    assert set(got) == set(jc.METRIC_NAMES)
+    assert set(got) == set(jc.sim.METRIC_NAMES)
     assert reference["fell"].tolist() == [False, False, True, False]
     np.testing.assert_allclose(reference["t_fall"][2], 0.248, atol=1e-9)
-    for name in jc.METRIC_NAMES:
+    for name in jc.sim.METRIC_NAMES:
         if reference[name].dtype == np.bool_:
             np.testing.assert_array_equal(got[name], reference[name], err_msg=name)
         else:
@@ -84,9 +84,11 @@ def test_numpy_terms_are_appendix_a():
     q, dq = random_states(rng, 3, 16)
     params = {"b": 0.1, "J_b": 0.3, "m_b": 60.0}
     nominal = jc.TABLE_2.replace(**params)
-    full = {k: float(getattr(nominal, k)) for k in jc.PARAM_NAMES}
+    full = {k: float(getattr(nominal, k)) for k in jc.physics.PARAM_NAMES}
     mass, h, g = pendulum_terms_numpy(q, dq, full)
-    want = jax.vmap(lambda a, b: jc.pendulum_terms(a, b, nominal))(jnp.asarray(q), jnp.asarray(dq))
+    want = jax.vmap(lambda a, b: jc.physics.pendulum_terms(a, b, nominal))(
+        jnp.asarray(q), jnp.asarray(dq)
+    )
     for x, y in zip((mass, h, g), want, strict=True):
         np.testing.assert_allclose(x, np.asarray(y), rtol=1e-12, atol=1e-12)
 
