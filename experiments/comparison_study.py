@@ -50,7 +50,10 @@ CONTROLLERS = ("hsmc", "qsmc", "lqr_cm", "lqr_pm")
 TITLES = {"hsmc": "CM + HSMC", "qsmc": "PM + QSMC", "lqr_cm": "CM + LQR", "lqr_pm": "PM + LQR"}
 LIMITS = {"tau_w_max": 150.0, "tau_p_max": 50.0}
 _NOISY, _DELAYED = VARIANTS["noisy"], VARIANTS["delayed"]
-_DELAY = {"control_every": _DELAYED.control_every, "delay_periods": _DELAYED.delay_periods}
+_DELAY = {
+    "control_every": _DELAYED.config.control_every,
+    "delay_periods": _DELAYED.config.delay_periods,
+}
 CONDITIONS: dict[str, dict[str, Any]] = {
     "ideal": {"description": "the paper's ideal chair", "fixed": {}},
     "saturated": {
@@ -60,14 +63,14 @@ CONDITIONS: dict[str, dict[str, Any]] = {
     },
     "noisy": {
         "description": f"the `noisy` variant: {_NOISY.description}",
-        "fixed": _NOISY.noise,
-        "noise_seed": _NOISY.seed,
+        "fixed": _NOISY.realism.magnitudes,
+        "noise_seed": _NOISY.realism.noise_seed,
     },
     "delayed": {"description": f"the `delayed` variant: {_DELAYED.description}", **_DELAY},
     "all": {
         "description": "saturated + noisy + delayed together",
-        "fixed": {**LIMITS, **_NOISY.noise},
-        "noise_seed": _NOISY.seed,
+        "fixed": {**LIMITS, **_NOISY.realism.magnitudes},
+        "noise_seed": _NOISY.realism.noise_seed,
         **_DELAY,
     },
 }

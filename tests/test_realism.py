@@ -7,6 +7,7 @@ computation from the recorded trajectory (the controller or the plant called dir
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 
@@ -14,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import jaxchair as jc
 from jaxchair.cli import main
@@ -394,7 +397,7 @@ def test_variants_name_options_every_command_has():
 def test_simulate_cli_realism_options(capsys):
     argv = ["simulate", "--T", "0.2", "--tau-w-max", "30", "--tau-p-max", "2"]
     argv += ["--motor-lag", "0.01", "--noise", "theta_b=0.01", "--noise", "dtheta_b=0.05"]
-    argv += ["--seed", "3", "--control-every", "2", "--delay-periods", "1"]
+    argv += ["--noise-seed", "3", "--control-every", "2", "--delay-periods", "1"]
     argv += ["--motor-reaction", "--param", "l=0.35", "--plant-delta", "b_w=0.2"]
     assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -417,7 +420,7 @@ BAD = [
     (["simulate", "--noise", "theta_b=-0.1"], "Sensing.noise_theta_b"),
     (["simulate", "--noise", "zeta=0.1"], "unknown state 'zeta'"),
     (["simulate", "--noise", "theta_b"], "NAME=VALUE"),
-    (["simulate", "--seed", "-2"], "must be >= 0"),
+    (["simulate", "--noise-seed", "-2"], "must be >= 0"),
     (["simulate", "--control-every", "7", "--T", "1"], "control periods"),
     (["reproduce", "--variant", "bumpy"], "invalid choice"),
     (["reproduce", "--variant", "delayed", "--T", "0.012"], "control periods"),
@@ -461,8 +464,67 @@ def test_reproduce_variant_writes_its_own_folder(capsys, tmp_path, monkeypatch):
     capsys.readouterr()
     folder = tmp_path / "jaxchair-results" / "reproduce-saturated"
     assert not (tmp_path / "jaxchair-results" / "reproduce").exists()
-    assert json.loads((folder / "variant.json").read_text())["actuators"]["tau_w_max"] == 60.0
+    assert json.loads((folder / "variant.json").read_text())["tau_w_max"] == 60.0
     assert "Variant `saturated`" in (folder / "report.md").read_text()
     summary = json.loads((folder / "summary.json").read_text())["1"]
     for metrics in summary.values():
         assert metrics["peak_abs_tau_w"] <= 60.0 and metrics["saturated_fraction"] > 0
+
+
+# --- the options codec (`Realism`) -------------------------------------------------------------
+
+_MAGNITUDE = st.one_of(st.just(0.0), st.floats(0.0, 1e3, allow_nan=False))
+
+
+@given(
+    values=st.dictionaries(st.sampled_from(jc.sim.REALISM_FIELDS), _MAGNITUDE, max_size=5),
+    seed=st.integers(0, 2**32 - 1),
+    reaction=st.booleans(),
+)
+def test_realism_round_trips_through_its_names(values, seed, reaction):
+    realism = jc.Realism(**values, noise_seed=seed, motor_reaction=reaction)
+    assert jc.Realism.from_dict(realism.to_dict()) == realism
+    # Only what differs from the paper's chair is named; the magnitudes are the per-run part.
+    ideal = jc.Realism()
+    assert set(realism.magnitudes) == {k for k, v in values.items() if v != getattr(ideal, k)}
+
+
+@given(
+    name=st.text(min_size=1, max_size=12).filter(
+        lambda n: n not in {f.name for f in dataclasses.fields(jc.Realism)}
+    )
+)
+def test_realism_refuses_an_unknown_name_naming_it(name):
+    with pytest.raises(ValueError, match="unknown key"):
+        jc.Realism.from_dict({name: 1.0})
+
+
+@pytest.mark.parametrize(
+    "values, message",
+    [
+        ({"tau_w_max": -1.0}, "tau_w_max"),
+        ({"motor_lag": float("nan")}, "motor_lag"),
+        ({"noise_theta_b": "0.1"}, "noise_theta_b"),
+        ({"noise_seed": 2**32}, "noise_seed"),
+        ({"motor_reaction": 1}, "motor_reaction"),
+        ({"plant_deltas": {"mass": 1.0}}, "mass"),
+    ],
+)
+def test_realism_refuses_bad_values_naming_the_option(values, message):
+    with pytest.raises(ValueError, match=message):
+        jc.Realism.from_dict(values)
+
+
+def test_realism_objects_are_the_variants_and_the_sweeps():
+    """One codec: the variant's objects are what the sweep's names give, lag included."""
+    realistic = jc.studies.variants.VARIANTS["realistic"].realism
+    actuators, sensing = realistic.objects(index=7)
+    assert (actuators.tau_w_max, actuators.tau_p_max, actuators.lag) == (60.0, 10.0, 0.01)
+    same_act, same_sensing = jc.sim.realism_objects(
+        realistic.magnitudes, True, True, jc.sim.sensing_key(realistic.noise_seed, 7)
+    )
+    assert same_act == actuators
+    assert jax.random.key_data(same_sensing.key).tolist() == (
+        jax.random.key_data(sensing.key).tolist()
+    )
+    assert jc.Realism().objects() == (None, None)  # the paper's chair compiles neither in

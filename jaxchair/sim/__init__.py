@@ -4,7 +4,9 @@
 - `rk4_step`, `plant_step` (`sim/_rk4.py`).
 - `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
 - `Metrics`: what a run reports (`sim/_metrics.py`).
-- `Actuators`, `Sensing`: the realism options beyond the paper (`sim/_realism.py`).
+- `Realism`: every option beyond the paper, by name, and the one codec from those names
+  to `Actuators` and `Sensing` (`sim/_realism.py`); the sensor and actuator paths they
+  make are chains of small stages (`sim/_paths.py`).
 """
 
 from jaxchair.sim._config import SimConfig
@@ -20,7 +22,16 @@ from jaxchair.sim._loop import (
     simulate,
 )
 from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
-from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, Actuators, Sensing, sensing_key
+from jaxchair.sim._realism import (
+    ACTUATOR_NAMES,
+    NOISE_NAMES,
+    REALISM_FIELDS,
+    Actuators,
+    Realism,
+    Sensing,
+    realism_objects,
+    sensing_key,
+)
 from jaxchair.sim._rk4 import plant_step, rk4_step
 
 __all__ = [
@@ -28,8 +39,10 @@ __all__ = [
     "METRIC_NAMES",
     "NOISE_NAMES",
     "PAPER_CASES",
+    "REALISM_FIELDS",
     "Actuators",
     "Metrics",
+    "Realism",
     "Scenario",
     "Sensing",
     "SimCarry",
@@ -41,6 +54,7 @@ __all__ = [
     "make_scenario",
     "metrics_to_python",
     "plant_step",
+    "realism_objects",
     "rk4_step",
     "sensing_key",
     "simulate",

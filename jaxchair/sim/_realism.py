@@ -18,6 +18,7 @@ periods (`SimConfig.delay_periods`) are static settings of `SimConfig`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -27,6 +28,7 @@ import numpy as np
 from jax import Array
 
 from jaxchair._pytree import check_fields, is_concrete, pytree_dataclass
+from jaxchair._validate import MAX_SEED, boolean, integer, number, numbers, table
 from jaxchair.physics._model import ChairState
 
 ACTUATOR_NAMES: tuple[str, ...] = ("tau_w_max", "tau_p_max", "motor_lag")
@@ -41,6 +43,9 @@ NOISE_NAMES: tuple[str, ...] = (
     "noise_dtheta_p",
 )
 """The `Sensing` standard deviations, one per state the controller reads."""
+
+REALISM_FIELDS: tuple[str, ...] = ACTUATOR_NAMES + NOISE_NAMES
+"""The per-run realism magnitudes, by name: sweepable, and per scenario under `vmap`."""
 
 REALISM_UNITS = {
     "tau_w_max": "N m",
@@ -162,20 +167,123 @@ class Sensing:
 _NOISE_RULES = dict.fromkeys(NOISE_NAMES, "nonnegative")
 
 
+def realism_objects(
+    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None
+) -> tuple[Actuators | None, Sensing | None]:
+    """The one codec from option names to the closed loop's objects: `Actuators` and
+    `Sensing` from the names of `REALISM_FIELDS` (missing ones off), or `None` where the
+    option is not compiled in (`actuators`, `noise` false). `values` may hold tracers (a
+    swept magnitude inside a vmapped rollout); `key` is the noise key (default seed 0)."""
+    act = None
+    if actuators:
+        act = Actuators(
+            tau_w_max=values.get("tau_w_max", math.inf),
+            tau_p_max=values.get("tau_p_max", math.inf),
+            lag=values.get("motor_lag", 0.0),
+        )
+    sensing = None
+    if noise:
+        stds = {n: values.get(n, 0.0) for n in NOISE_NAMES}
+        sensing = Sensing(**stds, key=0 if key is None else key)
+    return act, sensing
+
+
 def check_realism(values: dict[str, Any]) -> None:
-    """Validate realism magnitudes by their sweep names (`tau_w_max`, `motor_lag`,
+    """Validate realism magnitudes by their names (`tau_w_max`, `motor_lag`,
     `noise_theta_b`, ...; missing ones are off), as `Actuators` and `Sensing` would, without
     making a PRNG key (which would start JAX's backend before a command has configured it).
     """
-    Actuators(
-        tau_w_max=values.get("tau_w_max", math.inf),
-        tau_p_max=values.get("tau_p_max", math.inf),
-        lag=values.get("motor_lag", 0.0),
-    )
+    realism_objects(values, actuators=True, noise=False)
     stds = object.__new__(Sensing)  # the fields only: no key
     for name in NOISE_NAMES:
         object.__setattr__(stds, name, values.get(name, 0.0))
     check_fields(stds, _NOISE_RULES)
+
+
+@dataclasses.dataclass(frozen=True)
+class Realism:
+    """Every departure from the paper's ideal chair that a run can take, by its one name.
+
+    Plain data (JSON-exact, the same names as the sweep axes, the TOML keys and the command
+    line's flags); `realism_objects` turns it into what the closed loop runs. The control
+    period and the measurement delay are `SimConfig`'s (they set the compiled loop).
+
+    Arguments:
+    - `tau_w_max`, `tau_p_max`: torque limits in N·m (`inf`: none).
+    - `motor_lag`: motor time constant T_m in s (0: none).
+    - `noise_theta_b`, ..., `noise_dtheta_p`: measurement-noise standard deviations.
+    - `noise_seed`: run i's noise key is `sensing_key(noise_seed, i)`.
+    - `motor_reaction`: the wheel motor's reaction torque acts on the body (SPEC option).
+    - `plant_deltas`: additive plant-only parameter changes, e.g. `{"b_w": 0.05}` (friction
+      the controllers do not know of).
+    """
+
+    tau_w_max: float = math.inf
+    tau_p_max: float = math.inf
+    motor_lag: float = 0.0
+    noise_theta_b: float = 0.0
+    noise_theta_w: float = 0.0
+    noise_theta_p: float = 0.0
+    noise_dtheta_b: float = 0.0
+    noise_dtheta_w: float = 0.0
+    noise_dtheta_p: float = 0.0
+    noise_seed: int = 0
+    motor_reaction: bool = False
+    plant_deltas: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in REALISM_FIELDS:
+            value = getattr(self, name)
+            if name in ACTUATOR_NAMES[:2] and value == math.inf:
+                continue
+            object.__setattr__(self, name, number(f"realism: {name}", value, low=0.0))
+        object.__setattr__(
+            self, "noise_seed", integer("realism: noise_seed", self.noise_seed, high=MAX_SEED)
+        )
+        object.__setattr__(
+            self, "motor_reaction", boolean("realism: motor_reaction", self.motor_reaction)
+        )
+        from jaxchair.physics import PARAM_NAMES  # the plant's names, checked here once
+
+        deltas = numbers(
+            "realism: plant_deltas", table("realism: plant_deltas", self.plant_deltas, PARAM_NAMES)
+        )
+        object.__setattr__(self, "plant_deltas", deltas)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Realism:
+        """The `Realism` of a table of option names (a TOML or JSON document, a CLI's
+        flags); an unknown name is refused, naming the known ones."""
+        known = [f.name for f in dataclasses.fields(cls)]
+        return cls(**table("realism", values, known))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The options that differ from the paper's chair, by name (`from_dict` inverts it)."""
+        ideal = Realism()
+        return {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if getattr(self, f.name) != getattr(ideal, f.name)
+        }
+
+    @property
+    def magnitudes(self) -> dict[str, float]:
+        """The per-run magnitudes that are set (actuators, noise), by name: what a sweep's
+        `fixed` table takes."""
+        return {n: v for n, v in self.to_dict().items() if n in REALISM_FIELDS}
+
+    @property
+    def has_actuators(self) -> bool:
+        return any(n in ACTUATOR_NAMES for n in self.magnitudes)
+
+    @property
+    def has_noise(self) -> bool:
+        return any(n in NOISE_NAMES for n in self.magnitudes)
+
+    def objects(self, index: Any = 0) -> tuple[Actuators | None, Sensing | None]:
+        """`(actuators, sensing)` of run `index` (its noise key), `None` where off."""
+        key = sensing_key(self.noise_seed, index) if self.has_noise else None
+        return realism_objects(self.magnitudes, self.has_actuators, self.has_noise, key)
 
 
 def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:

@@ -24,8 +24,8 @@ from jaxchair.sim._loop import make_scenario, simulate
 from jaxchair.sim._metrics import (
     METRIC_NAMES,
 )
-from jaxchair.sim._realism import sensing_key
-from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec, realism_objects
+from jaxchair.sim._realism import realism_objects, sensing_key
+from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario;
 # the margin covers the inputs, the 20 result arrays, their host copies and the chunk file

@@ -21,7 +21,6 @@ from jaxchair.io._files import atomic_write_text, gains_to_dict, save_trajectory
 from jaxchair.plotting import plot_case_figures, plot_overview
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import PAPER_CASES
-from jaxchair.sim._realism import Actuators, Sensing, sensing_key
 from jaxchair.studies.runner import RunResult, run_scenario
 from jaxchair.studies.variants import VARIANTS, Variant
 
@@ -218,9 +217,8 @@ def get_variant(name: str) -> Variant:
 def _variant_settings(variant: Variant) -> str:
     """A variant's settings in one line of Markdown."""
     parts = []
-    defaults = Variant("", "").to_dict()
     for key, value in variant.to_dict().items():
-        if key in ("name", "description") or value == defaults[key]:
+        if key in ("name", "description"):
             continue
         if isinstance(value, dict):
             value = ", ".join(f"{k} = {v:g}" for k, v in value.items())
@@ -232,23 +230,14 @@ def variant_options(variant: Variant | None, T: float, dt: float) -> tuple[SimCo
     """The `SimConfig` and the further `run_scenario` keywords of a variant (None: the paper)."""
     if variant is None:
         return SimConfig(T=T, dt=dt), {}
-    config = SimConfig(
-        T=T, dt=dt, control_every=variant.control_every, delay_periods=variant.delay_periods
-    )
-    act = variant.actuators
+    config = dataclasses.replace(variant.config, T=T, dt=dt)
+    actuators, sensing = variant.realism.objects()
+    realism = variant.realism
     options: dict[str, Any] = {
-        "plant_deltas": dict(variant.plant_deltas),
-        "motor_reaction": variant.motor_reaction,
-        "actuators": Actuators(
-            tau_w_max=act.get("tau_w_max", float("inf")),
-            tau_p_max=act.get("tau_p_max", float("inf")),
-            lag=act.get("motor_lag", 0.0),
-        )
-        if act
-        else None,
-        "sensing": Sensing(**variant.noise, key=sensing_key(variant.seed))
-        if variant.noise
-        else None,
+        "plant_deltas": dict(realism.plant_deltas),
+        "motor_reaction": realism.motor_reaction,
+        "actuators": actuators,
+        "sensing": sensing,
     }
     return config, options
 

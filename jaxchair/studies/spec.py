@@ -35,8 +35,6 @@ from jaxchair.sim._realism import (
     NOISE_NAMES,
     REALISM_LONG_NAMES,
     REALISM_UNITS,
-    Actuators,
-    Sensing,
     check_realism,
 )
 
@@ -245,25 +243,6 @@ def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
     gain_sets = [set(get_controller(c).gain_names) for c in controllers]
     common_gains = sorted(set.intersection(*gain_sets)) if gain_sets else []
     return SCENARIO_INPUTS + PARAM_NAMES + REALISM_INPUTS + tuple(common_gains)
-
-
-def realism_objects(
-    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None
-) -> tuple[Actuators | None, Sensing | None]:
-    """`Actuators` / `Sensing` from sweep-style names (missing ones off), or `None` where
-    the option is off. `values` may hold tracers (inside the vmapped rollout)."""
-    act = None
-    if actuators:
-        act = Actuators(
-            tau_w_max=values.get("tau_w_max", math.inf),
-            tau_p_max=values.get("tau_p_max", math.inf),
-            lag=values.get("motor_lag", 0.0),
-        )
-    sensing = None
-    if noise:
-        stds = {n: values.get(n, 0.0) for n in NOISE_NAMES}
-        sensing = Sensing(**stds, key=0 if key is None else key)
-    return act, sensing
 
 
 def _normalise(spec: SweepSpec) -> None:

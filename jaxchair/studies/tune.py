@@ -41,8 +41,13 @@ from jaxchair.physics._params import PARAM_NAMES, TABLE_2, PhysicalParams
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import Scenario, cast_floats, closed_loop, make_scenario
 from jaxchair.sim._metrics import Metrics, metrics_finalize
-from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, check_realism, sensing_key
-from jaxchair.studies.spec import realism_objects
+from jaxchair.sim._realism import (
+    ACTUATOR_NAMES,
+    NOISE_NAMES,
+    check_realism,
+    realism_objects,
+    sensing_key,
+)
 
 # --------------------------------------------------------------------------------------
 # Risk measures: per-scenario costs (n,) -> one number. Pure, differentiable.

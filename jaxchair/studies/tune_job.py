@@ -29,7 +29,7 @@ from jaxchair.io._store import (
 )
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
-from jaxchair.studies.spec import realism_objects
+from jaxchair.sim._realism import realism_objects
 from jaxchair.studies.tune import (
     RISKS,
     ScenarioBox,
