@@ -49,7 +49,7 @@ plugins:
             # The docstrings are Markdown (`Arguments:` then a list), not Google/NumPy sections.
             docstring_style: null
             extensions:
-              - docs/griffe_lists.py:ListBreaks
+              - !relative $config_dir/docs/griffe_lists.py:ListBreaks
             show_root_heading: true
             show_root_full_path: true
             show_source: false
