@@ -12,7 +12,7 @@ import math
 import resource
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from jaxchair._validate import boolean, check_memory, integer, number, numbers, sequence, string
 from jaxchair.control import DEFAULT_MODEL, get_controller, smooth_sign
@@ -314,143 +314,174 @@ def run_tune_job(
         return _run_tune_job(job, out, progress=progress, log=log)
 
 
+class _Run(NamedTuple):
+    """What every stage of a tuning run shares."""
+
+    job: TuneJob
+    out: Path
+    model: Any
+    controller: Any
+    start_gains: Any
+    common: dict[str, Any]
+    log: Callable[[str], None]
+
+
 def _run_tune_job(
     job: TuneJob, out: Path, *, progress: bool, log: Callable[[str], None]
 ) -> dict[str, Any]:
-    import jax.numpy as jnp
-
-    from jaxchair.plotting import plot_tuning_history, plot_tuning_maps
-    from jaxchair.studies.runner import run_scenario
-    from jaxchair.studies.sweep import run_sweep
-
     write_json(out / JOB_FILE, job.to_dict())
-    controller = get_controller(job.controller)
-    model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)
-    train_controller = controller
-    if "switching" in controller.options:
-        train_controller = get_controller(
-            job.controller, switching=smooth_sign(job.smooth_sign_width)
-        )
-    start_gains = controller.make_gains(**(job.gains or {}))
-    risk = parse_risk(job.risk)
-    common = dict(
-        box=job.box,
-        objective=job.objective,
-        risk=risk,
-        settings=job.settings,
-        gains=start_gains,
-        names=job.names,
-        config=job.config,
-        dtype=jnp.float64,
-        progress=progress,
-    )
-
-    def saver(prefix: str) -> Callable[[dict, dict | None], None]:
-        history: list[dict] = []
-
-        def on_record(record: dict, best: dict | None) -> None:
-            history.append(record)
-            if "val_objective" in record or record is history[0]:
-                write_json(out / f"{prefix}history.json", history)
-                if best is not None:
-                    save_gains(
-                        out / f"{prefix}gains.json",
-                        controller,
-                        controller.make_gains(**best["gains"]),
-                    )
-
-        return on_record
-
-    log(
-        f"tuning {job.controller} by gradient ({job.settings.steps} steps × {job.settings.batch} scenarios)"
-    )
-    result = tune(
-        model,
-        controller,
-        optimizer=default_optimizer(job.learning_rate, job.settings.steps, job.clip_norm),
-        train_controller=train_controller,
-        train_config=job.train_config,
-        on_record=saver(""),
-        **common,
-    )
-    write_json(out / "history.json", result.history)
-    save_gains(out / "gains.json", controller, result.gains)
-    methods: dict[str, dict[str, Any]] = {
-        "paper": {"gains": gains_to_dict(start_gains)},
-        "tuned": {
-            "gains": gains_to_dict(result.gains),
-            "validation": {k: v for k, v in result.best.items() if k.startswith("val_")},
-            "scenario_steps": result.scenario_steps,
-            "seconds": result.seconds,
-            "best_step": result.best["step"],
-        },
-    }
-    methods["paper"]["validation"] = {
-        k: v for k, v in result.history[0].items() if k.startswith("val_")
-    }
-    histories = {"gradient (Adam)": result.history}
+    run = _prepare(job, out, progress, log)
+    result, methods, histories = _gradient(run)
     if job.baseline == "cmaes":
-        log(
-            f"gradient-free baseline: CMA-ES on the same budget ({result.scenario_steps:.3g} scenario-steps)"
-        )
-        base = cmaes_search(
-            model,
-            controller,
-            budget=result.scenario_steps,
-            popsize=job.popsize,
-            per_candidate=job.baseline_batch,
-            on_record=saver("baseline_"),
-            train_config=job.train_config,
-            **common,
-        )
-        write_json(out / "baseline_history.json", base.history)
-        save_gains(out / "baseline_gains.json", controller, base.gains)
-        methods["baseline"] = {
-            "gains": gains_to_dict(base.gains),
-            "validation": {k: v for k, v in base.best.items() if k.startswith("val_")},
-            "scenario_steps": base.scenario_steps,
-            "seconds": base.seconds,
-            "best_step": base.best["step"],
-        }
-        histories["CMA-ES"] = base.history
-    datasets = {}
+        methods["baseline"], histories["CMA-ES"] = _baseline(run, result.scenario_steps)
     if all(job.heldout):
-        for label, entry in methods.items():
-            log(f"held-out grid {job.heldout[0]}×{job.heldout[1]}: {label} gains")
-            spec = _heldout_spec(job, controller.make_gains(**entry["gains"]))
-            ds = run_sweep(spec, out / "heldout" / label, overwrite=True, progress=progress)
-            entry["heldout"] = heldout_fraction(ds, job.objective)
-            datasets[label] = ds
-        plot_tuning_maps(datasets, job.objective, out / "heldout_maps.png")
+        _heldout(run, methods, progress)
+    from jaxchair.plotting import plot_tuning_history
+
     plot_tuning_history(histories, out / "objective.png")
-    # A named scenario to check the gains file against later (`simulate --gains`).
-    omega_lo, omega_hi = job.box.ranges()["omega_d"]
-    realism = job.box.realism
-    check_actuators, check_sensing = realism_objects(
-        realism, job.box.has_actuators, job.box.has_noise, 0
-    )
-    check_inputs = {"theta_b0": 0.1, "omega_d": 0.5 * (omega_lo + omega_hi), "delta_m_b": 20.0}
-    check = run_scenario(
-        DEFAULT_MODEL[job.controller],
-        job.controller,
-        **check_inputs,
-        gains=result.gains,
-        config=job.config,
-        motor_reaction=job.motor_reaction,
-        actuators=check_actuators,
-        sensing=check_sensing,
-        record=False,
-    )
     summary = {
         "controller": job.controller,
         "methods": methods,
-        "check": {"inputs": check_inputs, "metrics": check.metrics},
+        "check": _check_scenario(job, result.gains),
         "peak_rss_mb": _peak_rss_mb(),
         "job": job.to_dict(),
     }
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report_markdown(summary), encoding="utf-8")
     return summary
+
+
+def _prepare(job: TuneJob, out: Path, progress: bool, log: Callable[[str], None]) -> _Run:
+    """The model, the controller, the paper's gains and the arguments both searches take."""
+    import jax.numpy as jnp
+
+    controller = get_controller(job.controller)
+    common = dict(
+        box=job.box,
+        objective=job.objective,
+        risk=parse_risk(job.risk),
+        settings=job.settings,
+        gains=controller.make_gains(**(job.gains or {})),
+        names=job.names,
+        config=job.config,
+        dtype=jnp.float64,
+        progress=progress,
+    )
+    model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)
+    return _Run(job, out, model, controller, common["gains"], common, log)
+
+
+def _saver(run: _Run, prefix: str) -> Callable[[dict, dict | None], None]:
+    """`on_record` of a search: its history and best gains so far, on disk at each
+    validation (an interrupted run keeps them)."""
+    history: list[dict] = []
+
+    def on_record(record: dict, best: dict | None) -> None:
+        history.append(record)
+        if "val_objective" in record or record is history[0]:
+            write_json(run.out / f"{prefix}history.json", history)
+            if best is not None:
+                gains = run.controller.make_gains(**best["gains"])
+                save_gains(run.out / f"{prefix}gains.json", run.controller, gains)
+
+    return on_record
+
+
+def _method(result: Any) -> dict[str, Any]:
+    """A search's entry of the summary: gains, best validation, cost."""
+    return {
+        "gains": gains_to_dict(result.gains),
+        "validation": {k: v for k, v in result.best.items() if k.startswith("val_")},
+        "scenario_steps": result.scenario_steps,
+        "seconds": result.seconds,
+        "best_step": result.best["step"],
+    }
+
+
+def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list]]:
+    """The gradient search (Adam), on a smoothed sign where the controller switches."""
+    job, controller = run.job, run.controller
+    train_controller = controller
+    if "switching" in controller.options:
+        train_controller = get_controller(
+            job.controller, switching=smooth_sign(job.smooth_sign_width)
+        )
+    run.log(
+        f"tuning {job.controller} by gradient ({job.settings.steps} steps × {job.settings.batch} scenarios)"
+    )
+    result = tune(
+        run.model,
+        controller,
+        optimizer=default_optimizer(job.learning_rate, job.settings.steps, job.clip_norm),
+        train_controller=train_controller,
+        train_config=job.train_config,
+        on_record=_saver(run, ""),
+        **run.common,
+    )
+    write_json(run.out / "history.json", result.history)
+    save_gains(run.out / "gains.json", controller, result.gains)
+    paper = {
+        "gains": gains_to_dict(run.start_gains),
+        "validation": {k: v for k, v in result.history[0].items() if k.startswith("val_")},
+    }
+    return result, {"paper": paper, "tuned": _method(result)}, {"gradient (Adam)": result.history}
+
+
+def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
+    """The gradient-free baseline: CMA-ES on the gradient search's budget."""
+    job = run.job
+    run.log(f"gradient-free baseline: CMA-ES on the same budget ({budget:.3g} scenario-steps)")
+    base = cmaes_search(
+        run.model,
+        run.controller,
+        budget=budget,
+        popsize=job.popsize,
+        per_candidate=job.baseline_batch,
+        on_record=_saver(run, "baseline_"),
+        train_config=job.train_config,
+        **run.common,
+    )
+    write_json(run.out / "baseline_history.json", base.history)
+    save_gains(run.out / "baseline_gains.json", run.controller, base.gains)
+    return _method(base), base.history
+
+
+def _heldout(run: _Run, methods: dict[str, dict[str, Any]], progress: bool) -> None:
+    """Each method's gains on the held-out grid: its fraction within limits, and the maps."""
+    from jaxchair.plotting import plot_tuning_maps
+    from jaxchair.studies.sweep import run_sweep
+
+    job, datasets = run.job, {}
+    for label, entry in methods.items():
+        run.log(f"held-out grid {job.heldout[0]}×{job.heldout[1]}: {label} gains")
+        spec = _heldout_spec(job, run.controller.make_gains(**entry["gains"]))
+        ds = run_sweep(spec, run.out / "heldout" / label, overwrite=True, progress=progress)
+        entry["heldout"] = heldout_fraction(ds, job.objective)
+        datasets[label] = ds
+    plot_tuning_maps(datasets, job.objective, run.out / "heldout_maps.png")
+
+
+def _check_scenario(job: TuneJob, gains: Any) -> dict[str, Any]:
+    """A named scenario to check the gains file against later (`simulate --gains`)."""
+    from jaxchair.studies.runner import run_scenario
+
+    omega_lo, omega_hi = job.box.ranges()["omega_d"]
+    actuators, sensing = realism_objects(
+        job.box.realism, job.box.has_actuators, job.box.has_noise, 0
+    )
+    inputs = {"theta_b0": 0.1, "omega_d": 0.5 * (omega_lo + omega_hi), "delta_m_b": 20.0}
+    check = run_scenario(
+        DEFAULT_MODEL[job.controller],
+        job.controller,
+        **inputs,
+        gains=gains,
+        config=job.config,
+        motor_reaction=job.motor_reaction,
+        actuators=actuators,
+        sensing=sensing,
+        record=False,
+    )
+    return {"inputs": inputs, "metrics": check.metrics}
 
 
 def report_markdown(summary: dict[str, Any]) -> str:
