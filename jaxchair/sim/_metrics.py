@@ -69,6 +69,7 @@ class Metrics:
 
 
 METRIC_NAMES: tuple[str, ...] = tuple(Metrics.__dataclass_fields__)
+"""The names of the `Metrics` fields, in order: the variables of every sweep dataset."""
 
 # What each metric is, for self-describing files (CF conventions: `units` in UDUNITS
 # spelling, a `long_name`; the booleans are CF flags, 0/1 with `flag_meanings` and no

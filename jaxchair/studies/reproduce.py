@@ -38,6 +38,9 @@ PENDULUM_ANGLE = 0.35  # "very small" pendulum angle: max |θ_p| ≤ 0.35 rad (2
 
 @dataclasses.dataclass
 class Claim:
+    """One of the paper's Section 5 claims: what it says, what we measured, the criterion
+    that judges it, and whether it holds under our reading (SPEC)."""
+
     number: int
     claim: str
     measured: str

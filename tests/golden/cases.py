@@ -27,7 +27,7 @@ REALISM = [
     "--delay-periods", "1", "--control-every", "2",
 ]  # fmt: skip
 SWEEP = ["--theta-b0", "-0.4:0.4:5", "--delta-m-b", "-20:30:3", "--T", "3", "--quiet"]
-# Two host devices everywhere: the device layout changes bits (README, "Sharded").
+# Two host devices everywhere: the device layout changes bits (docs/sweeps.md, "The engine").
 SWEEP_DEVICES = ["--host-devices", "2"]
 
 
