@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -9,9 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 import jaxchair
-from jaxchair.cli import main
+from jaxchair.cli import UsageError, build_parser, main
+from jaxchair.cli._types import Axis, Grammar, parse_value
 
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
@@ -48,7 +52,7 @@ BAD_ARGS = [
     (["simulate", "--param", "r=0"], "PhysicalParams.r"),
     (["simulate", "--param", "mass=1"], "unknown physical parameter 'mass'"),
     (["simulate", "--param", "m_b"], "NAME=VALUE"),
-    (["simulate", "--plant-delta", "zz=1"], "unknown physical parameter 'zz'"),
+    (["simulate", "--plant", "zz=1"], "unknown physical parameter 'zz'"),
     (["simulate", "--delta-m-b", "-60"], "PhysicalParams.m_b"),
     (["simulate", "--gain", "eps1=0"], "QSMCGains.eps1"),
     (["simulate", "--gain", "zeta=1"], "unknown gain"),
@@ -276,3 +280,189 @@ def test_boundary_command_refuses_bad_input(tmp_path, capsys, extra, message):
     args = ["boundary", "--theta-b0=0:0.4:3", "--delta-m-b=-30:40:8", *extra]
     code, _, err = run_cli(capsys, *args, "--out", str(tmp_path / "b"))
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+# --- one grammar per flag: the shared option groups (jaxchair/cli/_options.py) ------------
+
+SCENARIO_FLAGS = ["--theta-b0", "--delta-m-b", "--omega-d"]
+CONFIG_FLAGS = ["--T", "--dt", "--control-every", "--delay-periods", "--theta-fall"]
+CONFIG_FLAGS += ["--theta-p-max"]
+REALISM_FLAGS = ["--tau-w-max", "--tau-p-max", "--motor-lag"]
+PAIR_NAMES = {"--noise": "theta_b", "--plant": "l", "--param": "l", "--gain": "c1"}
+SWEPT = dict.fromkeys([*SCENARIO_FLAGS, *REALISM_FLAGS, "--noise", "--plant", "--gain"], "axis")
+SWEEP_GRAMMAR = {**SWEPT, **dict.fromkeys([*CONFIG_FLAGS, "--param"], "value")}
+GRAMMAR = {  # what each command takes: one value, START:STOP:COUNT (axis), LOW:HIGH (box)
+    "simulate": dict.fromkeys(SWEEP_GRAMMAR, "value"),
+    "sweep": SWEEP_GRAMMAR,
+    "boundary": SWEEP_GRAMMAR,
+    "tune": {
+        **dict.fromkeys([*SCENARIO_FLAGS, "--plant"], "box"),
+        **dict.fromkeys([*REALISM_FLAGS, "--noise", "--gain", "--theta-p-max"], "value"),
+        **dict.fromkeys(["--T", "--dt", "--control-every", "--delay-periods"], "value"),
+    },
+    "reproduce": {"--T": "value", "--dt": "value"},
+}
+REQUIRED = {"boundary": ["--search", "theta_b0", "--tol", "0.1"]}
+
+
+@given(
+    st.sampled_from([(c, f) for c, flags in GRAMMAR.items() for f in flags]),
+    st.sampled_from(["axis", "box"]),
+    st.floats(0, 100),
+    st.floats(0, 100),
+    st.integers(1, 50),
+)
+def test_a_range_is_taken_only_where_the_command_sweeps_or_samples(case, form, a, b, n):
+    """A range parses where the command's grammar takes it (a grid axis in sweep and
+    boundary, a box in tune) and is refused, naming the flag, everywhere else."""
+    command, flag = case
+    token = f"{a!r}:{b!r}:{n}" if form == "axis" else f"{a!r}:{b!r}"
+    name = PAIR_NAMES.get(flag)
+    value = token if name is None else f"{name}={token}"
+    argv = [command, *REQUIRED.get(command, []), f"{flag}={value}"]
+    grammar = GRAMMAR[command][flag]
+    if grammar != form:
+        with pytest.raises(UsageError) as refused:
+            build_parser().parse_args(argv)
+        message = str(refused.value)
+        assert f"argument {flag}:" in message and "\n" not in message
+        assert ("takes one value" if grammar == "value" else "expected") in message
+        return
+    args = build_parser().parse_args(argv)
+    parsed = getattr(args, flag.lstrip("-").replace("-", "_"))
+    if name is not None:
+        assert parsed == [(f"noise_{name}" if flag == "--noise" else name, parsed[0][1])]
+        parsed = parsed[0][1]
+    assert parsed == (Axis(a, b, n) if form == "axis" else (a, b))
+
+
+@given(st.floats(allow_nan=False, allow_infinity=False), st.floats(-1e6, 1e6))
+def test_one_value_is_one_value_in_every_grammar(a, b):
+    for grammar in Grammar:
+        assert parse_value(repr(a), grammar) == a
+    assert parse_value(f"{a!r}:{b!r}:3", Grammar.AXIS) == Axis(a, b, 3)
+    assert parse_value(f"{a!r}:{b!r}", Grammar.BOX) == (a, b)
+    for text, grammar in ((f"{a!r}:{b!r}", Grammar.AXIS), (f"{a!r}:{b!r}:3", Grammar.BOX)):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected"):
+            parse_value(text, grammar)
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["simulate", "--tau-w-max", "0:100:3"], "--tau-w-max"),
+        (["simulate", "--theta-b0", "-0.3:0.3:5"], "--theta-b0"),
+        (["simulate", "--noise", "theta_b=0:0.1:2"], "--noise"),
+        (["simulate", "--plant", "l=0.25:0.35"], "--plant"),
+        (["simulate", "--gain", "c1=1:2:3"], "--gain"),
+        (["tune", "--motor-lag", "0:0.1"], "--motor-lag"),
+        (["sweep", "--theta-b0", "0:1:3", "--T", "1:5:3"], "--T"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else None,
+)
+def test_a_range_where_one_value_is_taken_exits_2_naming_the_flag(capsys, argv, flag):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert f"argument {flag}: takes one value" in err and "not a range" in err
+
+
+def test_a_shared_flag_reads_the_same_in_every_command():
+    """Defined once (jaxchair/cli/_options.py): the same help wherever a flag appears, but
+    for its default and its grammar (metavar)."""
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    helps: dict[str, set[str]] = {}
+    for parser in sub.choices.values():
+        for action in parser._actions:
+            for flag in action.option_strings:
+                if action.help != argparse.SUPPRESS:
+                    helps.setdefault(flag, set()).add(action.help.split(" (default")[0])
+    own = {"-h", "--help", "--out", "--controller", "--case"}  # each command says its own
+    differ = {flag: h for flag, h in helps.items() if len(h) > 1 and flag not in own}
+    assert not differ
+    assert {"--T", "--tau-w-max", "--noise", "--plant", "--gains", "--seed"} <= set(helps)
+
+
+TUNE_STEP = ["tune", "--steps", "1", "--batch", "4", "--validation", "4", "--eval-every", "1"]
+TUNE_STEP += ["--baseline", "none", "--heldout", "none", "--T", "1", "--quiet"]
+
+
+def test_tune_tau_w_max_clips_the_wheel_torque(capsys, tmp_path):
+    """As in simulate and sweep, --tau-w-max saturates the actuator (in training, validation
+    and the check run); the objective judges against its own --limit-tau-w."""
+    out = tmp_path / "t"
+    argv = [*TUNE_STEP, "--tau-w-max", "1", "--limit-tau-w", "500", "--out", str(out)]
+    code, _, err = run_cli(capsys, *argv)
+    assert code == 0, err
+    job = json.loads((out / "job.json").read_text())
+    assert job["box"]["realism"] == {"tau_w_max": 1.0}
+    assert job["objective"]["tau_w_max"] == 500.0 and job["objective"]["tau_p_max"] == 50.0
+    check = json.loads((out / "summary.json").read_text())["check"]["metrics"]
+    assert check["peak_abs_tau_w"] <= 1.0 and check["saturated_fraction"] > 0.5
+
+
+@pytest.mark.parametrize(
+    ("extra", "realism", "limits"),
+    [
+        ([], {}, (150.0, 50.0)),  # TuneObjective's defaults; nothing clips
+        (["--limit-tau-w", "90"], {}, (90.0, 50.0)),  # judged only
+        (["--saturate"], {"tau_w_max": 150.0, "tau_p_max": 50.0}, (150.0, 50.0)),
+        (["--saturate", "--tau-w-max", "60"], {"tau_w_max": 60.0, "tau_p_max": 50.0}, (150, 50)),
+        (["--tau-p-max", "5", "--noise", "theta_b=0.01"], {"tau_p_max": 5.0}, (150.0, 50.0)),
+    ],
+)
+def test_tune_clips_with_the_realism_flags_and_judges_with_the_limit_flags(extra, realism, limits):
+    from jaxchair.cli.tune import build_tune_job
+
+    job = build_tune_job(build_parser().parse_args(["tune", *extra]))
+    assert {k: v for k, v in job.box.realism.items() if not k.startswith("noise")} == realism
+    assert (job.objective.tau_w_max, job.objective.tau_p_max) == limits
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["simulate", "--seed", "3"], ["argument --seed:", "--noise-seed"]),
+        (["simulate", "--plant-delta", "b_w=0.2"], ["--plant-delta", "--plant NAME=VALUE"]),
+        (["tune", "--param", "l=0.3:0.4"], ["argument --param:", "--plant NAME=LOW:HIGH"]),
+        (["tune", "--weight", "tau_w_max=90"], ["not a weight", "--limit-tau-w"]),
+        (["tune", "--weight", "theta_p_max=1"], ["not a weight", "--theta-p-max"]),
+        (["simulate", "--gains", "a.json", "--gains", "b.json"], ["one controller"]),
+    ],
+)
+def test_moved_flags_are_refused_saying_what_to_use(capsys, argv, needles):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert all(n in err for n in needles), err
+
+
+def test_simulate_noise_seed_seeds_the_noise(capsys):
+    argv = ["simulate", "--T", "0.3", "--noise", "theta_b=0.02"]
+    runs = []
+    for seed in ("1", "1", "2"):
+        code, out, _ = run_cli(capsys, *argv, "--noise-seed", seed)
+        assert code == 0
+        runs.append(json.loads(out))
+    assert runs[0]["metrics"] == runs[1]["metrics"] != runs[2]["metrics"]
+    assert runs[0]["config"]["seed"] == 1  # the key the golden outputs were recorded with
+
+
+def test_plant_means_the_same_in_simulate_and_sweep(capsys, tmp_path):
+    """--plant (plant only) and the realism flags give one run the same numbers whether
+    simulate runs it or a one-point sweep does."""
+    common = ["--T", "0.5", "--plant", "l=0.35", "--plant", "b_w=0.2", "--tau-w-max", "40"]
+    common += ["--noise", "dtheta_b=0.05", "--noise-seed", "7", "--param", "b=0.05"]
+    code, out, _ = run_cli(capsys, "simulate", "--controller", "qsmc", "--omega-d", "5", *common)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["plant"] == {"l": 0.35, "b_w": 0.2}
+    assert doc["params"]["l"] == 0.3 and doc["params"]["b"] == 0.05  # the nominal model
+    sweep = ["sweep", "--controllers", "qsmc", "--theta-b0", "0.2:0.2:1", "--omega-d", "5"]
+    code, _, err = run_cli(capsys, *sweep, *common, "--quiet", "--out", str(tmp_path / "s"))
+    assert code == 0, err
+    ds = jaxchair.load_dataset(tmp_path / "s" / "sweep.nc")
+    for name, value in doc["metrics"].items():
+        swept = ds[name].sel(controller="qsmc").values.ravel()[0]
+        if isinstance(value, bool):
+            assert bool(swept) == value, name
+        elif value is not None:
+            np.testing.assert_allclose(swept, value, rtol=1e-12, atol=1e-15, err_msg=name)
