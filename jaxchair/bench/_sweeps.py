@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from jaxchair.bench._settings import BenchSettings
 
 # experiments/stability_grid.toml, repeated here because the bench runs from an installed
-# package, which has no experiments folder (tests/test_bench.py checks the two agree).
+# package, which has no experiments folder (tests/bench/test_bench.py checks the two agree).
 GRID_THETA_B0 = (-0.6, 0.6)
 GRID_DELTA_M_B = (-30.0, 40.0)
 GRID_OMEGA_D = 10.0

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import jaxchair as jc
 
-SCRIPT = Path(__file__).resolve().parent.parent / "experiments" / "comparison_study.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "comparison_study.py"
 
 
 def _study():

@@ -14,7 +14,7 @@ import pytest
 
 import jaxchair as jc
 
-from .helpers import random_params, random_states
+from ..helpers import random_params, random_states
 
 N = 64
 

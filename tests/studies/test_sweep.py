@@ -33,7 +33,7 @@ CLI_GRID = ["--theta-b0", "-0.3:0.3:3", "--delta-m-b", "-20:20:2", "--omega-d", 
 
 def env_with(**extra: str) -> dict[str, str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[1]), env.get("PYTHONPATH", "")])
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).parents[2]), env.get("PYTHONPATH", "")])
     env.update(extra)
     return env
 

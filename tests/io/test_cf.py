@@ -25,7 +25,7 @@ from jaxchair.sim._metrics import (
     METRIC_UNITS,
 )
 
-from .cf_checker import assert_cf_file
+from ..cf_checker import assert_cf_file
 
 T = 0.05
 GRID = jc.SweepSpec(

@@ -23,7 +23,7 @@ from jaxchair.cli import main
 from jaxchair.sim._realism import measure
 from jaxchair.studies.runner import run_scenario
 
-from .helpers import PAIRS, metrics_dict
+from ..helpers import PAIRS, metrics_dict
 
 DT = 1e-3
 SHORT = jc.SimConfig(T=0.3)

@@ -17,7 +17,7 @@ from jaxchair.io._files import gains_to_dict
 from jaxchair.io._store import check_folder, tune_inventory
 from jaxchair.studies import tune as tune_lib
 
-from .cf_checker import assert_cf_file
+from ..cf_checker import assert_cf_file
 
 SHORT = jc.SimConfig(T=0.3)
 SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)

@@ -22,7 +22,7 @@ from scipy.integrate import solve_ivp
 
 import jaxchair as jc
 
-from .helpers import PAIRS
+from ..helpers import PAIRS
 
 T, DT = 1.0, 1e-3
 ATOL = 5e-8

@@ -19,7 +19,7 @@ from jaxchair.control._riccati import lqr_gain, solve_continuous_are, solve_lyap
 from jaxchair.control.lqr import error_state, linearize_upright, weight_matrices
 from jaxchair.io._files import load_gains, save_gains
 
-from .helpers import random_params
+from ..helpers import random_params
 
 LQR = [("lqr_cm", "conventional"), ("lqr_pm", "pendulum")]
 IDS = ["lqr_cm", "lqr_pm"]

@@ -20,7 +20,7 @@ from jaxchair.bench._table import target_evidence
 from jaxchair.bench._targets import judge_target
 from jaxchair.bench._timing import _EngineRunner, paired_ratio, repeat_spread
 
-from .helpers import random_states
+from ..helpers import random_states
 
 CONFIG = jc.SimConfig(T=0.3)
 # The third scenario falls (at t = 0.248 s); the fourth is Case 1's inputs.
@@ -236,7 +236,7 @@ def test_bench_grid_is_the_stability_grid_spec():
     from jaxchair.bench._sweeps import grid_spec
     from jaxchair.studies.spec import load_spec_toml
 
-    toml = load_spec_toml(Path(__file__).parents[1] / "experiments" / "stability_grid.toml")
+    toml = load_spec_toml(Path(__file__).parents[2] / "experiments" / "stability_grid.toml")
     assert grid_spec((121, 71), 20.0, "float64") == toml
 
 

@@ -23,7 +23,7 @@ from jaxchair._xla.linalg import (
 )
 from jaxchair._xla.products import known_zero
 
-from .helpers import random_params, random_states
+from ..helpers import random_params, random_states
 
 MODEL_NAMES = ["conventional", "pendulum"]
 N_SAMPLES = 32

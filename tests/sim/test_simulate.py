@@ -9,7 +9,7 @@ import pytest
 
 import jaxchair as jc
 
-from .helpers import PAIRS, assert_metrics_close, metrics_dict
+from ..helpers import PAIRS, assert_metrics_close, metrics_dict
 
 DT = 1e-3
 SHORT = jc.SimConfig(T=0.5)

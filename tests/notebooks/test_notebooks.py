@@ -18,7 +18,7 @@ import ipykernel  # noqa: F401 - the kernel must be importable here, or the test
 import nbformat
 from nbclient import NotebookClient
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STABILITY = REPO / "notebooks" / "stability_regions.ipynb"
 SMALL_GRID = "N_THETA = 5\nN_MASS = 4\nT = 1.0"
 
