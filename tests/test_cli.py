@@ -17,6 +17,8 @@ import jaxchair
 from jaxchair.cli import UsageError, build_parser, main
 from jaxchair.cli._types import Axis, Grammar, parse_value
 
+pytestmark = pytest.mark.cli
+
 
 def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
@@ -191,6 +193,7 @@ def test_simulate_gains_file_round_trip(capsys, tmp_path, gains_files):
     }
 
 
+@pytest.mark.slow
 def test_reproduce_short_horizon_writes_everything(capsys, tmp_path):
     out_dir = tmp_path / "rep"
     code, out, _ = run_cli(capsys, "reproduce", "--out", str(out_dir), "--T", "1")
@@ -221,6 +224,7 @@ def test_reproduce_short_horizon_writes_everything(capsys, tmp_path):
     assert "Verdict: **does not hold**" in report
 
 
+@pytest.mark.slow
 def test_bench_quick_writes_table_and_json(capsys, tmp_path):
     out = tmp_path / "bench.json"
     code, printed, _ = run_cli(capsys, "bench", "--quick", "--out", str(out))
@@ -386,6 +390,7 @@ TUNE_STEP = ["tune", "--steps", "1", "--batch", "4", "--validation", "4", "--eva
 TUNE_STEP += ["--baseline", "none", "--heldout", "none", "--T", "1", "--quiet"]
 
 
+@pytest.mark.slow
 def test_tune_tau_w_max_clips_the_wheel_torque(capsys, tmp_path):
     """As in simulate and sweep, --tau-w-max saturates the actuator (in training, validation
     and the check run); the objective judges against its own --limit-tau-w."""
@@ -446,6 +451,7 @@ def test_simulate_noise_seed_seeds_the_noise(capsys):
     assert runs[0]["config"]["seed"] == 1  # the key the golden outputs were recorded with
 
 
+@pytest.mark.slow
 def test_plant_means_the_same_in_simulate_and_sweep(capsys, tmp_path):
     """--plant (plant only) and the realism flags give one run the same numbers whether
     simulate runs it or a one-point sweep does."""
