@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
                 jc.GridAxis("delta_m_b", lo, hi, count),
             ),
             fixed={"omega_d": 10.0},
-            T=args.T,
+            config=jc.SimConfig(T=args.T),
         )
 
     load_start = os.getloadavg()
@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
                 jc.GridAxis("delta_m_b", a - 0.1, b + 0.1, points),
             ),
             fixed={"omega_d": 10.0},
-            T=args.T,
+            config=jc.SimConfig(T=args.T),
         )
         inside = jc.run_sweep(look, progress=False)["balanced"].values.ravel()
         return {

@@ -156,11 +156,13 @@ def condition_spec(
     return jc.SweepSpec(
         controllers=(controller,),
         grid=axes,
-        fixed={"omega_d": OMEGA_D, **cond.get("fixed", {})},
-        T=T,
-        control_every=cond.get("control_every", 1),
-        delay_periods=cond.get("delay_periods", 0),
-        noise_seed=cond.get("noise_seed", 0),
+        fixed={"omega_d": OMEGA_D},
+        config=jc.SimConfig(
+            T=T,
+            control_every=cond.get("control_every", 1),
+            delay_periods=cond.get("delay_periods", 0),
+        ),
+        realism=jc.Realism(**cond.get("fixed", {}), noise_seed=cond.get("noise_seed", 0)),
     )
 
 

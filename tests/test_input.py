@@ -25,6 +25,7 @@ from jaxchair import cli
 from jaxchair._validate import MAX_DEPTH, loads_json, loads_toml, nesting_depth
 from jaxchair.io._files import read_gains_file, save_gains
 from jaxchair.physics._params import PARAM_NAMES
+from jaxchair.sim import SimConfig
 from jaxchair.studies.spec import GRID_KEYS, RANDOM_KEYS, SweepSpec, _toml_layout
 
 # -- strategies -----------------------------------------------------------------------
@@ -52,10 +53,12 @@ plausible = st.sampled_from(
 anything = st.one_of(values, plausible)
 
 FIELDS = [f.name for f in dataclasses.fields(SweepSpec)]
+CONFIG_FIELDS = [f.name for f in dataclasses.fields(jc.SimConfig)]
+REALISM_FIELDS = [f.name for f in dataclasses.fields(jc.Realism)]
 BASE_SPEC = {
     "controllers": ["qsmc"],
     "grid": [{"name": "theta_b0", "start": 0.0, "stop": 0.1, "count": 2}],
-    "T": 0.01,
+    "config": {"T": 0.01},
 }
 INPUT_NAMES = ["theta_b0", "omega_d", "delta_m_b", "l", "m_b", "tau_w_max", "noise_theta_b", "c1"]
 
@@ -69,10 +72,18 @@ def spec_documents(draw: st.DrawFn) -> dict:
         doc["random"] = [{"name": "theta_b0", "distribution": "uniform", "a": 0.0, "b": 0.1}]
         doc["samples"] = 3
     for _ in range(draw(st.integers(1, 3))):
-        where = draw(st.sampled_from(["top", "axis", "fixed", "params", "gains"]))
+        where = draw(
+            st.sampled_from(["top", "axis", "fixed", "params", "gains", "config", "realism"])
+        )
         value = draw(anything)
-        if where == "top":
-            doc[draw(st.sampled_from(FIELDS) | st.text(max_size=4))] = value
+        if where == "top":  # today's fields, or the first layout's flat names
+            names = FIELDS + CONFIG_FIELDS + REALISM_FIELDS
+            doc[draw(st.sampled_from(names) | st.text(max_size=4))] = value
+        elif where in ("config", "realism"):
+            entries = doc.setdefault(where, {})
+            names = CONFIG_FIELDS if where == "config" else REALISM_FIELDS
+            if isinstance(entries, dict):
+                entries[draw(st.sampled_from(names) | st.text(max_size=3))] = value
         elif where == "axis":
             design = "grid" if doc.get("grid") else "random"
             axes = doc.get(design)
@@ -108,11 +119,12 @@ def test_spec_documents_are_accepted_and_round_trip_or_refused(doc):
     again = SweepSpec.from_dict(json.loads(spec.to_json()))
     assert again == spec and again.to_json() == spec.to_json()
     # Accepted values have exactly the documented types (no bool standing for a number).
-    for name in ("T", "dt", "theta_fall", "theta_p_max", "memory_budget_mb"):
-        assert type(getattr(spec, name)) is float, name
-    for name in ("samples", "seed", "noise_seed", "control_every", "delay_periods"):
-        assert type(getattr(spec, name)) is int, name
-    assert type(spec.motor_reaction) is bool
+    assert type(spec.memory_budget_mb) is float
+    for name in ("T", "dt", "theta_fall", "theta_p_max"):
+        assert type(getattr(spec.config, name)) is float, name
+    for value in (spec.samples, spec.seed, spec.config.control_every, spec.config.delay_periods):
+        assert type(value) is int
+    assert type(spec.realism.noise_seed) is int and type(spec.realism.motor_reaction) is bool
     assert all(type(v) is float and math.isfinite(v) for v in spec.fixed.values())
     assert all(type(v) is float for g in spec.gains.values() for v in g.values())
 
@@ -242,11 +254,10 @@ def test_spec_api_names_the_field(make, needle):
 def test_numpy_scalars_are_accepted_as_numbers():
     spec = SweepSpec(
         grid=(jc.GridAxis("theta_b0", np.float32(0.0), np.float64(0.1), np.int64(2)),),
-        T=np.float32(0.5),
-        control_every=np.int64(1),
         chunk_size=np.int32(2),
+        config=SimConfig(T=np.float32(0.5), control_every=np.int64(1)),
     )
-    assert spec.T == 0.5 and type(spec.grid[0].count) is int and spec.chunk_size == 2
+    assert spec.config.T == 0.5 and type(spec.grid[0].count) is int and spec.chunk_size == 2
     config = jc.SimConfig(T=np.float32(0.5), control_every=np.int64(5))
     assert config.n_steps == 500 and type(config.control_every) is int
 
@@ -495,8 +506,8 @@ def _cli(capsys, *argv: str) -> tuple[int, str]:
         (["simulate", "--T", "1e12"], "a run may have at most"),
         (["simulate", "--T", "0.01", "--delay-periods", "1000000000"], "longer than the run"),
         (["sweep", "--theta-b0", "0:0.1:2", "--T", "1e12"], "a run may have at most"),
-        (["tune", "--param", "m_w=-1:1"], "PhysicalParams.m_w"),
-        (["tune", "--param", "r=0"], "PhysicalParams.r"),
+        (["tune", "--plant", "m_w=-1:1"], "PhysicalParams.m_w"),
+        (["tune", "--plant", "r=0"], "PhysicalParams.r"),
         (["tune", "--delta-m-b", "-60:0"], "PhysicalParams.m_b"),
         (["reproduce", "--gains", "lqr.json"], "does not apply"),
         (["simulate", "--T", "0.01", "--out", "/proc/jaxchair/x.npz"], "cannot be written"),
@@ -521,11 +532,11 @@ def _cli(capsys, *argv: str) -> tuple[int, str]:
         (["sweep", "--delta-m-b", "-60:0:3", "--T", "0.01"], "swept values out of range"),
         (["boundary", "--theta-b0", "0:1:3", "--search", "theta_b0", "--tol", "1e-300"], "finer"),
         (["tune", "--risk", "cvar:nan"], "needs a finite number"),
-        (["tune", "--param", "m_b=40:60"], "an m_b range or a delta_m_b range, not both"),
+        (["tune", "--plant", "m_b=40:60"], "an m_b range or a delta_m_b range, not both"),
         (["tune", "--tune", "rho1", "--gains", "flat.json"], "from a value <= 0"),
         (["sweep", "--spec", "/dev/zero"], "larger than 64 MiB"),
         (["simulate", "--gains", "/dev/zero"], "larger than 64 MiB"),
-        (["simulate", "--seed", str(2**70)], "a seed must be < 2^32"),
+        (["simulate", "--noise-seed", str(2**70)], "a seed must be < 2^32"),
         (
             [
                 "sweep",
@@ -566,7 +577,11 @@ def test_plot_refuses_what_is_not_a_sweep(capsys, tmp_path):
     for path, needle in ((garbage, "not a readable NetCDF"), (foreign, "not a jaxchair sweep")):
         code, err = _cli(capsys, "plot", str(path))
         assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
-    spec = SweepSpec(controllers=("qsmc",), grid=(jc.GridAxis("theta_b0", 0.0, 0.1, 2),), T=0.01)
+    spec = SweepSpec(
+        controllers=("qsmc",),
+        grid=(jc.GridAxis("theta_b0", 0.0, 0.1, 2),),
+        config=SimConfig(T=0.01),
+    )
     ds = jc.run_sweep(spec, progress=False)
     ds.drop_vars("fell").to_netcdf(tmp_path / "partial.nc")
     code, err = _cli(capsys, "plot", str(tmp_path / "partial.nc"))

@@ -56,7 +56,7 @@ def engine_cost(engine: Any) -> dict[str, Any]:
     fn = engine.compile(CONTROLLER)
     n_dev = len(engine.devices)
     per_device = engine.chunk_size / n_dev
-    steps = engine.spec.sim_config.n_steps
+    steps = engine.spec.config.n_steps
     out: dict[str, Any] = {"devices": n_dev, "steps": steps}
     try:
         cost = _first(fn.cost_analysis())

@@ -27,6 +27,7 @@ IMPLEMENTATIONS = ("jaxchair", "numpy", "scipy", "diffrax")
 
 def bench_spec(n: int, steps: int, precision: str, seed: int = 0) -> Any:
     """The benchmark's `SweepSpec`: `n` random scenarios, a horizon of `steps` steps."""
+    from jaxchair.sim import SimConfig
     from jaxchair.studies.spec import RandomAxis, SweepSpec
 
     return SweepSpec(
@@ -38,8 +39,7 @@ def bench_spec(n: int, steps: int, precision: str, seed: int = 0) -> Any:
         samples=n,
         seed=seed,
         fixed={"omega_d": OMEGA_D},
-        T=steps * DT,
-        dt=DT,
+        config=SimConfig(T=steps * DT, dt=DT),
         precision=precision,
         chunk_size=n,
     )

@@ -63,6 +63,7 @@ def measure_sweeps(s: BenchSettings, engine_ok: bool, say: Callable[[str], None]
 
 def grid_spec(counts: tuple[int, int], T: float, precision: str) -> Any:
     """The stability grid's `SweepSpec` with `counts` = (θ_b0 values, Δm_b values)."""
+    from jaxchair.sim import SimConfig
     from jaxchair.studies.spec import GridAxis, SweepSpec
 
     return SweepSpec(
@@ -72,7 +73,7 @@ def grid_spec(counts: tuple[int, int], T: float, precision: str) -> Any:
             GridAxis("delta_m_b", *GRID_DELTA_M_B, counts[1]),
         ),
         fixed={"omega_d": GRID_OMEGA_D},
-        T=T,
+        config=SimConfig(T=T),
         precision=precision,
     )
 

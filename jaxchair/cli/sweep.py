@@ -112,8 +112,6 @@ def _random_axis(text: str) -> dict[str, Any]:
 SPEC_SETTINGS = (
     "samples",
     "seed",
-    "noise_seed",
-    "motor_reaction",
     "chunk_size",
     "memory_budget_mb",
 )
@@ -121,15 +119,28 @@ SPEC_SETTINGS = (
 
 def build_sweep_spec(args: argparse.Namespace) -> Any:
     """The `SweepSpec` of `jaxchair sweep`: a TOML file, if given, overridden by flags."""
-    from jaxchair.studies.spec import SweepSpec, read_spec_toml
+    from jaxchair.sim import REALISM_FIELDS
+    from jaxchair.studies.spec import SweepSpec, read_spec_toml, upgrade_layout
 
-    d = dict(read_spec_toml(args.spec) if args.spec else {})
+    # The file in today's layout ([config], [realism] tables), so flags merge into them.
+    d = upgrade_layout(dict(read_spec_toml(args.spec) if args.spec else {}))
     grid, fixed = _design(args)
     if grid or args.random:  # axes given as flags replace the file's design
         d["grid"], d["random"] = grid, args.random
         d.setdefault("samples", 0)
+    realism = {k: v for k, v in fixed.items() if k in REALISM_FIELDS}
+    realism.update(
+        {
+            k: getattr(args, k)
+            for k in ("noise_seed", "motor_reaction")
+            if getattr(args, k, None) is not None
+        }
+    )
+    fixed = {k: v for k, v in fixed.items() if k not in REALISM_FIELDS}
     if fixed:
         d["fixed"] = {**d.get("fixed", {}), **fixed}
+    if realism:
+        d["realism"] = {**d.get("realism", {}), **realism}
     if args.param:
         d["params"] = {**d.get("params", {}), **_options.nominal_values(args)}
     if args.controllers is not None:
@@ -139,7 +150,11 @@ def build_sweep_spec(args: argparse.Namespace) -> Any:
 
         gains = _options.load_gains_files(args.gains)
         d["gains"] = {**d.get("gains", {}), **{c: gains_to_dict(g) for c, g in gains.items()}}
-    d.update(_options.config_values(args))
+    config = _options.config_values(args)
+    if "precision" in config:  # the sweep's, not a SimConfig field
+        d["precision"] = config.pop("precision")
+    if config:
+        d["config"] = {**d.get("config", {}), **config}
     d.update({k: getattr(args, k) for k in SPEC_SETTINGS if getattr(args, k) is not None})
     if not (d.get("grid") or d.get("random")):
         raise UsageError(

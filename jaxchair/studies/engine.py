@@ -25,7 +25,7 @@ from jaxchair.sim._metrics import (
     METRIC_NAMES,
 )
 from jaxchair.sim._realism import realism_objects, sensing_key
-from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec
+from jaxchair.studies.spec import SweepSpec
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario;
 # the margin covers the inputs, the 20 result arrays, their host copies and the chunk file
@@ -51,17 +51,18 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
     which realism options are compiled in).
     """
     controller = get_controller(controller_name)
-    model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.motor_reaction)
+    model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.realism.motor_reaction)
     nominal = TABLE_2.replace(**spec.params)
     base_gains = {**gains_to_dict(controller.default_gains), **spec.gains.get(controller_name, {})}
-    config = spec.sim_config
+    config = spec.config
     dtype = _dtype(spec)
-    fixed = {**SCENARIO_DEFAULTS, **spec.fixed}
+    fixed = spec.scenario_values
+    plant_deltas = spec.realism.plant_deltas or None
     has_actuators, has_noise = spec.has_actuators, spec.has_noise
 
     def one(point: dict[str, Any]):
         values = {**fixed, **point}
-        key = sensing_key(spec.noise_seed, point[INDEX]) if has_noise else None
+        key = sensing_key(spec.realism.noise_seed, point[INDEX]) if has_noise else None
         actuators, sensing = realism_objects(values, has_actuators, has_noise, key)
         scenario = make_scenario(
             model,
@@ -69,6 +70,7 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
             omega_d=values["omega_d"],
             delta_m_b=values["delta_m_b"],
             nominal=nominal,
+            plant_deltas=plant_deltas,
             dtype=dtype,
             actuators=actuators,
             sensing=sensing,
@@ -93,13 +95,13 @@ def bytes_per_scenario(spec: SweepSpec) -> int:
     """Working memory of one scenario of a chunk: `BYTES_PER_SCENARIO` plus the carried
     buffer of delayed measurements (of up to 3 coordinates: the pendulum model)."""
     itemsize = jnp.dtype(_dtype(spec)).itemsize
-    return BYTES_PER_SCENARIO + spec.sim_config.delay_buffer_bytes(3, itemsize)
+    return BYTES_PER_SCENARIO + spec.config.delay_buffer_bytes(3, itemsize)
 
 
 def check_sweep_memory(spec: SweepSpec, chunk_size: int) -> None:
     """Refuse, before computing, a sweep whose chunks or results would not fit in memory."""
     check_memory(
-        f"a chunk of {chunk_size} scenarios (delay buffer of {spec.delay_periods} periods)",
+        f"a chunk of {chunk_size} scenarios (delay buffer of {spec.config.delay_periods} periods)",
         chunk_size * bytes_per_scenario(spec),
     )
     # The points, every controller's metrics, and the labelled dataset's copy of them.

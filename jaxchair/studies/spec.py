@@ -17,12 +17,12 @@ import numpy as np
 
 from jaxchair._validate import (
     MAX_SEED,
-    boolean,
     integer,
     loads_toml,
     number,
     numbers,
     sequence,
+    show,
     string,
     table,
 )
@@ -35,7 +35,7 @@ from jaxchair.sim._realism import (
     NOISE_NAMES,
     REALISM_LONG_NAMES,
     REALISM_UNITS,
-    check_realism,
+    Realism,
 )
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
@@ -120,19 +120,17 @@ class SweepSpec:
     - `fixed`: values of inputs that are not swept. Axis and fixed names are SPEC's:
       `theta_b0`, `omega_d`, `delta_m_b`; a physical parameter name (the plant's value,
       the controller keeps its nominal model), e.g. `l` (rider height) with `delta_m_b`,
-      or the friction `b_w`, `b_p`; a realism magnitude: `tau_w_max`, `tau_p_max` (N·m),
-      `motor_lag` (s), `noise_theta_b`, `noise_theta_w`, `noise_theta_p`,
-      `noise_dtheta_b`, `noise_dtheta_w`, `noise_dtheta_p` (stds); a gain name (for every
-      swept controller). Actuators are compiled in only if a limit or the lag is named,
-      noise only if a noise std is swept or fixed nonzero.
+      or the friction `b_w`, `b_p`; a gain name (for every swept controller). An axis may
+      also sweep a realism magnitude (`tau_w_max`, `motor_lag`, `noise_theta_b`, ...);
+      fixed ones belong to `realism`.
     - `params`: nominal physical parameters (plant and controller), e.g. `{"b": 0.1}`.
     - `gains`: controller name -> gains not swept (the rest are the paper's).
-    - `T`, `dt`, `control_every`, `delay_periods`, `theta_fall`, `theta_p_max`: as in
-      `SimConfig`.
-    - `noise_seed`: scenario i's noise key is `sensing_key(noise_seed, i)` (i the flat
-      scenario index, the same for every controller).
+    - `config`: how each run is integrated and judged (`SimConfig`).
+    - `realism`: the options beyond the paper every scenario shares (`Realism`); scenario
+      i's noise key is `sensing_key(realism.noise_seed, i)`, i the flat scenario index.
+      Actuators are compiled in only if a limit or the lag is swept or set, noise only if
+      a std is swept or set nonzero.
     - `precision`: `"float64"` (default) or `"float32"`.
-    - `motor_reaction`: the plant option of SPEC.
     - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
     """
 
@@ -144,15 +142,9 @@ class SweepSpec:
     fixed: dict[str, float] = dataclasses.field(default_factory=dict)
     params: dict[str, float] = dataclasses.field(default_factory=dict)
     gains: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
-    T: float = 20.0
-    dt: float = 1e-3
-    control_every: int = 1
-    delay_periods: int = 0
-    theta_fall: float = math.pi / 2
-    theta_p_max: float = math.pi / 2
-    noise_seed: int = 0
+    config: SimConfig = SimConfig()
+    realism: Realism = Realism()
     precision: str = "float64"
-    motor_reaction: bool = False
     chunk_size: int | None = None
     memory_budget_mb: float = 1024.0
 
@@ -175,33 +167,27 @@ class SweepSpec:
     def n_points(self) -> int:
         return int(np.prod([a.count for a in self.grid])) if self.grid else self.samples
 
-    def _named(self, names: tuple[str, ...]) -> list[str]:
-        return [n for n in names if n in self.axes or n in self.fixed]
-
     @property
     def has_actuators(self) -> bool:
-        """Whether the rollout models actuators (a limit or the lag is swept or fixed)."""
-        return bool(self._named(ACTUATOR_NAMES))
+        """Whether the rollout models actuators (a limit or the lag is swept or set)."""
+        return self.realism.has_actuators or any(n in self.axes for n in ACTUATOR_NAMES)
 
     @property
     def has_noise(self) -> bool:
-        """Whether the rollout draws noise (a std is swept, or fixed nonzero)."""
-        return any(n in self.axes or self.fixed.get(n, 0.0) != 0 for n in NOISE_NAMES)
+        """Whether the rollout draws noise (a std is swept, or set nonzero)."""
+        return self.realism.has_noise or any(n in self.axes for n in NOISE_NAMES)
 
     @property
-    def sim_config(self) -> SimConfig:
-        return SimConfig(
-            T=self.T,
-            dt=self.dt,
-            control_every=self.control_every,
-            delay_periods=self.delay_periods,
-            theta_fall=self.theta_fall,
-            theta_p_max=self.theta_p_max,
-        )
+    def scenario_values(self) -> dict[str, float]:
+        """Every scenario's values of the inputs that are not swept: SPEC's defaults, then
+        `fixed`, then the realism magnitudes."""
+        return {**SCENARIO_DEFAULTS, **self.fixed, **self.realism.magnitudes}
 
     # -- (de)serialisation --------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["config"] = dataclasses.asdict(self.config)
+        d["realism"] = self.realism.to_dict()
         d["controllers"] = list(self.controllers)
         d["grid"] = [dataclasses.asdict(a) for a in self.grid]
         d["random"] = [dataclasses.asdict(a) for a in self.random]
@@ -213,7 +199,11 @@ class SweepSpec:
     @classmethod
     def from_dict(cls, d: Any) -> SweepSpec:
         """A spec from plain data (JSON, TOML via `read_spec_toml`), checked strictly."""
+        d = upgrade_layout(table("sweep spec", d))
         d = table("sweep spec", d, known=[f.name for f in dataclasses.fields(cls)])
+        config = table("sweep spec: config", d.get("config", {}), known=_CONFIG_FIELDS)
+        d["config"] = SimConfig(**config)
+        d["realism"] = Realism.from_dict(table("sweep spec: realism", d.get("realism", {})))
         for field, kind, keys in (
             ("grid", GridAxis, GRID_KEYS),
             ("random", RandomAxis, RANDOM_KEYS),
@@ -223,6 +213,30 @@ class SweepSpec:
         if "controllers" in d:
             d["controllers"] = tuple(sequence("sweep spec: controllers", d["controllers"]))
         return cls(**d)
+
+
+_CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
+_REALISM_FIELDS = tuple(f.name for f in dataclasses.fields(Realism))
+
+
+def upgrade_layout(d: dict[str, Any]) -> dict[str, Any]:
+    """A spec document of the first, flat layout (`T`, `noise_seed`, ... at the top level,
+    realism magnitudes in `fixed`; results written before 0.2) in today's: the config's
+    and the realism's names move into their tables. A document of today's passes as is."""
+    d = dict(d)
+    config = {k: d.pop(k) for k in _CONFIG_FIELDS if k in d}
+    realism = {k: d.pop(k) for k in _REALISM_FIELDS if k in d}
+    if isinstance(d.get("fixed"), dict):
+        fixed = dict(d["fixed"])
+        realism.update({k: fixed.pop(k) for k in REALISM_INPUTS if k in fixed})
+        d["fixed"] = fixed
+    for key, moved in (("config", config), ("realism", realism)):
+        if moved:
+            if key in d:
+                names = ", ".join(moved)
+                raise ValueError(f"sweep spec: {names} belong(s) in [{key}], given beside it")
+            d[key] = moved
+    return d
 
 
 GRID_KEYS = ("name", "start", "stop", "count")
@@ -258,13 +272,13 @@ def _normalise(spec: SweepSpec) -> None:
                 raise ValueError(
                     f"sweep spec: {field}[{i}]: expected a {kind.__name__}, got {axis!r}"
                 )
-    for name in ("samples", "control_every", "delay_periods"):
-        low = 1 if name == "control_every" else 0
-        put(name, integer(f"sweep spec: {name}", getattr(spec, name), low=low))
-    for name in ("seed", "noise_seed"):
-        put(name, integer(f"sweep spec: {name}", getattr(spec, name), high=MAX_SEED))
-    for name in ("T", "dt", "theta_fall", "theta_p_max"):
-        put(name, number(f"sweep spec: {name}", getattr(spec, name), positive=True))
+    put("samples", integer("sweep spec: samples", spec.samples))
+    put("seed", integer("sweep spec: seed", spec.seed, high=MAX_SEED))
+    for name, kind in (("config", SimConfig), ("realism", Realism)):
+        if not isinstance(getattr(spec, name), kind):
+            raise ValueError(
+                f"sweep spec: {name}: expected a {kind.__name__}, got {show(getattr(spec, name))}"
+            )
     put(
         "memory_budget_mb",
         number("sweep spec: memory_budget_mb", spec.memory_budget_mb, positive=True),
@@ -279,7 +293,6 @@ def _normalise(spec: SweepSpec) -> None:
         },
     )
     put("precision", string("sweep spec: precision", spec.precision, PRECISIONS))
-    put("motor_reaction", boolean("sweep spec: motor_reaction", spec.motor_reaction))
     if spec.chunk_size is not None:
         put("chunk_size", integer("sweep spec: chunk_size", spec.chunk_size, low=1))
 
@@ -329,14 +342,24 @@ def _validate(spec: SweepSpec) -> None:
             f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"
         )
     for name in spec.fixed:
+        if name in REALISM_INPUTS:
+            raise ValueError(
+                f"sweep spec: fixed: {name!r} is a realism option: give it as "
+                f"realism=Realism({name}=...) ([realism] in a file)"
+            )
         if name not in known:
             raise ValueError(f"sweep spec: unknown fixed input {name!r}; known: {', '.join(known)}")
         if name in seen:
             raise ValueError(f"sweep spec: {name!r} is both swept and fixed")
-    try:  # fixed realism magnitudes must be in range (limits, lag and stds >= 0)
-        check_realism(spec.fixed)
-    except ValueError as exc:
-        raise ValueError(f"sweep spec: fixed: {exc}") from None
+    for name in spec.realism.magnitudes:
+        if name in seen:
+            raise ValueError(f"sweep spec: {name!r} is both swept and set in realism")
+    for name in spec.realism.plant_deltas:
+        if name in seen or name in spec.fixed:
+            raise ValueError(
+                f"sweep spec: the plant's {name!r} is set (axis or fixed) and changed by "
+                "realism.plant_deltas: give one of the two"
+            )
     nominal = TABLE_2.replace(**spec.params)
     for controller, values in spec.gains.items():
         if controller not in spec.controllers:
@@ -347,16 +370,16 @@ def _validate(spec: SweepSpec) -> None:
     plant = nominal.replace(**plant_fixed)
     if "delta_m_b" in spec.fixed:
         plant.replace(m_b=plant.m_b + spec.fixed["delta_m_b"])
-    spec.sim_config  # noqa: B018 - validates T, dt, control_every, delay, thresholds
 
 
 def read_spec_toml(path: str | Path) -> dict[str, Any]:
     """A TOML sweep spec as the dict `SweepSpec.from_dict` takes (types checked there).
 
-    Layout: top-level settings (`controllers`, `T`, `dt`, `precision`, ...), a `[grid]`
-    table `name = [start, stop, count]`, or a `[random]` table with `samples`, `seed` and
+    Layout: top-level settings (`controllers`, `precision`, ...), a `[grid]` table
+    `name = [start, stop, count]`, or a `[random]` table with `samples`, `seed` and
     `name = {distribution = "uniform", low = .., high = ..}` (normal: `mean`, `std`),
-    `[fixed]`, `[params]` and `[gains.CONTROLLER]` tables. See `experiments/*.toml`.
+    `[fixed]`, `[params]`, `[config]` (`SimConfig`'s fields), `[realism]` (`Realism`'s)
+    and `[gains.CONTROLLER]` tables. See `experiments/*.toml`.
     `samples` and `seed` may also stand at the top level, but not in both places.
     """
     doc = dict(read_document(path, "spec file", loads_toml, tomllib.TOMLDecodeError))

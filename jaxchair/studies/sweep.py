@@ -57,7 +57,7 @@ from jaxchair.sim._metrics import (
 )
 from jaxchair.sim._realism import check_realism
 from jaxchair.studies.engine import Engine, _dtype, check_sweep_memory, default_chunk_size
-from jaxchair.studies.spec import LONG_NAMES, SCENARIO_DEFAULTS, UNITS, SweepSpec
+from jaxchair.studies.spec import LONG_NAMES, UNITS, SweepSpec
 
 RUN_FILE = "run.json"
 DATASET_FILE = "sweep.nc"
@@ -107,7 +107,7 @@ def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
     def column(value: Any) -> np.ndarray:
         return np.broadcast_to(np.asarray(value, dtype=float), (n,))
 
-    values = {**SCENARIO_DEFAULTS, **spec.fixed, **points}
+    values = {**spec.scenario_values, **points}
     plant = {k: column(values[k]) for k in PARAM_NAMES if k in values}
     plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
     try:
@@ -291,7 +291,7 @@ def run_sweep(
     chunk_size = default_chunk_size(spec, len(devices))
     check_sweep_memory(spec, chunk_size)
     if progress:  # the size of the job, before any of it is done (a mistyped size shows)
-        steps = spec.sim_config.n_steps
+        steps = spec.config.n_steps
         work = spec.n_points * len(spec.controllers) * steps
         print(
             f"jaxchair: {spec.n_points} scenarios x {len(spec.controllers)} controllers x "

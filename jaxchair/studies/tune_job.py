@@ -29,7 +29,7 @@ from jaxchair.io._store import (
 )
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._realism import realism_objects
+from jaxchair.sim._realism import Realism, realism_objects
 from jaxchair.studies.tune import (
     RISKS,
     ScenarioBox,
@@ -213,7 +213,6 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
     n_theta, n_mass = job.heldout
     fixed = {"omega_d": 0.5 * sum(ranges["omega_d"])}
     fixed.update({k: 0.5 * (lo + hi) for k, (lo, hi) in ranges.items() if k in job.box.params})
-    fixed.update(job.box.realism)
     return SweepSpec(
         controllers=(job.controller,),
         grid=(
@@ -222,12 +221,14 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
         ),
         fixed=fixed,
         gains={job.controller: gains_to_dict(gains)},
-        T=job.T,
-        dt=job.dt,
-        theta_p_max=job.objective.theta_p_max,
-        control_every=job.control_every,
-        delay_periods=job.delay_periods,
-        motor_reaction=job.motor_reaction,
+        config=SimConfig(
+            T=job.T,
+            dt=job.dt,
+            theta_p_max=job.objective.theta_p_max,
+            control_every=job.control_every,
+            delay_periods=job.delay_periods,
+        ),
+        realism=Realism(**job.box.realism, motor_reaction=job.motor_reaction),
     )
 
 

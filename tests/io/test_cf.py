@@ -31,7 +31,7 @@ T = 0.05
 GRID = jc.SweepSpec(
     grid=(jc.GridAxis("theta_b0", -0.2, 0.2, 3), jc.GridAxis("delta_m_b", -10.0, 10.0, 3)),
     fixed={"omega_d": 10.0},
-    T=T,
+    config=jc.SimConfig(T=T),
 )
 RANDOM = jc.SweepSpec(
     random=(
@@ -40,7 +40,7 @@ RANDOM = jc.SweepSpec(
     ),
     samples=3,
     seed=1,
-    T=T,
+    config=jc.SimConfig(T=T),
 )
 
 
@@ -96,8 +96,8 @@ def test_boundary_file_is_cf_and_reads_back_identical(tmp_path):
     spec = jc.SweepSpec(
         grid=(jc.GridAxis("theta_b0", 0.0, 0.2, 2), jc.GridAxis("delta_m_b", -10.0, 10.0, 3)),
         fixed={"omega_d": 10.0},
-        T=T,
         controllers=("hsmc",),
+        config=jc.SimConfig(T=T),
     )
     ds = jc.find_boundary(spec, "delta_m_b", 5.0, progress=False)
     path = tmp_path / "boundary.nc"

@@ -36,11 +36,10 @@ SPEC = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
     grid=(jc.GridAxis("theta_b0", -0.3, 0.3, 6),),
     fixed={"omega_d": 10.0},
-    T=0.05,
-    dt=1e-3,
     chunk_size=2,
+    config=jc.SimConfig(T=0.05, dt=1e-3),
 )
-OTHER = dataclasses.replace(SPEC, T=0.06)  # another sweep, same chunk size
+OTHER = dataclasses.replace(SPEC, config=jc.SimConfig(T=0.06))  # another sweep, same chunk size
 ARGV = ["sweep", "--theta-b0=-0.3:0.3:6", "--omega-d", "10", "--T", "0.05", "--dt", "0.001"]
 ARGV += ["--chunk-size", "2", "--quiet"]
 CHUNK = "chunks/qsmc-000001.npz"
@@ -570,7 +569,10 @@ def test_save_dataset_leaves_no_temporary_file_on_failure(tmp_path, reference, m
 
 def test_chunk_size_is_capped_at_the_scenario_count():
     spec = dataclasses.replace(
-        SPEC, grid=(jc.GridAxis("theta_b0", 0, 0.2, 5),), chunk_size=10**8, T=0.01
+        SPEC,
+        grid=(jc.GridAxis("theta_b0", 0, 0.2, 5),),
+        chunk_size=10**8,
+        config=jc.SimConfig(T=0.01),
     )
     assert default_chunk_size(spec, 1) == 5 and default_chunk_size(spec, 2) == 6
     assert jc.run_sweep(spec, progress=False).attrs["chunk_size"] == 5 * len(jax.local_devices())

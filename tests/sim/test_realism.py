@@ -316,15 +316,15 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
     """`l` with `delta_m_b` (a taller, heavier rider), friction and realism axes in one sweep;
     every point equals the single run (noise key fold_in(noise_seed, flat index))."""
     spec = jc.SweepSpec(
-        controllers=("hsmc",),  # qsmc: test_sweep_cli_realism_axes
+        controllers=("hsmc",),
         grid=(
             jc.GridAxis("l", 0.3, 0.36, 2),
             jc.GridAxis("delta_m_b", 0.0, 10.0, 2),
             jc.GridAxis("noise_theta_b", 0.0, 0.01, 2),
         ),
-        fixed={"omega_d": 10.0, "tau_w_max": 60.0, "b_w": 0.3},
-        T=0.2,
-        noise_seed=4,
+        fixed={"omega_d": 10.0, "b_w": 0.3},
+        config=jc.SimConfig(T=0.2),
+        realism=jc.Realism(tau_w_max=60.0, noise_seed=4),
     )
     assert spec.has_actuators and spec.has_noise
     ds = jc.run_sweep(spec, progress=False)
@@ -339,7 +339,7 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
                 omega_d=10.0,
                 delta_m_b=dm,
                 plant_deltas={"l": l - 0.3, "b_w": 0.3},
-                config=spec.sim_config,
+                config=spec.config,
                 record=False,
                 actuators=jc.Actuators(tau_w_max=60.0),
                 sensing=jc.Sensing(noise_theta_b=noise, key=jc.sim.sensing_key(4, flat)),
@@ -359,17 +359,22 @@ def test_rider_height_and_mass_sweep_with_realism_axes():
 @pytest.mark.parametrize(
     ("kwargs", "needle"),
     [
-        ({"fixed": {"tau_w_max": -1.0}}, "Actuators.tau_w_max"),
-        ({"fixed": {"noise_dtheta_b": -0.1}}, "Sensing.noise_dtheta_b"),
+        ({"tau_w_max": -1.0}, "tau_w_max: must be >= 0"),
+        ({"noise_dtheta_b": -0.1}, "noise_dtheta_b: must be >= 0"),
         ({"delay_periods": 1.5}, "delay_periods: must be an integer"),
         ({"noise_seed": -1}, "noise_seed: must be an integer"),
-        ({"T": 0.3, "control_every": 7}, "control periods"),
+        ({"control_every": 7}, "control periods"),
+        ({"fixed": {"tau_w_max": 60.0}}, "a realism option"),
     ],
 )
 def test_bad_realism_spec_refused(kwargs, needle):
-    spec = {"grid": (jc.GridAxis("theta_b0", 0.0, 0.1, 2),), "T": 0.3, **kwargs}
+    # A document: the config's and realism's names in the flat layout, moved by the reader.
+    spec = {"grid": [{"name": "theta_b0", "start": 0.0, "stop": 0.1, "count": 2}], "T": 0.3}
     with pytest.raises(ValueError, match=needle):
-        jc.SweepSpec(**spec)
+        if "fixed" in kwargs:
+            jc.SweepSpec(grid=(jc.GridAxis("theta_b0", 0.0, 0.1, 2),), **kwargs)
+        else:
+            jc.SweepSpec.from_dict({**spec, **kwargs})
 
 
 def test_swept_negative_limit_refused_before_compute():
@@ -398,13 +403,13 @@ def test_simulate_cli_realism_options(capsys):
     argv = ["simulate", "--T", "0.2", "--tau-w-max", "30", "--tau-p-max", "2"]
     argv += ["--motor-lag", "0.01", "--noise", "theta_b=0.01", "--noise", "dtheta_b=0.05"]
     argv += ["--noise-seed", "3", "--control-every", "2", "--delay-periods", "1"]
-    argv += ["--motor-reaction", "--param", "l=0.35", "--plant-delta", "b_w=0.2"]
+    argv += ["--motor-reaction", "--param", "l=0.35", "--plant", "b_w=0.2"]
     assert main(argv) == 0
     doc = json.loads(capsys.readouterr().out)
     config = doc["config"]
     assert config["tau_w_max"] == 30.0 and config["motor_lag"] == 0.01 and config["seed"] == 3
     assert config["noise_dtheta_b"] == 0.05 and config["delay_periods"] == 1
-    assert doc["params"]["l"] == 0.35 and doc["plant_deltas"] == {"b_w": 0.2}
+    assert doc["params"]["l"] == 0.35 and doc["plant"] == {"b_w": 0.2}
     assert 0 < doc["metrics"]["saturated_fraction"] <= 1
     assert doc["metrics"]["peak_abs_tau_w"] <= 30.0
     assert main(argv) == 0  # the same seed: the same run
@@ -450,8 +455,8 @@ def test_sweep_cli_realism_axes(tmp_path):
     assert main(argv) == 0
     ds = jc.load_dataset(out)
     spec = jc.studies.sweep.spec_of(ds)
-    assert spec.axes == ("tau_w_max", "b_w") and spec.fixed["noise_theta_b"] == 0.005
-    assert spec.noise_seed == 2 and spec.delay_periods == 1 and spec.has_noise
+    assert spec.axes == ("tau_w_max", "b_w") and spec.realism.noise_theta_b == 0.005
+    assert spec.realism.noise_seed == 2 and spec.config.delay_periods == 1 and spec.has_noise
     fraction = ds["saturated_fraction"].sel(controller="qsmc").values
     assert np.all(fraction[0] > fraction[1])  # a lower limit saturates more often
     assert ds["tau_w_max"].attrs["units"] == "N m"

@@ -116,7 +116,7 @@ def spec_for(controller: str, lines: jc.GridAxis, count: int) -> jc.SweepSpec:
         controllers=(controller,),
         grid=(lines, jc.GridAxis("delta_m_b", LO, HI, count)),
         fixed={"omega_d": 10.0},
-        T=5.0,
+        config=jc.SimConfig(T=5.0),
     )
 
 
@@ -239,7 +239,9 @@ def test_bad_tol_is_refused(tol, message):
 def test_bad_search_axis_is_refused(grid, search, message):
     with pytest.raises(ValueError, match=message):
         spec = jc.SweepSpec(
-            controllers=("hsmc",), grid=tuple(jc.GridAxis(*g) for g in grid), T=0.01
+            controllers=("hsmc",),
+            grid=tuple(jc.GridAxis(*g) for g in grid),
+            config=jc.SimConfig(T=0.01),
         )
         jc.find_boundary(spec, search, 0.1)
 

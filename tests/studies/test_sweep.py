@@ -26,7 +26,7 @@ SMALL = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
     grid=(jc.GridAxis("theta_b0", -0.3, 0.3, 3), jc.GridAxis("delta_m_b", -20.0, 20.0, 3)),
     fixed={"omega_d": 10.0},
-    T=0.5,
+    config=jc.SimConfig(T=0.5),
 )
 CLI_GRID = ["--theta-b0", "-0.3:0.3:3", "--delta-m-b", "-20:20:2", "--omega-d", "10", "--T", "0.3"]
 
@@ -80,7 +80,7 @@ def test_sweep_point_equals_single_simulate(small_ds, controller, theta_b0, delt
         theta_b0=theta_b0,
         omega_d=10.0,
         delta_m_b=delta_m_b,
-        config=SMALL.sim_config,
+        config=SMALL.config,
         record=False,
     )
     point = small_ds.sel(controller=controller, theta_b0=theta_b0, delta_m_b=delta_m_b)
@@ -96,10 +96,14 @@ def test_random_designs_are_reproducible_and_well_formed():
         jc.RandomAxis("delta_m_b", "normal", 0.0, 10.0),
         jc.RandomAxis("omega_d", "lhs", 0.0, 20.0),
     )
-    spec = jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=7, T=0.1)
+    spec = jc.SweepSpec(
+        controllers=("qsmc",), random=axes, samples=400, seed=7, config=jc.SimConfig(T=0.1)
+    )
     a, b = jc.studies.sweep.sample_points(spec), jc.studies.sweep.sample_points(spec)
     other = jc.studies.sweep.sample_points(
-        jc.SweepSpec(controllers=("qsmc",), random=axes, samples=400, seed=8, T=0.1)
+        jc.SweepSpec(
+            controllers=("qsmc",), random=axes, samples=400, seed=8, config=jc.SimConfig(T=0.1)
+        )
     )
     for name in a:
         np.testing.assert_array_equal(a[name], b[name])
@@ -117,7 +121,7 @@ def test_random_sweep_dataset_has_sample_dimension():
         random=(jc.RandomAxis("theta_b0", "uniform", -0.2, 0.2),),
         samples=6,
         seed=1,
-        T=0.2,
+        config=jc.SimConfig(T=0.2),
     )
     ds = jc.run_sweep(spec, progress=False)
     assert ds["fell"].dims == ("controller", "sample")
@@ -125,7 +129,7 @@ def test_random_sweep_dataset_has_sample_dimension():
         ds["theta_b0"].values, jc.studies.sweep.sample_points(spec)["theta_b0"]
     )
     first = run_scenario(
-        controller="hsmc", theta_b0=float(ds["theta_b0"][0]), config=spec.sim_config, record=False
+        controller="hsmc", theta_b0=float(ds["theta_b0"][0]), config=spec.config, record=False
     )
     assert float(ds["peak_abs_tau_w"][0, 0]) == pytest.approx(
         first.metrics["peak_abs_tau_w"], rel=1e-12
@@ -136,7 +140,7 @@ def test_gain_and_plant_parameter_axes():
     spec = jc.SweepSpec(
         controllers=("qsmc",),
         grid=(jc.GridAxis("rho1", 0.1, 0.4, 2), jc.GridAxis("l", 0.25, 0.35, 2)),
-        T=0.3,
+        config=jc.SimConfig(T=0.3),
     )
     ds = jc.run_sweep(spec, progress=False)
     # A plant parameter axis changes the plant only; the controller keeps Table 2.
@@ -145,7 +149,7 @@ def test_gain_and_plant_parameter_axes():
     scenario = jc.make_scenario(model, theta_b0=0.2, omega_d=20.0)
     scenario = jc.Scenario(scenario.initial, plant, jc.TABLE_2, scenario.reference)
     single = jc.simulate(
-        model, controller, scenario, jc.QSMCGains(rho1=0.4), config=spec.sim_config, record=False
+        model, controller, scenario, jc.QSMCGains(rho1=0.4), config=spec.config, record=False
     )
     got = ds.sel(controller="qsmc", rho1=0.4, l=0.35)
     assert float(got["peak_abs_tau_w"]) == pytest.approx(
@@ -158,7 +162,10 @@ def test_gain_and_plant_parameter_axes():
 
 def test_diverging_scenario_is_marked_and_isolated():
     spec = jc.SweepSpec(
-        controllers=("qsmc",), grid=(jc.GridAxis("rho1", 0.2, 1e200, 2),), T=0.2, chunk_size=2
+        controllers=("qsmc",),
+        grid=(jc.GridAxis("rho1", 0.2, 1e200, 2),),
+        chunk_size=2,
+        config=jc.SimConfig(T=0.2),
     )
     ds = jc.run_sweep(spec, progress=False).sel(controller="qsmc")
     bad, good = ds.sel(rho1=1e200), ds.sel(rho1=0.2)
@@ -168,7 +175,7 @@ def test_diverging_scenario_is_marked_and_isolated():
             assert np.isfinite(float(bad[name])), name
             assert np.isfinite(float(good[name])), name
     single = run_scenario(
-        controller="qsmc", gains=jc.QSMCGains(rho1=0.2), config=spec.sim_config, record=False
+        controller="qsmc", gains=jc.QSMCGains(rho1=0.2), config=spec.config, record=False
     )
     for name in jc.sim.METRIC_NAMES:
         np.testing.assert_allclose(
@@ -203,7 +210,10 @@ BAD_SPECS = [
         "samples must be",
     ),
     (
-        lambda: {"grid": (jc.GridAxis("theta_b0", 0, 1, 3),), "T": 0.0105, "dt": 0.001},
+        lambda: {
+            "grid": (jc.GridAxis("theta_b0", 0, 1, 3),),
+            "config": jc.SimConfig(T=0.0105, dt=0.001),
+        },
         "whole number of dt",
     ),
 ]
@@ -217,7 +227,9 @@ def test_bad_spec_refused_before_compute(kwargs, needle):
 
 def test_swept_values_out_of_range_refused():
     spec = jc.SweepSpec(
-        controllers=("hsmc",), grid=(jc.GridAxis("delta_m_b", -60.0, 0.0, 3),), T=0.1
+        controllers=("hsmc",),
+        grid=(jc.GridAxis("delta_m_b", -60.0, 0.0, 3),),
+        config=jc.SimConfig(T=0.1),
     )
     with pytest.raises(ValueError, match="PhysicalParams.m_b"):
         jc.run_sweep(spec, progress=False)
@@ -267,14 +279,14 @@ def test_cli_sweep_folder_rules_and_plot(capsys, tmp_path):
     capsys.readouterr()
     # Loading needs only xarray; plot redraws from the dataset without recomputing it.
     ds = xr.open_dataset(out / "sweep.nc")
-    assert json.loads(ds.attrs["spec"])["T"] == 0.3
+    assert json.loads(ds.attrs["spec"])["config"]["T"] == 0.3
     ds.close()
     stamp = (out / "sweep.nc").stat().st_mtime_ns
     (out / "stability_map.png").unlink()
     assert main(["plot", str(out)]) == 0
     assert (out / "stability_map.png").exists() and (out / "sweep.nc").stat().st_mtime_ns == stamp
     assert main([*argv[:-1], "--T", "0.2", "--quiet", "--overwrite"]) == 0
-    assert json.loads((out / "run.json").read_text())["spec"]["T"] == 0.2
+    assert json.loads((out / "run.json").read_text())["spec"]["config"]["T"] == 0.2
 
 
 def test_toml_spec(tmp_path):
@@ -460,7 +472,7 @@ def test_blocked_chunks_equal_one_batch_bit_for_bit(n, n_devices, blocks):
         controllers=("qsmc",),
         grid=(jc.GridAxis("theta_b0", -0.5, 0.5, n),),
         fixed={"omega_d": 10.0, "delta_m_b": 5.0},
-        T=0.2,
+        config=jc.SimConfig(T=0.2),
     )
     fn = sweep_mod.batch_metrics_fn(spec, "qsmc")
     looped = sweep_mod.blocked(fn, n, n_devices, 4 if blocks > 1 else 64)
