@@ -139,6 +139,7 @@ def _add_optimiser_options(p: argparse.ArgumentParser) -> None:
 
 def build_tune_job(args: argparse.Namespace) -> Any:
     """The `TuneJob` a `jaxchair tune` command line asks for (validated)."""
+    from jaxchair.sim import SimConfig
     from jaxchair.studies.tune import ScenarioBox, TuneSettings
     from jaxchair.studies.tune_job import TuneJob
 
@@ -174,7 +175,7 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         baseline_batch=args.baseline_batch,
         motor_reaction=bool(args.motor_reaction),
         heldout=_heldout(args.heldout),
-        **config,
+        config=SimConfig(**config),
     )
 
 

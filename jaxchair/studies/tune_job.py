@@ -73,13 +73,15 @@ class TuneJob:
     - `gains`: starting gains (default the paper's); `names`: those tuned (default all).
     - `smooth_sign_width`: the width of `smooth_sign` that trains a controller with a
       `switching` option (HSMC); evaluation always uses the exact law.
-    - `T`, `dt`: horizon and step of validation and held-out sweeps; `train_T` of training.
+    - `config`: how validation runs and the held-out sweeps are integrated and judged
+      (`SimConfig`: horizon, step, control period, measurement delay); its `theta_p_max`
+      is the objective's. `train_T`: the training horizon (default `config.T`).
     - `baseline`: `"cmaes"` (same budget of simulated scenario-steps) or `"none"`.
     - `popsize`: CMA-ES candidates per generation (default pycma's).
     - `baseline_batch`: scenarios each CMA-ES candidate is judged on per generation.
-    - `control_every`, `delay_periods`, `motor_reaction`: the realism options that are not
-      per-scenario magnitudes (those live in `box.realism`); they hold in training,
-      validation and the held-out maps alike.
+    - `motor_reaction`: the plant option of SPEC (the per-scenario realism magnitudes live
+      in `box.realism`); with `config`'s timing it holds in training, validation and the
+      held-out maps alike.
     - `heldout`: `(n_theta_b0, n_delta_m_b)` of the held-out grid over the box's θ_b0 and
       Δm_b ranges at the box's ω_d (its midpoint if a range); `(0, 0)` skips it.
     """
@@ -94,14 +96,11 @@ class TuneJob:
     gains: dict[str, float] | None = None
     names: tuple[str, ...] | None = None
     smooth_sign_width: float = 0.01
-    T: float = 20.0
+    config: SimConfig = SimConfig()
     train_T: float | None = None
-    dt: float = 1e-3
     baseline: str = "cmaes"
     popsize: int | None = None
     baseline_batch: int = 8
-    control_every: int = 1
-    delay_periods: int = 0
     motor_reaction: bool = False
     heldout: tuple[int, int] = (121, 71)
 
@@ -114,6 +113,7 @@ class TuneJob:
             ("box", ScenarioBox),
             ("objective", TuneObjective),
             ("settings", TuneSettings),
+            ("config", SimConfig),
         ):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"TuneJob.{name}: expected a {kind.__name__}")
@@ -131,15 +131,13 @@ class TuneJob:
                     f"known: {list(controller.gain_names)}"
                 )
             put("names", names)
-        for name in ("learning_rate", "clip_norm", "smooth_sign_width", "T", "dt"):
+        for name in ("learning_rate", "clip_norm", "smooth_sign_width"):
             put(name, number(f"TuneJob.{name}", getattr(self, name), positive=True))
         if self.train_T is not None:
             put("train_T", number("TuneJob.train_T", self.train_T, positive=True))
         put("baseline_batch", integer("TuneJob.baseline_batch", self.baseline_batch, low=1))
         if self.popsize is not None:
             put("popsize", integer("TuneJob.popsize", self.popsize, low=2))
-        for name, low in (("control_every", 1), ("delay_periods", 0)):
-            put(name, integer(f"TuneJob.{name}", getattr(self, name), low=low))
         put("motor_reaction", boolean("TuneJob.motor_reaction", self.motor_reaction))
         heldout = sequence("TuneJob.heldout", self.heldout)
         if len(heldout) != 2:
@@ -163,25 +161,16 @@ class TuneJob:
                     f"runs for one generation, but steps x batch gives {have}; raise --steps or "
                     "--batch, lower --baseline-batch or --popsize, or use --baseline none"
                 )
-        self.config  # noqa: B018 - validates T and dt
-        self.train_config  # noqa: B018
-
-    def _config(self, T: float) -> SimConfig:
-        return SimConfig(
-            T=T,
-            dt=self.dt,
-            theta_p_max=self.objective.theta_p_max,
-            control_every=self.control_every,
-            delay_periods=self.delay_periods,
-        )
-
-    @property
-    def config(self) -> SimConfig:
-        return self._config(self.T)
+        # One pendulum range: the objective's judges the runs the config integrates.
+        put("config", dataclasses.replace(self.config, theta_p_max=self.objective.theta_p_max))
+        self.train_config  # noqa: B018 - validates train_T against the config's step
 
     @property
     def train_config(self) -> SimConfig:
-        return self._config(self.T if self.train_T is None else self.train_T)
+        """The training runs' config: `config` with the horizon `train_T`."""
+        if self.train_T is None:
+            return self.config
+        return dataclasses.replace(self.config, T=self.train_T)
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable(dataclasses.asdict(self))
@@ -221,13 +210,7 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
         ),
         fixed=fixed,
         gains={job.controller: gains_to_dict(gains)},
-        config=SimConfig(
-            T=job.T,
-            dt=job.dt,
-            theta_p_max=job.objective.theta_p_max,
-            control_every=job.control_every,
-            delay_periods=job.delay_periods,
-        ),
+        config=job.config,
         realism=Realism(**job.box.realism, motor_reaction=job.motor_reaction),
     )
 
@@ -494,7 +477,7 @@ def report_markdown(summary: dict[str, Any]) -> str:
         "",
         f"Box: θ_b0 {job['box']['theta_b0']}, Δm_b {job['box']['delta_m_b']}, ω_d "
         f"{job['box']['omega_d']}; limits |τ_w| ≤ {obj['tau_w_max']} N·m, |τ_p| ≤ "
-        f"{obj['tau_p_max']} N·m; risk {job['risk']}; T = {job['T']} s.",
+        f"{obj['tau_p_max']} N·m; risk {job['risk']}; T = {job['config']['T']} s.",
         "",
         "| gains | validation objective | validation balanced within limits | held-out balanced "
         "within limits | held-out balanced (any torque) | scenario-steps | seconds |",
