@@ -18,6 +18,9 @@ sys.path.insert(0, str(GOLDEN))
 
 from cases import cases, machine, produce  # noqa: E402
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = [pytest.mark.slow, pytest.mark.cli]
+
 META = json.loads((GOLDEN / "goldens.json").read_text())
 VERDICTS = ("fell", "diverged", "balanced", "pendulum_overrun", "balanced_within_limits")
 

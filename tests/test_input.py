@@ -156,6 +156,7 @@ def toml_documents(draw: st.DrawFn) -> dict:
     return doc
 
 
+@pytest.mark.slow
 @given(toml_documents())
 def test_toml_layouts_are_accepted_or_refused(doc):
     try:
@@ -567,6 +568,7 @@ def test_cli_refuses_before_compute(capsys, tmp_path, monkeypatch, argv, needle)
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
 
 
+@pytest.mark.slow
 def test_plot_refuses_what_is_not_a_sweep(capsys, tmp_path):
     import xarray as xr
 
@@ -609,6 +611,7 @@ def test_failures_during_a_run_exit_1_in_one_line(capsys, tmp_path, monkeypatch)
     assert code == 1 and "Traceback" in err and err.strip().endswith("singular mass matrix")
 
 
+@pytest.mark.slow
 def test_a_write_that_fails_after_compute_exits_1_in_one_line(capsys, tmp_path, monkeypatch):
     import jaxchair.io._files as io
 
@@ -621,6 +624,7 @@ def test_a_write_that_fails_after_compute_exits_1_in_one_line(capsys, tmp_path, 
     assert "writing the results failed" in err and "No space left" in err
 
 
+@pytest.mark.slow
 def test_valid_inputs_still_run(capsys, tmp_path):
     out = tmp_path / "m.json"
     code, err = _cli(capsys, "simulate", "--T", "0.01", "--json", str(out))
@@ -640,6 +644,7 @@ def test_memory_is_judged_before_compute(capsys, tmp_path, monkeypatch):
     assert not (tmp_path / "jaxchair-results").exists()  # refused before writing anything
 
 
+@pytest.mark.slow
 def test_sweep_says_how_much_work_it_is(capsys, tmp_path):
     argv = ["sweep", "--controllers", "qsmc", "--theta-b0", "0:0.1:3", "--T", "0.01"]
     code, err = _cli(capsys, *argv, "--out", str(tmp_path / "s"))
@@ -647,6 +652,7 @@ def test_sweep_says_how_much_work_it_is(capsys, tmp_path):
     assert "3 scenarios x 1 controllers x 10 steps = 30 scenario-steps" in err
 
 
+@pytest.mark.slow
 def test_import_has_no_side_effects():
     """`import jaxchair` leaves matplotlib's backend and XLA_FLAGS as the caller set them."""
     import os

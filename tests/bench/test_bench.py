@@ -22,6 +22,9 @@ from jaxchair.bench._timing import _EngineRunner, paired_ratio, repeat_spread
 
 from ..helpers import random_states
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 CONFIG = jc.SimConfig(T=0.3)
 # The third scenario falls (at t = 0.248 s); the fourth is Case 1's inputs.
 THETA_B0 = np.array([0.2, -0.25, 1.3, 0.2])

@@ -105,6 +105,7 @@ def test_output_path_that_is_a_folder_is_refused(capsys, tmp_path):
     assert code == 2 and "is a folder" in err
 
 
+@pytest.mark.slow
 def test_console_script_reports_one_line_no_traceback():
     proc = subprocess.run(
         [sys.executable, "-m", "jaxchair", "simulate", "--param", "m_w=0"],
@@ -117,6 +118,7 @@ def test_console_script_reports_one_line_no_traceback():
     assert proc.stderr.strip() == "jaxchair: error: PhysicalParams.m_w: must be > 0, got 0.0"
 
 
+@pytest.mark.slow
 def test_simulate_writes_npz_and_json_matching_the_library(capsys, tmp_path):
     npz, js = tmp_path / "run.npz", tmp_path / "run.json"
     argv = ["simulate", "--model", "conventional", "--theta-b0", "0.15", "--omega-d", "5"]
@@ -151,6 +153,7 @@ def test_simulate_writes_npz_and_json_matching_the_library(capsys, tmp_path):
     assert abs(traj["dq_final"][1] - metrics["final_dtheta_w"]) < 1e-12
 
 
+@pytest.mark.slow
 def test_simulate_param_sets_plant_and_nominal(capsys):
     _, base, _ = run_cli(capsys, "simulate", "--T", "0.3")
     code, changed, _ = run_cli(
@@ -163,6 +166,7 @@ def test_simulate_param_sets_plant_and_nominal(capsys):
     assert changed["metrics"]["peak_abs_tau_w"] != base["metrics"]["peak_abs_tau_w"]
 
 
+@pytest.mark.slow
 def test_simulate_float32(capsys):
     code, out, _ = run_cli(capsys, "simulate", "--T", "0.5", "--precision", "float32")
     assert code == 0
@@ -171,6 +175,7 @@ def test_simulate_float32(capsys):
     assert doc["metrics"]["max_abs_theta_b"] == pytest.approx(0.2, rel=1e-6)
 
 
+@pytest.mark.slow
 def test_simulate_gains_file_round_trip(capsys, tmp_path, gains_files):
     code, out, _ = run_cli(
         capsys,
@@ -235,6 +240,7 @@ def test_bench_quick_writes_table_and_json(capsys, tmp_path):
     assert main(["bench", "--quick", "--out", str(tmp_path)]) == 2
 
 
+@pytest.mark.slow
 def test_gains_and_trajectory_files_round_trip(tmp_path):
     from jaxchair.io._files import load_gains, load_trajectory_npz, save_gains
 
@@ -261,6 +267,7 @@ def test_gains_and_trajectory_files_round_trip(tmp_path):
     assert str(back["model"]) == "pendulum"
 
 
+@pytest.mark.slow
 def test_boundary_command_writes_the_boundary_and_its_map(tmp_path, capsys):
     out = tmp_path / "boundary"
     args = ["boundary", "--controllers", "hsmc", "--theta-b0=0.0:0.4:3", "--delta-m-b=-30:40:8"]
@@ -440,6 +447,7 @@ def test_moved_flags_are_refused_saying_what_to_use(capsys, argv, needles):
     assert all(n in err for n in needles), err
 
 
+@pytest.mark.slow
 def test_simulate_noise_seed_seeds_the_noise(capsys):
     argv = ["simulate", "--T", "0.3", "--noise", "theta_b=0.02"]
     runs = []

@@ -96,6 +96,7 @@ def test_qsmc_reaching_law(seed):
     np.testing.assert_allclose(ds2, expected_2, rtol=0, atol=atol)
 
 
+@pytest.mark.slow
 def test_qsmc_matches_printed_eq_23():
     """The 2×2 solve equals Eq. (23) as printed, wherever M⁻¹23 ≠ 0 (away from singular)."""
     controller = jc.qsmc()
@@ -145,6 +146,7 @@ def test_smooth_sign():
     assert jc.hsmc().options["switching"] == "sign"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_name", "controller", "gain"),
     [

@@ -21,6 +21,9 @@ from jaxchair.io._files import load_gains, save_gains
 
 from ..helpers import random_params
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 LQR = [("lqr_cm", "conventional"), ("lqr_pm", "pendulum")]
 IDS = ["lqr_cm", "lqr_pm"]
 CONFIG = jc.SimConfig(T=20.0, dt=1e-3)

@@ -27,6 +27,9 @@ from jaxchair.sim._metrics import (
 
 from ..cf_checker import assert_cf_file
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 T = 0.05
 GRID = jc.SweepSpec(
     grid=(jc.GridAxis("theta_b0", -0.2, 0.2, 3), jc.GridAxis("delta_m_b", -10.0, 10.0, 3)),

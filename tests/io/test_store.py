@@ -32,6 +32,9 @@ from jaxchair.runtime import enable_compilation_cache
 from jaxchair.studies.engine import default_chunk_size
 from jaxchair.studies.sweep import SweepFolderError, save_dataset
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 SPEC = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
     grid=(jc.GridAxis("theta_b0", -0.3, 0.3, 6),),

@@ -14,9 +14,14 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
+
 import ipykernel  # noqa: F401 - the kernel must be importable here, or the test fails
 import nbformat
 from nbclient import NotebookClient
+
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = [pytest.mark.slow, pytest.mark.notebook]
 
 REPO = Path(__file__).resolve().parents[2]
 STABILITY = REPO / "notebooks" / "stability_regions.ipynb"

@@ -38,6 +38,7 @@ def energy_trace(model, state, torques, params, dt, n_steps):
     return energy, states
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_energy_conserved_to_fourth_order(name):
     model = jc.get_model(name)
@@ -91,6 +92,7 @@ def test_work_equals_energy_gain(name, motor_reaction):
     assert abs(float(other @ np.asarray(q_end - x0.q)) - gain) > 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_free_motion_without_gravity(name):
     """g = 0, no torque: T is conserved and so is the wheel-direction momentum ∂T/∂θ̇_w."""

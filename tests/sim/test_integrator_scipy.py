@@ -71,6 +71,7 @@ def scipy_replay(model, plant, traj, x0):
     return np.array(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_rk4_zoh_matches_dop853(model_name, controller_name):
     model, scenario, traj, states, reference = recorded_case_1(model_name, controller_name)
@@ -89,6 +90,7 @@ def test_rk4_zoh_matches_dop853(model_name, controller_name):
     assert np.max(np.abs(late - states)) > 100 * ATOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_rk4_replay_converges_at_fourth_order(model_name, controller_name):
     """Replaying the held torques with RK4 at dt and dt/2: error ratio ≈ 2⁴ vs DOP853."""

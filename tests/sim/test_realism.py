@@ -25,6 +25,9 @@ from jaxchair.studies.runner import run_scenario
 
 from ..helpers import PAIRS, metrics_dict
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 DT = 1e-3
 SHORT = jc.SimConfig(T=0.3)
 # Limits that bite at some of Case 1's first 0.3 s (|τ_w| 47 to 67 N·m CM, 56 to 64 N·m PM;

@@ -60,6 +60,7 @@ def test_paper_cases_are_specs():
     assert jc.PAPER_CASES[2] == {"theta_b0": 0.1, "omega_d": 10.0, "delta_m_b": 20.0}
 
 
+@pytest.mark.slow
 def test_case_1_reference_table(runs):
     name, results = runs
     metrics, _ = results["case1"]
@@ -69,6 +70,7 @@ def test_case_1_reference_table(runs):
         assert metrics[key] == pytest.approx(expected, rel=1e-3), key
 
 
+@pytest.mark.slow
 def test_case_1_pendulum_range(runs):
     name, results = runs
     metrics, traj = results["case1"]

@@ -54,6 +54,7 @@ def with_initial(scenario, q=None, dq=None):
 # --- batching, dtypes, recording ---------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_vmap_matches_separate_runs(model_name, controller_name):
     """A batch over θ_b0 (and the plant's Δm_b) equals the same runs made one by one."""
@@ -77,6 +78,7 @@ def test_vmap_matches_separate_runs(model_name, controller_name):
     assert len(set(np.asarray(batched.peak_abs_tau_w).round(6))) == 3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_float32_and_float64(model_name, controller_name):
     model, controller = setup(model_name, controller_name)
@@ -106,6 +108,7 @@ def test_float32_and_float64(model_name, controller_name):
     np.testing.assert_allclose(q32, q64, rtol=0, atol=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_record_false_equals_record_true(model_name, controller_name):
     model, controller = setup(model_name, controller_name)
@@ -150,6 +153,7 @@ def next_states(model, scenario, q, dq, tau):
     return jax.jit(jax.vmap(one))(q, dq, tau)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_zero_order_hold_every_step(model_name, controller_name):
     model, controller = setup(model_name, controller_name)
@@ -177,6 +181,7 @@ def test_zero_order_hold_every_step(model_name, controller_name):
         np.testing.assert_array_equal(traj["power"][:, 1], tau[:, 1] * dq[:, 2])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_control_every_holds_torques(model_name, controller_name):
     every = 5
@@ -206,6 +211,7 @@ def test_control_every_holds_torques(model_name, controller_name):
     assert np.max(np.abs(np.asarray(tau_1) - tau)) > 1e-3
 
 
+@pytest.mark.slow
 def test_closed_loop_init_step_matches_simulate():
     model, controller = setup("pendulum", "qsmc")
     scenario = jc.make_scenario(model, **jc.PAPER_CASES[1])
@@ -243,6 +249,7 @@ FALLS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_name", "controller_name", "case", "horizon"), FALLS, ids=["hsmc", "qsmc"]
 )
@@ -311,6 +318,7 @@ def assert_finite_metrics(m, controller_name):
             assert np.isfinite(value), f"{name} = {value}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_name", "controller_name", "gains", "diverges"),
     ABSURD,
@@ -356,6 +364,7 @@ NONFINITE = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name", "dq0"), NONFINITE, ids=["hsmc", "qsmc"])
 def test_nonfinite_state_is_diverged_and_isolated(model_name, controller_name, dq0):
     model, controller = setup(model_name, controller_name)
@@ -377,6 +386,7 @@ def test_nonfinite_state_is_diverged_and_isolated(model_name, controller_name, d
     assert bool(batched.diverged[1]) and not bool(batched.fell[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_name", "controller_name", "dq0", "gains"),
     [

@@ -13,6 +13,9 @@ import pytest
 import jaxchair as jc
 from jaxchair.studies.boundary import bisection_steps, grid_equivalent_points
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 # -- the bracket / bisection logic on a known indicator -------------------------------------
 
 # Per line: balanced iff x in [a, b] U [c, d] (NaN: no such interval). Search range [0, 10].

@@ -6,7 +6,12 @@ import importlib.util
 import json
 from pathlib import Path
 
+import pytest
+
 import jaxchair as jc
+
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = [pytest.mark.slow, pytest.mark.cli]
 
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "comparison_study.py"
 

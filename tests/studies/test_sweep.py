@@ -22,6 +22,9 @@ from jaxchair.cli import main
 from jaxchair.runtime import VECTOR_WIDTH_FLAG, use_wide_vectors
 from jaxchair.studies.runner import run_scenario
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 SMALL = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
     grid=(jc.GridAxis("theta_b0", -0.3, 0.3, 3), jc.GridAxis("delta_m_b", -20.0, 20.0, 3)),

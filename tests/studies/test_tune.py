@@ -19,6 +19,9 @@ from jaxchair.studies import tune as tune_lib
 
 from ..cf_checker import assert_cf_file
 
+# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
+pytestmark = pytest.mark.slow
+
 SHORT = jc.SimConfig(T=0.3)
 SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 

@@ -55,6 +55,7 @@ def test_sincos_huge_inputs_stay_bounded(x):
     assert abs(float(sin)) <= 1.0 and abs(float(cos)) <= 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_sincos_derivative(dtype):
     x = jnp.asarray(np.linspace(-7.0, 7.0, 301), dtype)
