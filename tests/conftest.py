@@ -29,3 +29,13 @@ def _keep_xla_flags(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", original or "")
     if original is None:
         monkeypatch.delenv("XLA_FLAGS")
+
+
+def pytest_collection_modifyitems(items):
+    """`cli` on every test that calls the command line's `main` (in any test module), so
+    `-m cli` selects them all without each being decorated by hand."""
+    for item in items:
+        function = getattr(item, "function", None)
+        names = getattr(getattr(function, "__code__", None), "co_names", ())
+        if "main" in names:
+            item.add_marker(pytest.mark.cli)
