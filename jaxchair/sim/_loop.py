@@ -252,8 +252,37 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             actuator_state=actuator_state,
         )
 
+    def sense_and_control(carry: SimCarry, scenario: Scenario, gains: Any, t: Array, tick: Tick):
+        """At a control instant, the sensor path's reading and the controller's new
+        torques; in between, the held ones (zero-order hold)."""
+        sensor, _ = paths(scenario)
+
+        def control_now():
+            if sensor is None:
+                return (*run_controller(carry.state, t, scenario, gains), None, None)
+            seen, sensor_state = sensor.apply(carry.state, carry.sensor_state, tick)
+            return (*run_controller(seen, t, scenario, gains), seen, sensor_state)
+
+        if every == 1:
+            return control_now()
+        return jax.lax.cond(
+            carry.step % every == 0,
+            control_now,
+            lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
+        )
+
+    def actuate(carry: SimCarry, scenario: Scenario, torques: Array, tick: Tick):
+        """The actuator path: what drives the plant over the step, the torque sampled at
+        its start, whether a limit was exceeded at a control instant, the path's state."""
+        _, actuator = paths(scenario)
+        if actuator is None:
+            return torques, torques, None, None
+        out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
+        # Counted at control instants only (a held command is not a new sample).
+        saturated = (carry.step % every == 0, out.exceeded)
+        return out.stages, out.stages[0], saturated, actuator_state
+
     def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
-        sensor, actuator = paths(scenario)
         if controller.prepare is not None:
             gains = carry.control_gains
         state = carry.state
@@ -261,33 +290,14 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
         dt = jnp.asarray(config.dt, dtype)
         tick = Tick(step=carry.step, instant=carry.step // every)
-
-        def control_now():
-            if sensor is None:
-                return (*run_controller(state, t, scenario, gains), None, None)
-            seen, sensor_state = sensor.apply(state, carry.sensor_state, tick)
-            return (*run_controller(seen, t, scenario, gains), seen, sensor_state)
-
-        if every == 1:
-            torques, diagnostics, seen, sensor_state = control_now()
-        else:
-            torques, diagnostics, seen, sensor_state = jax.lax.cond(
-                carry.step % every == 0,
-                control_now,
-                lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
-            )
+        torques, diagnostics, seen, sensor_state = sense_and_control(
+            carry, scenario, gains, t, tick
+        )
         # The barrier keeps XLA from fusing the controller's arithmetic with what follows
         # it, which differs with and without actuators: "off" actuators (inf limits, zero
         # lag) then reproduce the paper's loop bit for bit, not only to rounding.
         torques = jax.lax.optimization_barrier(torques)
-        saturated, actuator_state = None, None
-        if actuator is None:
-            drive, sample_torques = torques, torques
-        else:
-            out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
-            drive, sample_torques = out.stages, out.stages[0]
-            # Counted at control instants only (a held command is not a new sample).
-            saturated = (carry.step % every == 0, out.exceeded)
+        drive, sampled, saturated, actuator_state = actuate(carry, scenario, torques, tick)
         next_state = plant_step(
             model,
             state,
@@ -296,15 +306,14 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             dt,
             barrier=carry.step >= 0,  # unbatched and not a constant: see fusion_barrier
         )
-        omega_d = scenario.reference.omega_d
         acc, keep = metrics_update(
             carry.metrics,
             t,
             state,
-            sample_torques,
+            sampled,
             diagnostics,
             next_state,
-            omega_d,
+            scenario.reference.omega_d,
             config,
             saturated=saturated,
         )
@@ -313,19 +322,6 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         frozen = jax.tree_util.tree_map(
             lambda new, old: jnp.where(keep & carry.metrics.alive, new, old), next_state, state
         )
-        record = {
-            "t": t,
-            "q": state.q,
-            "dq": state.dq,
-            "tau": sample_torques,
-            "power": sample_torques * state.dq[1 : 1 + sample_torques.shape[0]],
-            "alive": carry.metrics.alive,
-            **diagnostics,
-        }
-        if actuator is not None:
-            record["tau_cmd"] = torques
-        if seen is not None:
-            record["q_meas"], record["dq_meas"] = seen.q, seen.dq
         new_carry = SimCarry(
             state=frozen,
             step=carry.step + 1,
@@ -337,9 +333,37 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             sensor_state=sensor_state,
             actuator_state=actuator_state,
         )
-        return new_carry, record
+        commanded = None if saturated is None else torques
+        return new_carry, _sample(t, carry, sampled, diagnostics, commanded, seen)
 
     return Simulator(init=init, step=step)
+
+
+def _sample(
+    t: Array,
+    carry: SimCarry,
+    torques: Array,
+    diagnostics: dict,
+    commanded: Array | None,
+    seen: ChairState | None,
+) -> dict:
+    """One step's sample of the trajectory (see `Simulator`): `commanded` where the
+    scenario has actuators, `seen` where the controller reads a measurement."""
+    state = carry.state
+    record = {
+        "t": t,
+        "q": state.q,
+        "dq": state.dq,
+        "tau": torques,
+        "power": torques * state.dq[1 : 1 + torques.shape[0]],
+        "alive": carry.metrics.alive,
+        **diagnostics,
+    }
+    if commanded is not None:
+        record["tau_cmd"] = commanded
+    if seen is not None:
+        record["q_meas"], record["dq_meas"] = seen.q, seen.dq
+    return record
 
 
 class SimResult(NamedTuple):
