@@ -119,7 +119,7 @@ def sensing_key(seed: int, index: Any = 0) -> Array:
     """The noise key of scenario `index` under seed `seed`: fold_in(key(seed), index).
 
     A sweep gives scenario i the key `sensing_key(noise_seed, i)`; `Sensing(key=seed)`
-    and `jaxchair simulate --seed S` use index 0.
+    and `jaxchair simulate --noise-seed S` use index 0.
     """
     return jax.random.fold_in(jax.random.key(seed), index)
 
