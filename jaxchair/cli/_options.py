@@ -165,11 +165,20 @@ def plant_values(args: argparse.Namespace) -> dict[str, Any]:
 
 # -- realism --------------------------------------------------------------------------
 
-REALISM_FLAGS = {
-    "tau_w_max": ("--tau-w-max", "wheel torque limit |τ_w| (N·m): the applied torque is clipped"),
-    "tau_p_max": ("--tau-p-max", "pendulum torque limit |τ_p| (N·m): clipped likewise"),
-    "motor_lag": ("--motor-lag", "motor time constant T_m (s), a first-order lag"),
-}
+
+def _realism_flags() -> dict[str, tuple[str, str]]:
+    """A flag per realism magnitude of the library's table (the noise stds are `--noise
+    STATE=...`): a new option in `jaxchair.sim.REALISM_FIELDS` is a flag of every command."""
+    from jaxchair.sim._realism import NOISE_NAMES, REALISM_FIELDS, REALISM_LONG_NAMES, REALISM_UNITS
+
+    return {
+        name: ("--" + name.replace("_", "-"), f"{REALISM_LONG_NAMES[name]} ({REALISM_UNITS[name]})")
+        for name in REALISM_FIELDS
+        if name not in NOISE_NAMES
+    }
+
+
+REALISM_FLAGS = _realism_flags()
 
 
 def add_realism_options(
