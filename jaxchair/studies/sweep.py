@@ -15,7 +15,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -325,6 +325,68 @@ def run_sweep(
         )
 
 
+class _Chunks(NamedTuple):
+    """What every step of a sweep's compute and assembly shares: how the scenarios are cut
+    into chunks, where a chunk is stored and how one is computed."""
+
+    spec: SweepSpec
+    points: dict[str, np.ndarray]
+    chunk_size: int
+    engine: Engine
+    out_path: Path | None
+    run_id: str
+    dtype: str
+    layout: str
+
+    @classmethod
+    def of(
+        cls,
+        spec: SweepSpec,
+        points: dict[str, np.ndarray],
+        chunk_size: int,
+        engine: Engine,
+        out_path: Path | None,
+    ) -> _Chunks:
+        """The chunks of `spec`'s scenarios, with the run's identity their files carry."""
+        run_id = fingerprint({"spec": json.loads(spec.to_json()), "chunk_size": chunk_size})
+        dtype, layout = _float_dtype(spec), _layout(engine.devices)
+        return cls(spec, points, chunk_size, engine, out_path, run_id, dtype, layout)
+
+    def bounds(self, i: int) -> tuple[int, int]:
+        """The scenarios `lo:hi` of chunk `i`."""
+        return i * self.chunk_size, min(self.spec.n_points, (i + 1) * self.chunk_size)
+
+    def identity(self, controller: str, i: int) -> dict[str, Any]:
+        """What a chunk's file must say it is (`jaxchair.io._store.chunk_identity`)."""
+        return chunk_identity(self.run_id, controller, i, *self.bounds(i), self.dtype, self.layout)
+
+    def load(self, job: tuple[str, int], ignore: tuple[str, ...] = ()) -> tuple[Any, str | None]:
+        """A stored chunk (None if absent or unusable), and why it is unusable."""
+        assert self.out_path is not None
+        path = _chunk_path(self.out_path, *job)
+        try:
+            return _load_chunk(path, self.spec, self.identity(*job), ignore), None
+        except ChunkRejected as exc:
+            return None, f"chunk {path.relative_to(self.out_path)} {exc.reason}; recomputing it"
+
+    def compute(self, controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
+        """Chunk `i` of `controller`, timed, and saved when the sweep has a folder."""
+        lo, hi = self.bounds(i)
+        t0 = time.perf_counter()
+        metrics = self.engine.run(
+            controller, {k: v[lo:hi] for k, v in self.points.items()}, start=lo
+        )
+        seconds = time.perf_counter() - t0
+        if self.out_path is not None:
+            path = _chunk_path(self.out_path, controller, i)
+            _save_chunk(path, metrics, seconds, self.identity(controller, i))
+        return metrics, seconds
+
+
+_Held = dict[tuple[str, int], tuple[dict[str, np.ndarray], float]]
+"""Chunks a process holds (loaded on resume or just computed), with their compute seconds."""
+
+
 def _run(
     spec: SweepSpec,
     points: dict[str, np.ndarray],
@@ -339,115 +401,122 @@ def _run(
     started: float,
 ) -> Any:
     """`run_sweep` once its folder is ready (and locked): compute, assemble, save."""
-    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
-    from tqdm import tqdm
-
-    n = spec.n_points
-    n_chunks = -(-n // chunk_size)
+    n_chunks = -(-spec.n_points // chunk_size)
     # Controllers interleaved, so progress and ETA reflect the mix of fast and slow ones.
     jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
     mine = jobs[process_index::process_count]
-    run_id = fingerprint({"spec": json.loads(spec.to_json()), "chunk_size": chunk_size})
-    dtype, layout = _float_dtype(spec), _layout(engine.devices)
-    # Chunks this process holds (loaded on resume or just computed), with their compute
-    # seconds; assembly reads from disk only what other processes wrote.
-    results: dict[tuple[str, int], tuple[dict[str, np.ndarray], float]] = {}
+    chunks = _Chunks.of(spec, points, chunk_size, engine, out_path)
+    results, todo = _stored_chunks(chunks, mine)
+    bar_name = f"sweep {spec.n_points} x {len(spec.controllers)}" + (
+        f" [process {process_index}]" if process_count > 1 else ""
+    )
+    _compute_chunks(chunks, mine, results, todo, progress, bar_name)
+    if barrier is not None:
+        barrier("jaxchair-sweep-computed")
+    metrics, total_chunk_seconds = _assemble(chunks, jobs, results)
+    attrs = _run_attrs(engine, chunk_size, total_chunk_seconds, started, process_count)
+    ds = to_dataset(spec, points, metrics, attrs=attrs)
+    if out_path is not None and process_index == 0:
+        save_dataset(ds, out_path / DATASET_FILE)
+    return ds
 
-    def bounds(i: int) -> tuple[int, int]:
-        return i * chunk_size, min(n, (i + 1) * chunk_size)
 
-    def identity(controller: str, i: int) -> dict[str, Any]:
-        return chunk_identity(run_id, controller, i, *bounds(i), dtype, layout)
-
-    def load(job: tuple[str, int], ignore: tuple[str, ...] = ()) -> tuple[Any, str | None]:
-        """A stored chunk (None if absent or unusable), and why it is unusable."""
-        assert out_path is not None
-        path = _chunk_path(out_path, *job)
-        try:
-            return _load_chunk(path, spec, identity(*job), ignore), None
-        except ChunkRejected as exc:
-            return None, f"chunk {path.relative_to(out_path)} {exc.reason}; recomputing it"
-
-    def compute(controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
-        lo, hi = bounds(i)
-        t0 = time.perf_counter()
-        metrics = engine.run(controller, {k: v[lo:hi] for k, v in points.items()}, start=lo)
-        seconds = time.perf_counter() - t0
-        if out_path is not None:
-            _save_chunk(
-                _chunk_path(out_path, controller, i), metrics, seconds, identity(controller, i)
-            )
-        return metrics, seconds
-
+def _stored_chunks(chunks: _Chunks, mine: list[tuple[str, int]]) -> tuple[_Held, list]:
+    """This process's chunks already on disk (a resumed run), and those left to compute;
+    one warning line for each stored chunk that cannot be used."""
+    results: _Held = {}
     problems: list[str] = []
     todo = []
     for job in mine:
-        loaded, problem = load(job) if out_path is not None else (None, None)
+        loaded, problem = chunks.load(job) if chunks.out_path is not None else (None, None)
         if loaded is None:
             todo.append(job)
             problems += [problem] if problem else []
         else:
             results[job] = loaded
     warn_all(problems)
-    done_count = sum(bounds(i)[1] - bounds(i)[0] for _, i in results)
+    return results, todo
+
+
+def _compute_chunks(
+    chunks: _Chunks,
+    mine: list[tuple[str, int]],
+    results: _Held,
+    todo: list[tuple[str, int]],
+    progress: bool,
+    desc: str,
+) -> None:
+    """Compute the chunks `todo` into `results`, behind a progress bar over all of `mine`."""
+    # Plain tqdm: a text bar on stderr everywhere (tqdm.auto wants ipywidgets in notebooks).
+    from tqdm import tqdm
+
+    def size(i: int) -> int:
+        lo, hi = chunks.bounds(i)
+        return hi - lo
+
     bar = tqdm(
-        total=sum(bounds(i)[1] - bounds(i)[0] for _, i in mine),
-        initial=done_count,
+        total=sum(size(i) for _, i in mine),
+        initial=sum(size(i) for _, i in results),
         unit="scenario",
         unit_scale=True,
         disable=not progress,
-        desc=f"sweep {n} x {len(spec.controllers)}"
-        + (f" [process {process_index}]" if process_count > 1 else ""),
+        desc=desc,
         smoothing=0.1,
     )
     try:
         for controller in dict.fromkeys(c for c, _ in todo):
-            engine.compile(controller)  # compile time is reported apart from compute time
+            chunks.engine.compile(controller)  # compile time is reported apart from compute time
         for controller, i in todo:
-            results[(controller, i)] = compute(controller, i)
-            lo, hi = bounds(i)
-            bar.update(hi - lo)
+            results[(controller, i)] = chunks.compute(controller, i)
+            bar.update(size(i))
     finally:
         bar.close()
-    if barrier is not None:
-        barrier("jaxchair-sweep-computed")
 
-    # Assemble from memory or from the chunk files (all processes' work). Another process's
-    # chunk is checked like a resumed one (its device layout is its own) and recomputed here
-    # if it is damaged or missing.
+
+def _assemble(
+    chunks: _Chunks, jobs: list[tuple[str, int]], results: _Held
+) -> tuple[dict[str, dict[str, np.ndarray]], float]:
+    """Every controller's metrics over all scenarios, and the chunks' total compute seconds.
+
+    Reads from memory or from the chunk files (all processes' work). Another process's
+    chunk is checked like a resumed one (its device layout is its own) and recomputed here
+    if it is damaged or missing.
+    """
+    controllers = chunks.spec.controllers
     columns: dict[str, dict[str, list[np.ndarray]]] = {
-        c: {m: [] for m in METRIC_NAMES} for c in spec.controllers
+        c: {m: [] for m in METRIC_NAMES} for c in controllers
     }
     total_chunk_seconds = 0.0
     for controller, i in jobs:
         held = results.get((controller, i))
         if held is None:  # another process's chunk
-            assert out_path is not None
-            held, problem = load((controller, i), ignore=("layout",))
+            assert chunks.out_path is not None
+            held, problem = chunks.load((controller, i), ignore=("layout",))
             if held is None:
-                path = _chunk_path(out_path, controller, i).relative_to(out_path)
+                path = _chunk_path(chunks.out_path, controller, i).relative_to(chunks.out_path)
                 warn(problem or f"chunk {path} is missing after the sweep; computing it")
-                held = compute(controller, i)
+                held = chunks.compute(controller, i)
         metrics, seconds = held
         total_chunk_seconds += seconds
         for name in METRIC_NAMES:
             columns[controller][name].append(metrics[name])
-    ds = to_dataset(
-        spec,
-        points,
-        {c: {m: np.concatenate(v) for m, v in cols.items()} for c, cols in columns.items()},
-        attrs={
-            "compute_seconds": total_chunk_seconds,
-            "wall_seconds_last_session": time.perf_counter() - started,
-            "compile_seconds": float(sum(engine.compile_seconds.values())),
-            "chunk_size": chunk_size,
-            "devices": f"{len(engine.devices)} x {engine.devices[0].platform}"
-            + (f" per process, {process_count} processes" if process_count > 1 else ""),
-        },
-    )
-    if out_path is not None and process_index == 0:
-        save_dataset(ds, out_path / DATASET_FILE)
-    return ds
+    merged = {c: {m: np.concatenate(v) for m, v in cols.items()} for c, cols in columns.items()}
+    return merged, total_chunk_seconds
+
+
+def _run_attrs(
+    engine: Engine, chunk_size: int, compute_seconds: float, started: float, process_count: int
+) -> dict[str, Any]:
+    """The run's own attributes of its dataset: seconds of compute, wall and compile, the
+    chunk size and the devices."""
+    return {
+        "compute_seconds": compute_seconds,
+        "wall_seconds_last_session": time.perf_counter() - started,
+        "compile_seconds": float(sum(engine.compile_seconds.values())),
+        "chunk_size": chunk_size,
+        "devices": f"{len(engine.devices)} x {engine.devices[0].platform}"
+        + (f" per process, {process_count} processes" if process_count > 1 else ""),
+    }
 
 
 def to_dataset(
