@@ -644,35 +644,92 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, disable=not enabled, desc=desc, unit="step", leave=False)
 
 
+class _Search(NamedTuple):
+    """What both searches share: the plant, the exact law, the gains to tune, the scenario
+    box, the objective and the horizons, with every default filled in."""
+
+    model: Model
+    controller: Controller
+    box: ScenarioBox
+    objective: TuneObjective
+    risk: Callable[[Array], Array]
+    settings: TuneSettings
+    gains: Any
+    names: tuple[str, ...]
+    config: SimConfig
+    train_config: SimConfig
+    nominal: PhysicalParams
+    dtype: Any
+
+    @classmethod
+    def of(
+        cls,
+        model: Model,
+        controller: Controller,
+        box: ScenarioBox,
+        objective: TuneObjective,
+        risk: Callable[[Array], Array] | None,
+        settings: TuneSettings,
+        gains: Any,
+        names: tuple[str, ...] | None,
+        config: SimConfig,
+        train_config: SimConfig | None,
+        nominal: PhysicalParams,
+        dtype: Any,
+    ) -> _Search:
+        """The searches' defaults: mean risk, the paper's gains, all of them, the
+        validation horizon for training, JAX's default float."""
+        risk = mean_risk() if risk is None else risk
+        gains = controller.default_gains if gains is None else gains
+        names = controller.gain_names if names is None else tuple(names)
+        dtype = jnp.result_type(float) if dtype is None else dtype
+        train_config = config if train_config is None else train_config
+        fields = (model, controller, box, objective, risk, settings, gains, names, config)
+        return cls(*fields, train_config, nominal, dtype)
+
+    def validator(self) -> Callable[[Any], dict[str, float]]:
+        """Validation of gains with the exact law on the fixed batch (compiled once)."""
+        s = self
+        validate = _Validator(
+            s.model, s.controller, s.objective, s.config, s.box, s.settings, s.dtype, s.nominal
+        )
+        return lambda g: validate(g, s.risk)
+
+
+class _Steps(NamedTuple):
+    """A search's moves, for `_run_search`: how many, the scenario-steps each simulates,
+    the log-gains now (`current()`), one move (`advance(i)`) and validation."""
+
+    iterations: int
+    steps_per_iteration: int
+    current: Callable[[], Array]
+    advance: Callable[[int], dict[str, Any]]
+    validate: Callable[[Any], dict[str, float]]
+
+
 def _run_search(
+    s: _Search,
+    steps: _Steps,
     *,
-    controller: Controller,
-    base: Any,
-    names: tuple[str, ...],
-    iterations: int,
-    steps_per_iteration: int,
-    current: Callable[[], Array],
-    advance: Callable[[int], dict[str, Any]],
-    validate: Callable[[Any], dict[str, float]],
-    settings: TuneSettings,
     bar: Any,
     on_record: Callable[[dict, dict | None], None] | None,
     started: float,
 ) -> TuneResult:
     """The loop both searches share: validate on schedule, step, record, keep the best,
-    stop early; `current()` gives the log-gains now, `advance(i)` takes step `i`."""
+    stop early; `steps.current()` gives the log-gains now, `steps.advance(i)` takes step `i`."""
+    controller, settings, iterations = s.controller, s.settings, steps.iterations
     history: list[dict] = []
     best: dict | None = None
     stale = 0
     for i in range(iterations + 1):
-        now = gains_from_log(controller, base, names, current())
+        now = gains_from_log(controller, s.gains, s.names, steps.current())
         record: dict[str, Any] = {"step": i, "gains": gains_to_dict(now)}
         evaluate = i % settings.eval_every == 0 or i == iterations
         if evaluate:
-            record.update(validate(now))
+            record.update(steps.validate(now))
         if i < iterations:
-            record.update(advance(i))
-        record["scenario_steps"] = min(i + 1, iterations) * steps_per_iteration
+            record.update(steps.advance(i))
+        record["scenario_steps"] = min(i + 1, iterations) * steps.steps_per_iteration
         record["seconds"] = time.perf_counter() - started
         history.append(record)
         if evaluate:
@@ -739,31 +796,54 @@ def tune(
     - `on_record(record, best)`: called after each step (e.g. to save the history).
     """
     started = time.perf_counter()
-    risk = mean_risk() if risk is None else risk
-    gains = controller.default_gains if gains is None else gains
-    names = controller.gain_names if names is None else tuple(names)
+    s = _Search.of(
+        model,
+        controller,
+        box,
+        objective,
+        risk,
+        settings,
+        gains,
+        names,
+        config,
+        train_config,
+        nominal,
+        dtype,
+    )
     train_controller = controller if train_controller is None else train_controller
     if train_controller.gains_type is not controller.gains_type:
         raise ValueError("train_controller must take the same gains type as controller")
     optimizer = default_optimizer(steps=settings.steps) if optimizer is None else optimizer
-    dtype = jnp.result_type(float) if dtype is None else dtype
-    train_config = config if train_config is None else train_config
+    steps = _gradient_steps(s, train_controller, optimizer)
+    bar = _progress(settings.steps, progress, f"tune {controller.name}")
+    return _run_search(s, steps, bar=bar, on_record=on_record, started=started)
+
+
+def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) -> _Steps:
+    """`tune`'s moves: one optimizer step on the batch gradient of the law trained through,
+    on fresh scenarios each step."""
 
     def cost(log_values: Array, scenario: Scenario):
-        g = gains_from_log(controller, gains, names, log_values)
+        g = gains_from_log(s.controller, s.gains, s.names, log_values)
         c, _ = scenario_cost(
-            model, train_controller, scenario, g, objective, train_config, settings.checkpoint_every
+            s.model,
+            train_controller,
+            scenario,
+            g,
+            s.objective,
+            s.train_config,
+            s.settings.checkpoint_every,
         )
         return c
 
-    value_and_grad = jax.jit(batch_value_and_grad(cost, risk, settings.scenario_clip))
+    value_and_grad = jax.jit(batch_value_and_grad(cost, s.risk, s.settings.scenario_clip))
 
-    draw = _batch_sampler(model, box, settings.batch, nominal, dtype)
+    draw = _batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype)
 
-    validate = _Validator(model, controller, objective, config, box, settings, dtype, nominal)
-    state = {"params": log_gains(controller, gains, names).astype(dtype)}
+    validate = s.validator()
+    state = {"params": log_gains(s.controller, s.gains, s.names).astype(s.dtype)}
     state["opt"] = optimizer.init(state["params"])
-    train_key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 0)
+    train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 0)
 
     def advance(step: int) -> dict[str, Any]:
         out = value_and_grad(state["params"], draw(jax.random.fold_in(train_key, step)))
@@ -775,20 +855,8 @@ def tune(
             "grad_norm": float(jnp.linalg.norm(out.grad)),
         }
 
-    return _run_search(
-        controller=controller,
-        base=gains,
-        names=names,
-        iterations=settings.steps,
-        steps_per_iteration=settings.batch * train_config.n_steps,
-        current=lambda: state["params"],
-        advance=advance,
-        validate=lambda g: validate(g, risk),
-        settings=settings,
-        bar=_progress(settings.steps, progress, f"tune {controller.name}"),
-        on_record=on_record,
-        started=started,
-    )
+    steps_per_iteration = s.settings.batch * s.train_config.n_steps
+    return _Steps(s.settings.steps, steps_per_iteration, lambda: state["params"], advance, validate)
 
 
 def cmaes_search(
@@ -827,71 +895,89 @@ def cmaes_search(
     - `sigma0`: initial step size in log-gain units (0.5: about ×1.6).
     - The rest as in `tune` (`settings.steps` is not used; the budget decides).
     """
+    started = time.perf_counter()
+    s = _Search.of(
+        model,
+        controller,
+        box,
+        objective,
+        risk,
+        settings,
+        gains,
+        names,
+        config,
+        train_config,
+        nominal,
+        dtype,
+    )
+    steps = _cmaes_steps(s, budget, popsize, 8 if per_candidate is None else per_candidate, sigma0)
+    bar = _progress(steps.iterations, progress, f"cma-es {controller.name}")
+    return _run_search(s, steps, bar=bar, on_record=on_record, started=started)
+
+
+def _cmaes_steps(
+    s: _Search, budget: int, popsize: int | None, per_candidate: int, sigma0: float
+) -> _Steps:
+    """`cmaes_search`'s moves: whole generations of candidates, each judged with the exact
+    law on one fresh batch, as many as the budget allows (at least one)."""
     import cma
 
-    started = time.perf_counter()
-    risk = mean_risk() if risk is None else risk
-    gains = controller.default_gains if gains is None else gains
-    names = controller.gain_names if names is None else tuple(names)
-    dtype = jnp.result_type(float) if dtype is None else dtype
-    train_config = config if train_config is None else train_config
-    x0 = np.asarray(log_gains(controller, gains, names), dtype=np.float64)
-    options = {"seed": settings.seed + 1, "verbose": -9}
+    x0 = np.asarray(log_gains(s.controller, s.gains, s.names), dtype=np.float64)
+    options = {"seed": s.settings.seed + 1, "verbose": -9}
     if popsize is not None:
         options["popsize"] = popsize
     es = cma.CMAEvolutionStrategy(x0, sigma0, options)
     lam = es.popsize
-    per_candidate = 8 if per_candidate is None else per_candidate
-    steps_per_generation = lam * per_candidate * train_config.n_steps
+    steps_per_generation = lam * per_candidate * s.train_config.n_steps
     generations = budget // steps_per_generation
     if generations < 1:
         raise ValueError(
             f"cmaes_search: a budget of {budget} scenario-steps is less than one generation "
-            f"({lam} candidates × {per_candidate} scenarios × {train_config.n_steps} steps)"
+            f"({lam} candidates × {per_candidate} scenarios × {s.train_config.n_steps} steps)"
         )
+    advance = _generation(s, es, per_candidate)
+
+    def current() -> Array:
+        return jnp.asarray(es.result.xfavorite if es.countiter else x0, s.dtype)
+
+    return _Steps(generations, steps_per_generation, current, advance, s.validator())
+
+
+def _generation(s: _Search, es: Any, per_candidate: int) -> Callable[[int], dict[str, Any]]:
+    """One CMA-ES generation: ask for candidates, cost each on the generation's fresh batch
+    (a non-finite cost counts as the worst), tell the strategy their risks."""
 
     def candidate_costs(log_values: Array, scenarios: Scenario) -> Array:
-        g = gains_from_log(controller, gains, names, log_values)
+        g = gains_from_log(s.controller, s.gains, s.names, log_values)
         return jax.vmap(
-            lambda s: scenario_cost(
-                model, controller, s, g, objective, train_config, settings.checkpoint_every
+            lambda one: scenario_cost(
+                s.model,
+                s.controller,
+                one,
+                g,
+                s.objective,
+                s.train_config,
+                s.settings.checkpoint_every,
             )[0]
         )(scenarios)
 
     population_costs = jax.jit(jax.vmap(candidate_costs, in_axes=(0, None)))
 
-    draw = _batch_sampler(model, box, per_candidate, nominal, dtype)
+    draw = _batch_sampler(s.model, s.box, per_candidate, s.nominal, s.dtype)
 
-    validate = _Validator(model, controller, objective, config, box, settings, dtype, nominal)
-    train_key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 2)
-
-    def current() -> Array:
-        return jnp.asarray(es.result.xfavorite if es.countiter else x0, dtype)
+    train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 2)
 
     def advance(generation: int) -> dict[str, Any]:
         candidates = es.ask()
         scenarios = draw(jax.random.fold_in(train_key, generation))
-        costs = np.asarray(population_costs(jnp.asarray(np.stack(candidates), dtype), scenarios))
+        costs = np.asarray(population_costs(jnp.asarray(np.stack(candidates), s.dtype), scenarios))
         finite = np.isfinite(costs)
         worst = np.max(costs[finite]) if finite.any() else 0.0
         values = [
-            float(risk(jnp.asarray(np.where(f, c, worst))))
+            float(s.risk(jnp.asarray(np.where(f, c, worst))))
             for c, f in zip(costs, finite, strict=True)
         ]
         es.tell(candidates, values)
         return {"objective": float(np.min(values)), "dropped": int(np.sum(~finite))}
 
-    return _run_search(
-        controller=controller,
-        base=gains,
-        names=names,
-        iterations=generations,
-        steps_per_iteration=steps_per_generation,
-        current=current,
-        advance=advance,
-        validate=lambda g: validate(g, risk),
-        settings=settings,
-        bar=_progress(generations, progress, f"cma-es {controller.name}"),
-        on_record=on_record,
-        started=started,
-    )
+    return advance
