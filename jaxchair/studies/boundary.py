@@ -24,7 +24,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -208,6 +208,22 @@ def sweep_transitions(ds: Any, search: str, controller: str) -> Transitions:
     return locate_transitions(never, values, spacing, n_lines, inside=array, line_shape=line_shape)
 
 
+class _Comparison(NamedTuple):
+    """A boundary and a grid sweep side by side, line by line (`compare_to_sweep`)."""
+
+    search: str
+    line_names: list[str]
+    values: np.ndarray  # the sweep's search values
+    grid: Transitions  # the sweep's own transitions
+    lower: np.ndarray  # the boundary's final brackets, (n_lines, k)
+    upper: np.ndarray
+    same: np.ndarray  # lines where both count as many transitions
+    diff: np.ndarray  # |boundary − sweep's| of matched transitions (NaN on other lines)
+    checked: np.ndarray  # sweep points outside every final bracket
+    implied: np.ndarray  # `balanced` the boundary implies at each sweep point
+    observed: np.ndarray  # `balanced` the sweep saw there
+
+
 def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
     """How a boundary agrees with a grid sweep over the same lines (e.g. a dense one).
 
@@ -230,6 +246,24 @@ def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
     resolve (a sliver between the sweep's points or inside a bracket): each result is then
     within its tolerance of *a* crossing, not of the same one.
     """
+    c = _compare(ds, sweep, controller)
+    resolution = 0.5 * float(ds.attrs["tol"]) + 0.5 * c.grid.spacing
+    wide, wrong = _disagreements(c, sweep, resolution)
+    return {
+        "lines": int(c.grid.count.size),
+        "lines_count_differs": int(np.count_nonzero(~c.same)),
+        "max_abs_difference": float(np.nanmax(c.diff)) if np.isfinite(c.diff).any() else None,
+        "resolution": resolution,
+        "differences_over_resolution": len(wide),
+        "sweep_points_checked": int(np.count_nonzero(c.checked)),
+        "sweep_points_disagreeing": len(wrong),
+        "examples": {"over_resolution": wide[:10], "disagreeing": wrong[:10]},
+    }
+
+
+def _compare(ds: Any, sweep: Any, controller: str) -> _Comparison:
+    """Check that the sweep covers the boundary's lines, then set each line's transitions
+    and `balanced` at each sweep point beside the sweep's."""
     search = ds.attrs["search_axis"]
     grid = sweep_transitions(sweep, search, controller)
     sub = ds.sel(controller=controller)
@@ -261,36 +295,35 @@ def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
     implied = start[:, None] ^ (flips % 2 == 1)
     in_bracket = np.any((lower[:, :, None] <= values) & (values <= upper[:, :, None]), axis=1)
     observed = inside.transpose(*line_names, search).values.reshape(n_lines, values.size)
-    checked = ~in_bracket
-    resolution = 0.5 * float(ds.attrs["tol"]) + 0.5 * grid.spacing
-    line_values = [np.asarray(sweep[name].values, dtype=float) for name in line_names]
+    return _Comparison(
+        search, line_names, values, grid, lower, upper, same, diff, ~in_bracket, implied, observed
+    )
+
+
+def _disagreements(
+    c: _Comparison, sweep: Any, resolution: float
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Matched transitions further apart than `resolution`, and the checked sweep points
+    where `balanced` is not what the boundary implies, each with its coordinates."""
+    line_values = [np.asarray(sweep[name].values, dtype=float) for name in c.line_names]
 
     def where(i: int) -> dict[str, float]:
         index = np.unravel_index(i, tuple(v.size for v in line_values))
-        return {n: float(v[j]) for n, v, j in zip(line_names, line_values, index, strict=True)}
+        return {n: float(v[j]) for n, v, j in zip(c.line_names, line_values, index, strict=True)}
 
     wide = [
         {
             **where(i),
-            "boundary": float(0.5 * (lower[i, t] + upper[i, t])),
-            "sweep_boundary": float(grid.boundary[i, t]),
+            "boundary": float(0.5 * (c.lower[i, t] + c.upper[i, t])),
+            "sweep_boundary": float(c.grid.boundary[i, t]),
         }
-        for i, t in zip(*np.nonzero(diff > resolution), strict=True)
+        for i, t in zip(*np.nonzero(c.diff > resolution), strict=True)
     ]
     wrong = [
-        {**where(i), search: float(values[j]), INDICATOR: bool(observed[i, j])}
-        for i, j in zip(*np.nonzero(checked & (implied != observed)), strict=True)
+        {**where(i), c.search: float(c.values[j]), INDICATOR: bool(c.observed[i, j])}
+        for i, j in zip(*np.nonzero(c.checked & (c.implied != c.observed)), strict=True)
     ]
-    return {
-        "lines": int(n_lines),
-        "lines_count_differs": int(np.count_nonzero(~same)),
-        "max_abs_difference": float(np.nanmax(diff)) if np.isfinite(diff).any() else None,
-        "resolution": resolution,
-        "differences_over_resolution": len(wide),
-        "sweep_points_checked": int(np.count_nonzero(checked)),
-        "sweep_points_disagreeing": len(wrong),
-        "examples": {"over_resolution": wide[:10], "disagreeing": wrong[:10]},
-    }
+    return wide, wrong
 
 
 MIN_RELATIVE_TOL = 1e-9
@@ -337,6 +370,40 @@ def grid_equivalent_points(axis: GridAxis, tol: float) -> int:
     return int(math.floor((axis.stop - axis.start) / tol + 1e-9)) + 1
 
 
+class _Lines(NamedTuple):
+    """What every step of a boundary search shares: the lines, their inputs, the engines
+    (one per batch size) and the bisection's compute seconds so far."""
+
+    spec: SweepSpec
+    search: str
+    names: list[str]
+    shape: tuple[int, ...]
+    n_lines: int
+    columns: dict[str, np.ndarray]
+    devices: list[Any]
+    engines: dict[int, Engine]
+    seconds: list[float]
+
+    @classmethod
+    def of(cls, spec: SweepSpec, search: str, devices: list[Any] | None) -> _Lines:
+        """Every combination of the values of the grid axes other than `search`."""
+        line_axes = [a for a in spec.grid if a.name != search]
+        shape = tuple(a.count for a in line_axes)
+        mesh = np.meshgrid(*[a.values() for a in line_axes], indexing="ij")
+        columns = {a.name: m.ravel() for a, m in zip(line_axes, mesh, strict=True)}
+        devices = list(devices) if devices is not None else jax.local_devices()
+        n_lines = int(np.prod(shape, dtype=int))
+        names = [a.name for a in line_axes]
+        return cls(spec, search, names, shape, n_lines, columns, devices, {}, [0.0])
+
+    def engine_for(self, n: int) -> Engine:
+        """The engine for batches of `n` points (a multiple of the devices, at most a chunk)."""
+        size = -(-min(n, MAX_CHUNK) // len(self.devices)) * len(self.devices)
+        if size not in self.engines:
+            self.engines[size] = Engine(self.spec, size, self.devices)
+        return self.engines[size]
+
+
 def find_boundary(
     spec: SweepSpec,
     search: str,
@@ -370,92 +437,99 @@ def find_boundary(
     timings. Transitions narrower than the coarse spacing can be missed (module docstring).
     """
     axis, tol = check_boundary(spec, search, tol)
-    from tqdm import tqdm
-
     started = time.perf_counter()
     coarse = run_sweep(spec, progress=progress, devices=devices)
-    line_axes = [a for a in spec.grid if a.name != search]
-    line_names = [a.name for a in line_axes]
-    line_shape = tuple(a.count for a in line_axes)
-    n_lines = int(np.prod(line_shape, dtype=int))
-    mesh = np.meshgrid(*[a.values() for a in line_axes], indexing="ij")
-    line_columns = {a.name: m.ravel() for a, m in zip(line_axes, mesh, strict=True)}
-    devices = list(devices) if devices is not None else jax.local_devices()
-    engines: dict[int, Engine] = {}
+    lines = _Lines.of(spec, search, devices)
+    results = {c: _bisect(lines, axis, tol, coarse, c, progress) for c in spec.controllers}
+    compile_seconds = (s for e in lines.engines.values() for s in e.compile_seconds.values())
+    timings = {
+        "bisection_compute_seconds": lines.seconds[0],
+        "bisection_compile_seconds": float(sum(compile_seconds)),
+        "wall_seconds": time.perf_counter() - started,
+    }
+    return _to_dataset(lines, axis, tol, coarse, results, timings)
 
-    def engine_for(n: int) -> Engine:
-        size = -(-min(n, MAX_CHUNK) // len(devices)) * len(devices)
-        if size not in engines:
-            engines[size] = Engine(spec, size, devices)
-        return engines[size]
 
-    results: dict[str, Transitions] = {}
-    bisection_seconds = 0.0
-    for controller in spec.controllers:
-        inside = (
-            coarse[INDICATOR]
-            .sel(controller=controller)
-            .transpose(*line_names, search)
-            .values.reshape(n_lines, axis.count)
-        )
-        n_brackets = int(np.count_nonzero(inside[:, 1:] != inside[:, :-1]))
-        engine = engine_for(max(n_brackets, 1))
-        steps = bisection_steps(float(np.max(np.diff(axis.values()))), tol) if n_brackets else 0
-        if steps:
-            engine.compile(controller)  # compiled once; timed apart from the bisection
-        bar = tqdm(total=steps, desc=f"bisect {controller}", unit="step", disable=not progress)
+def _bisect(
+    lines: _Lines, axis: GridAxis, tol: float, coarse: Any, controller: str, progress: bool
+) -> Transitions:
+    """One controller's transitions: the coarse sweep's brackets, bisected in batches."""
+    from tqdm import tqdm
 
-        def evaluate(
-            line: np.ndarray, s: np.ndarray, controller=controller, engine=engine, bar=bar
-        ):
-            nonlocal bisection_seconds
-            t0 = time.perf_counter()
-            points = {name: col[line] for name, col in line_columns.items()}
-            points[search] = s
-            out = []
-            for lo in range(0, s.size, engine.chunk_size):
-                chunk = {k: v[lo : lo + engine.chunk_size] for k, v in points.items()}
-                out.append(engine.run(controller, chunk)[INDICATOR])
-            bisection_seconds += time.perf_counter() - t0
-            bar.update(1)
-            return np.concatenate(out)
-
-        try:
-            results[controller] = locate_transitions(
-                evaluate, axis.values(), tol, n_lines, inside=inside, line_shape=line_shape
-            )
-        finally:
-            bar.close()
-    return _to_dataset(
-        spec,
-        axis,
-        tol,
-        coarse,
-        results,
-        line_names,
-        line_shape,
-        {
-            "bisection_compute_seconds": bisection_seconds,
-            "bisection_compile_seconds": float(
-                sum(s for e in engines.values() for s in e.compile_seconds.values())
-            ),
-            "wall_seconds": time.perf_counter() - started,
-        },
+    inside = (
+        coarse[INDICATOR]
+        .sel(controller=controller)
+        .transpose(*lines.names, lines.search)
+        .values.reshape(lines.n_lines, axis.count)
     )
+    n_brackets = int(np.count_nonzero(inside[:, 1:] != inside[:, :-1]))
+    engine = lines.engine_for(max(n_brackets, 1))
+    steps = bisection_steps(float(np.max(np.diff(axis.values()))), tol) if n_brackets else 0
+    if steps:
+        engine.compile(controller)  # compiled once; timed apart from the bisection
+    bar = tqdm(total=steps, desc=f"bisect {controller}", unit="step", disable=not progress)
+
+    def evaluate(line: np.ndarray, s: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        points = {name: col[line] for name, col in lines.columns.items()}
+        points[lines.search] = s
+        out = []
+        for lo in range(0, s.size, engine.chunk_size):
+            chunk = {k: v[lo : lo + engine.chunk_size] for k, v in points.items()}
+            out.append(engine.run(controller, chunk)[INDICATOR])
+        lines.seconds[0] += time.perf_counter() - t0
+        bar.update(1)
+        return np.concatenate(out)
+
+    try:
+        return locate_transitions(
+            evaluate, axis.values(), tol, lines.n_lines, inside=inside, line_shape=lines.shape
+        )
+    finally:
+        bar.close()
 
 
 def _to_dataset(
-    spec: SweepSpec,
+    lines: _Lines,
     axis: GridAxis,
     tol: float,
     coarse: Any,
     results: dict[str, Transitions],
-    line_names: list[str],
-    line_shape: tuple[int, ...],
     timings: dict[str, float],
 ) -> Any:
-    controllers = list(spec.controllers)
+    """The coarse sweep's dataset with the transitions and the search's attributes added."""
     k = max(r.lower.shape[1] for r in results.values())
+    ds = coarse.assign(**_transition_variables(lines, results, k))
+    ds = ds.assign_coords(
+        {
+            TRANSITION_DIM: (
+                TRANSITION_DIM,
+                np.arange(k),
+                {"units": "1", "long_name": "index of the transition along the line"},
+            )
+        }
+    )
+    _describe_transitions(ds, axis)
+    ds.attrs.update(_search_attrs(lines, axis, tol, coarse, results))
+    ds.attrs.update(
+        {
+            "compute_seconds": float(coarse.attrs["compute_seconds"])
+            + timings["bisection_compute_seconds"],
+            "compile_seconds": float(coarse.attrs["compile_seconds"])
+            + timings["bisection_compile_seconds"],
+            **timings,
+        }
+    )
+    ds.attrs.pop("wall_seconds_last_session", None)
+    return ds
+
+
+def _transition_variables(
+    lines: _Lines, results: dict[str, Transitions], k: int
+) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+    """The new variables: each controller's transitions padded to `k` slots, on the line
+    axes (`boundary*`, `balanced_below`), and the per-line counts and flags."""
+    controllers, line_names, line_shape = list(lines.spec.controllers), lines.names, lines.shape
 
     def stack(field: str, fill: Any) -> np.ndarray:
         arrays = []
@@ -465,31 +539,26 @@ def _to_dataset(
             arrays.append(a.reshape(*line_shape, k))
         return np.stack(arrays)
 
-    dims = ("controller", *line_names, TRANSITION_DIM)
-    line_dims = ("controller", *line_names)
-    units = UNITS.get(axis.name, "1")
-    name = LONG_NAMES.get(axis.name, axis.name)
-    lower, upper = stack("lower", np.nan), stack("upper", np.nan)
-
     def per_line(field: str) -> np.ndarray:
         return np.stack([getattr(results[c], field).reshape(line_shape) for c in controllers])
 
-    ds = coarse.assign(
-        boundary=(dims, 0.5 * (lower + upper)),
-        boundary_lower=(dims, lower),
-        boundary_upper=(dims, upper),
-        balanced_below=(dims, stack("below", False)),
-        n_transitions=(line_dims, per_line("count").astype(np.int64)),
-        may_have_missed=(line_dims, per_line("may_have_missed")),
-    ).assign_coords(
-        {
-            TRANSITION_DIM: (
-                TRANSITION_DIM,
-                np.arange(k),
-                {"units": "1", "long_name": "index of the transition along the line"},
-            )
-        }
-    )
+    dims = ("controller", *line_names, TRANSITION_DIM)
+    line_dims = ("controller", *line_names)
+    lower, upper = stack("lower", np.nan), stack("upper", np.nan)
+    return {
+        "boundary": (dims, 0.5 * (lower + upper)),
+        "boundary_lower": (dims, lower),
+        "boundary_upper": (dims, upper),
+        "balanced_below": (dims, stack("below", False)),
+        "n_transitions": (line_dims, per_line("count").astype(np.int64)),
+        "may_have_missed": (line_dims, per_line("may_have_missed")),
+    }
+
+
+def _describe_transitions(ds: Any, axis: GridAxis) -> None:
+    """The new variables' CF attributes: units and long names, or a flag's meanings."""
+    units = UNITS.get(axis.name, "1")
+    name = LONG_NAMES.get(axis.name, axis.name)
     ds["boundary"].attrs.update(
         units=units,
         long_name=f"{name} where `balanced` changes (bracket midpoint, within tol/2)",
@@ -508,33 +577,32 @@ def _to_dataset(
             "resolved at_resolution_limit",
         )
     )
-    n_coarse = int(spec.n_points) * len(controllers)
+
+
+def _search_attrs(
+    lines: _Lines, axis: GridAxis, tol: float, coarse: Any, results: dict[str, Transitions]
+) -> dict[str, Any]:
+    """The search's global attributes: its axes, tolerance, simulation counts (against a
+    grid of spacing `tol`) and the coarse sweep's seconds."""
+    n_controllers = len(lines.spec.controllers)
+    n_coarse = int(lines.spec.n_points) * n_controllers
     n_bisect = sum(r.bisection_evaluations for r in results.values())
-    n_lines = int(np.prod(line_shape, dtype=int))
-    grid_equivalent = n_lines * grid_equivalent_points(axis, tol) * len(controllers)
-    coarse_seconds = float(coarse.attrs["compute_seconds"])
-    ds.attrs.update(
-        {
-            "title": "jaxchair boundary",
-            "history": append_history(
-                coarse.attrs, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "find_boundary"
-            ),
-            "search_axis": axis.name,
-            "line_axes": ", ".join(line_names),
-            "tol": tol,
-            "coarse_spacing": float(np.max(np.diff(axis.values()))),
-            "bisection_iterations": max(r.iterations for r in results.values()),
-            "n_simulations": n_coarse + n_bisect,
-            "n_simulations_coarse": n_coarse,
-            "n_simulations_bisection": n_bisect,
-            "grid_equivalent_simulations": grid_equivalent,
-            "coarse_compute_seconds": coarse_seconds,
-            "coarse_compile_seconds": float(coarse.attrs["compile_seconds"]),
-            "compute_seconds": coarse_seconds + timings["bisection_compute_seconds"],
-            "compile_seconds": float(coarse.attrs["compile_seconds"])
-            + timings["bisection_compile_seconds"],
-            **timings,
-        }
-    )
-    ds.attrs.pop("wall_seconds_last_session", None)
-    return ds
+    return {
+        "title": "jaxchair boundary",
+        "history": append_history(
+            coarse.attrs, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "find_boundary"
+        ),
+        "search_axis": axis.name,
+        "line_axes": ", ".join(lines.names),
+        "tol": tol,
+        "coarse_spacing": float(np.max(np.diff(axis.values()))),
+        "bisection_iterations": max(r.iterations for r in results.values()),
+        "n_simulations": n_coarse + n_bisect,
+        "n_simulations_coarse": n_coarse,
+        "n_simulations_bisection": n_bisect,
+        "grid_equivalent_simulations": lines.n_lines
+        * grid_equivalent_points(axis, tol)
+        * n_controllers,
+        "coarse_compute_seconds": float(coarse.attrs["compute_seconds"]),
+        "coarse_compile_seconds": float(coarse.attrs["compile_seconds"]),
+    }
