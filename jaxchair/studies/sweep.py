@@ -1,4 +1,4 @@
-"""The sweep engine: thousands of metrics-only rollouts, chunked, sharded and resumable.
+"""Sweeps: thousands of metrics-only rollouts on the batch engine, chunked, sharded, resumable.
 
 `run_sweep(spec)` compiles one vmapped metrics-only rollout per controller (once per sweep,
 never per chunk), shards each chunk over the local JAX devices (a 1-D mesh over the scenario
