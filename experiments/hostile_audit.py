@@ -457,6 +457,8 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import jaxchair as jc
 from jaxchair import *
+from jaxchair.sim import metrics_to_python
+from jaxchair.studies.tune_job import TuneJob
 """
 
 
@@ -944,11 +946,28 @@ def api_result(pred: Callable[[Any], str | None]):
 # The catalogue
 # =========================================================================================
 
-BASE_TOML = 'controllers = ["qsmc"]\nT = 0.02\n[grid]\ntheta_b0 = [0.0, 0.2, 3]\n'
-RANDOM_TOML = (
-    'controllers = ["qsmc"]\nT = 0.02\n[random]\nsamples = 3\n'
-    'theta_b0 = {distribution = "uniform", low = 0.0, high = 0.2}\n'
+# Spec documents in today's layout: the run's settings in [config] (SimConfig's fields),
+# the realism options in [realism] (Realism's); the top level holds SweepSpec's own fields.
+BASE_TOML = 'controllers = ["qsmc"]\n[config]\nT = 0.02\n[grid]\ntheta_b0 = [0.0, 0.2, 3]\n'
+RANDOM_TABLE = (
+    '[random]\nsamples = 3\ntheta_b0 = {distribution = "uniform", low = 0.0, high = 0.2}\n'
 )
+RANDOM_TOML = 'controllers = ["qsmc"]\n[config]\nT = 0.02\n' + RANDOM_TABLE
+# The first, flat layout (T, noise_seed, motor_reaction ... at the top level, realism
+# magnitudes in [fixed]): still read, moved into the tables by `upgrade_layout`.
+FLAT_TOML = 'controllers = ["qsmc"]\nT = 0.02\n[grid]\ntheta_b0 = [0.0, 0.2, 3]\n'
+
+
+def in_config(line: str) -> str:
+    """BASE_TOML with `line` added to its [config] table."""
+    return BASE_TOML.replace("[config]\nT = 0.02\n", f"[config]\nT = 0.02\n{line}\n")
+
+
+def in_realism(line: str) -> str:
+    """BASE_TOML with a [realism] table holding `line`."""
+    return f"{BASE_TOML}[realism]\n{line}\n"
+
+
 QSMC = '{"controller": "qsmc", "gains": %s}'
 SPEC_RUN = ["sweep", "--spec", "s.toml", "--quiet", "--out", "o"]
 SIM = ["simulate", "--T", "0.02"]
@@ -1014,6 +1033,12 @@ EXTENDED = frozenset(
     range-sim-tau-w-max-negative range-sweep-count-float range-sweep-stop-lt-start
     range-sweep-k1-negative range-sweep-tau-negative range-boundary-tol-zero range-tune-lr-zero
     range-tune-risk-cvar-2 api-qsmc-gains-string api-physical-nan out-sim-json-folder
+    api-realism-from-dict-tau-nan api-realism-from-dict-lag-inf api-realism-from-dict-seed-negative
+    api-realism-from-dict-plant-deltas-nan api-realism-from-dict-not-dict
+    api-from-dict-config-unknown api-sweepspec-swept-and-realism
+    toml-flat-noise-seed-beside-realism toml-flat-fixed-tau-negative one-tune-saturate-clip-wins
+    range-tune-limit-tau-p-nan range-sim-plant-unknown range-tune-tau-w-max-range one-sim-plant-range
+    range-sweep-dup-noise-value-axis range-sim-dup-noise range-tune-dup-plant
     """.split()
 )
 """Cases run only with --extended: more of the same kinds (cheap, mostly plain refusals)."""
@@ -1679,49 +1704,54 @@ def build_cases() -> list[Case]:
     toml(
         "toml-motor-reaction-no",
         'motor_reaction = "no"',
-        'motor_reaction = "no"\n' + BASE_TOML,
+        in_realism('motor_reaction = "no"'),
         check=spec_value(
-            "motor_reaction", is_not_bool, "a truthy string turns the motor reaction ON"
+            "realism.motor_reaction", is_not_bool, "a truthy string turns the motor reaction ON"
         ),
     )
     toml(
         "toml-motor-reaction-false-string",
         'motor_reaction = "false"',
-        'motor_reaction = "false"\n' + BASE_TOML,
+        in_realism('motor_reaction = "false"'),
         check=spec_value(
-            "motor_reaction", is_not_bool, "a truthy string turns the motor reaction ON"
+            "realism.motor_reaction", is_not_bool, "a truthy string turns the motor reaction ON"
         ),
     )
     toml(
         "toml-motor-reaction-int",
         "motor_reaction = 1",
-        "motor_reaction = 1\n" + BASE_TOML,
-        check=spec_value("motor_reaction", is_not_bool, "an integer taken as a bool"),
+        in_realism("motor_reaction = 1"),
+        check=spec_value("realism.motor_reaction", is_not_bool, "an integer taken as a bool"),
     )
     toml(
         "toml-motor-reaction-zero",
         "motor_reaction = 0",
-        "motor_reaction = 0\n" + BASE_TOML,
-        check=spec_value("motor_reaction", is_not_bool, "an integer taken as a bool"),
+        in_realism("motor_reaction = 0"),
+        check=spec_value("realism.motor_reaction", is_not_bool, "an integer taken as a bool"),
     )
     toml(
         "toml-motor-reaction-list",
         "motor_reaction = []",
-        "motor_reaction = []\n" + BASE_TOML,
-        check=spec_value("motor_reaction", is_not_bool, "a list taken as a bool"),
+        in_realism("motor_reaction = []"),
+        check=spec_value("realism.motor_reaction", is_not_bool, "a list taken as a bool"),
     )
     toml(
         "toml-motor-reaction-true",
-        "control: motor_reaction = true",
-        "motor_reaction = true\n" + BASE_TOML,
+        "control: [realism] motor_reaction = true",
+        in_realism("motor_reaction = true"),
         "accept",
+        check=spec_value(
+            "realism.motor_reaction", lambda v: v is not True, "motor_reaction = true was lost"
+        ),
     )
     bool_T = BASE_TOML.replace("T = 0.02", "T = true")
     toml(
         "toml-T-true",
         "T = true (runs 1 s)",
         bool_T,
-        check=spec_value("T", lambda v: isinstance(v, bool), "a bool horizon taken as T = 1 s"),
+        check=spec_value(
+            "config.T", lambda v: isinstance(v, bool), "a bool horizon taken as T = 1 s"
+        ),
     )
     toml("toml-T-string", 'T = "0.02"', BASE_TOML.replace("T = 0.02", 'T = "0.02"'))
     toml("toml-T-zero", "T = 0", BASE_TOML.replace("T = 0.02", "T = 0"))
@@ -1730,33 +1760,37 @@ def build_cases() -> list[Case]:
         "toml-dt-true",
         "dt = true with T = 2 (two 1-s steps)",
         BASE_TOML.replace("T = 0.02", "T = 2\ndt = true"),
-        check=spec_value("dt", lambda v: isinstance(v, bool), "a bool step taken as dt = 1 s"),
+        check=spec_value(
+            "config.dt", lambda v: isinstance(v, bool), "a bool step taken as dt = 1 s"
+        ),
     )
     toml(
         "toml-control-every-true",
         "control_every = true",
-        "control_every = true\n" + BASE_TOML,
+        in_config("control_every = true"),
         check=spec_value(
-            "control_every", lambda v: isinstance(v, bool), "a bool taken as control_every = 1"
+            "config.control_every",
+            lambda v: isinstance(v, bool),
+            "a bool taken as control_every = 1",
         ),
     )
-    toml("toml-control-every-float", "control_every = 2.0", "control_every = 2.0\n" + BASE_TOML)
-    toml("toml-delay-periods-float", "delay_periods = 1.0", "delay_periods = 1.0\n" + BASE_TOML)
-    toml("toml-delay-periods-true", "delay_periods = true", "delay_periods = true\n" + BASE_TOML)
+    toml("toml-control-every-float", "control_every = 2.0", in_config("control_every = 2.0"))
+    toml("toml-delay-periods-float", "delay_periods = 1.0", in_config("delay_periods = 1.0"))
+    toml("toml-delay-periods-true", "delay_periods = true", in_config("delay_periods = true"))
     toml(
         "toml-theta-fall-true",
         "theta_fall = true",
-        "theta_fall = true\n" + BASE_TOML,
+        in_config("theta_fall = true"),
         check=spec_value(
-            "theta_fall", lambda v: isinstance(v, bool), "a bool threshold taken as 1 rad"
+            "config.theta_fall", lambda v: isinstance(v, bool), "a bool threshold taken as 1 rad"
         ),
     )
     toml(
         "toml-theta-p-max-true",
         "theta_p_max = true",
-        "theta_p_max = true\n" + BASE_TOML,
+        in_config("theta_p_max = true"),
         check=spec_value(
-            "theta_p_max", lambda v: isinstance(v, bool), "a bool range taken as 1 rad"
+            "config.theta_p_max", lambda v: isinstance(v, bool), "a bool range taken as 1 rad"
         ),
     )
     toml("toml-precision-int", "precision = 64", "precision = 64\n" + BASE_TOML)
@@ -1800,7 +1834,9 @@ def build_cases() -> list[Case]:
     toml(
         "toml-top-level-samples-random",
         "top-level samples = 4 with a [random] table lacking samples",
-        RANDOM_TOML.replace("samples = 3\n", "").replace("T = 0.02\n", "T = 0.02\nsamples = 4\n"),
+        RANDOM_TOML.replace("samples = 3\n", "").replace(
+            'controllers = ["qsmc"]\n', 'controllers = ["qsmc"]\nsamples = 4\n'
+        ),
         "refuse|accept",
         check=spec_value("samples", lambda v: v != 4, "the top-level samples = 4 was replaced"),
         msg_re="samples",
@@ -1933,7 +1969,7 @@ def build_cases() -> list[Case]:
     toml(
         "toml-grid-is-array",
         "grid = [1, 2] (not a table)",
-        'controllers = ["qsmc"]\nT = 0.02\ngrid = [1, 2]\n',
+        'controllers = ["qsmc"]\ngrid = [1, 2]\n[config]\nT = 0.02\n',
     )
     toml(
         "toml-grid-huge-count",
@@ -1943,7 +1979,7 @@ def build_cases() -> list[Case]:
     toml(
         "toml-grid-and-random",
         "[grid] and [random] both",
-        BASE_TOML + RANDOM_TOML.split("\n", 2)[2],
+        BASE_TOML + RANDOM_TABLE,
     )
     toml(
         "toml-duplicate-axis-key",
@@ -2012,8 +2048,8 @@ def build_cases() -> list[Case]:
         "memory_budget_mb = true",
         "memory_budget_mb = true\n" + BASE_TOML,
     )
-    toml("toml-noise-seed-negative", "noise_seed = -1", "noise_seed = -1\n" + BASE_TOML)
-    toml("toml-noise-seed-true", "noise_seed = true", "noise_seed = true\n" + BASE_TOML)
+    toml("toml-noise-seed-negative", "[realism] noise_seed = -1", in_realism("noise_seed = -1"))
+    toml("toml-noise-seed-true", "[realism] noise_seed = true", in_realism("noise_seed = true"))
     toml(
         "toml-deep-array",
         f"a value nested {DEEP} arrays deep",
@@ -2024,7 +2060,7 @@ def build_cases() -> list[Case]:
         f"a value nested {DEEP // 10} inline tables deep",
         "x = " + "{a = " * (DEEP // 10) + "1" + "}" * (DEEP // 10) + "\n" + BASE_TOML,
     )
-    toml("toml-not-utf8", "spec file with non-UTF-8 bytes", b"T = 0.02\n\xff\xfe\n")
+    toml("toml-not-utf8", "spec file with non-UTF-8 bytes", b"[config]\nT = 0.02\n\xff\xfe\n")
     toml("toml-syntax-error", "spec file with a syntax error", "T = = 3\n")
     toml("toml-empty", "empty spec file", "")
     cli(
@@ -2059,7 +2095,94 @@ def build_cases() -> list[Case]:
         BASE_TOML,
         "accept",
         extra=["--T", "0.01"],
-        check=spec_value("T", lambda v: v != 0.01, "the flag did not override the file"),
+        check=spec_value("config.T", lambda v: v != 0.01, "the flag did not override the file"),
+    )
+
+    # The two layouts: the flat one is still read; mixing it with today's tables is not.
+    toml(
+        "toml-flat-T-beside-config",
+        "flat T = 0.02 beside a [config] table (two places for one setting)",
+        FLAT_TOML + "[config]\ndt = 0.001\n",
+        msg_re=r"\[config\]",
+    )
+    toml(
+        "toml-flat-noise-seed-beside-realism",
+        "flat noise_seed = 3 beside a [realism] table",
+        "noise_seed = 3\n" + in_realism("tau_w_max = 5.0"),
+        msg_re=r"\[realism\]",
+    )
+    toml(
+        "toml-fixed-realism-beside-realism",
+        "[fixed] tau_w_max (the flat layout's place) beside a [realism] table",
+        in_realism("noise_seed = 1") + "[fixed]\ntau_w_max = 1.0\n",
+        msg_re="realism",
+    )
+    toml(
+        "toml-fixed-realism-with-config",
+        "[fixed] tau_w_max in a document that has [config] but no [realism]",
+        BASE_TOML + "[fixed]\ntau_w_max = 1.0\n",
+        "refuse|accept",
+        msg_re="realism",
+        check=all_checks(
+            spec_value(
+                "realism.tau_w_max", lambda v: v != 1.0, "[fixed] tau_w_max = 1 was not applied"
+            ),
+            spec_value("fixed.tau_w_max", lambda v: v is not None, "kept as a scenario input"),
+        ),
+    )
+    toml(
+        "toml-flat-motor-reaction-no",
+        'flat layout: motor_reaction = "no" at the top level',
+        'motor_reaction = "no"\n' + FLAT_TOML,
+        check=spec_value(
+            "realism.motor_reaction", is_not_bool, "a truthy string turns the motor reaction ON"
+        ),
+    )
+    toml(
+        "toml-flat-T-true",
+        "flat layout: T = true at the top level",
+        FLAT_TOML.replace("T = 0.02", "T = true"),
+        check=spec_value(
+            "config.T", lambda v: isinstance(v, bool), "a bool horizon taken as T = 1 s"
+        ),
+    )
+    toml(
+        "toml-flat-fixed-tau-negative",
+        "flat layout: [fixed] tau_w_max = -1",
+        FLAT_TOML + "[fixed]\ntau_w_max = -1.0\n",
+        msg_re="tau_w_max",
+    )
+
+    def flat_read(ctx: Ctx, run: Run):
+        spec = spec_of_run(ctx)
+        if run.rc != 0 or spec is None:
+            return None
+        want = {
+            "config.T": 0.02,
+            "config.control_every": 2,
+            "realism.noise_seed": 3,
+            "realism.motor_reaction": True,
+            "realism.tau_w_max": 5.0,
+        }
+        for key, value in want.items():
+            got: Any = spec
+            for part in key.split("."):
+                got = got.get(part) if isinstance(got, dict) else None
+            if got != value:
+                return f"exit 0; the flat document's {key.split('.')[-1]} = {value} read as {got!r}"
+        if "tau_w_max" in spec.get("fixed", {}):
+            return "exit 0; [fixed] tau_w_max kept as a scenario input, not a realism option"
+        return None
+
+    toml(
+        "toml-flat-layout-control",
+        "control: a flat-layout document (T, control_every, noise_seed, motor_reaction at the "
+        "top, tau_w_max in [fixed]) is read into [config] and [realism]",
+        "noise_seed = 3\nmotor_reaction = true\ncontrol_every = 2\n"
+        + FLAT_TOML
+        + "[fixed]\ntau_w_max = 5.0\n",
+        "accept",
+        check=flat_read,
     )
 
     # ------------------------------------------------------------ 2b. JSON gains -------
@@ -2293,11 +2416,27 @@ def build_cases() -> list[Case]:
     rng("range-sim-param-r-negative", "simulate --param r=-0.26", [*SIM, "--param", "r=-0.26"])
     rng("range-sim-param-unknown", "simulate --param foo=1", [*SIM, "--param", "foo=1"])
     rng(
-        "range-sim-plant-delta-negative-mass",
-        "simulate --plant-delta m_w=-20",
-        [*SIM, "--plant-delta", "m_w=-20"],
+        "range-sim-plant-negative-mass",
+        "simulate --plant m_w=-20 (a plant-only wheel mass < 0)",
+        [*SIM, "--plant", "m_w=-20"],
+        msg_re="m_w",
+    )
+    rng("range-sim-plant-l-negative", "simulate --plant l=-1", [*SIM, "--plant", "l=-1"],
+        msg_re=r"\bl\b")  # fmt: skip
+    rng("range-sim-plant-unknown", "simulate --plant foo=1", [*SIM, "--plant", "foo=1"])
+    rng(
+        "range-sim-plant-delta-renamed",
+        "simulate --plant-delta l=0.05 (the old flag: refused, naming --plant)",
+        [*SIM, "--plant-delta", "l=0.05"],
+        msg_re="--plant ",
     )
     rng("range-sim-tau-w-max-negative", "simulate --tau-w-max -1", [*SIM, "--tau-w-max=-1"])
+    rng(
+        "range-sim-tau-w-max-range",
+        "simulate --tau-w-max 1:2:3 (a grid axis where one value is taken)",
+        [*SIM, "--tau-w-max", "1:2:3"],
+        msg_re="--tau-w-max",
+    )
     rng("range-sim-motor-lag-negative", "simulate --motor-lag -1", [*SIM, "--motor-lag=-1"])
     rng(
         "range-sim-noise-negative",
@@ -2307,10 +2446,17 @@ def build_cases() -> list[Case]:
     rng("range-sim-noise-unknown", "simulate --noise foo=0.1", [*SIM, "--noise", "foo=0.1"])
     rng(
         "range-sim-seed-2-70",
-        "simulate --noise theta_b=0.01 --seed 2**70",
-        [*SIM, "--noise", "theta_b=0.01", "--seed", str(2**70)],
+        "simulate --noise theta_b=0.01 --noise-seed 2**70",
+        [*SIM, "--noise", "theta_b=0.01", "--noise-seed", str(2**70)],
+        msg_re="seed",
     )
-    rng("range-sim-seed-negative", "simulate --seed -1", [*SIM, "--seed=-1"])
+    rng("range-sim-seed-negative", "simulate --noise-seed -1", [*SIM, "--noise-seed=-1"])
+    rng(
+        "range-sim-seed-renamed",
+        "simulate --seed 5 (the old flag: refused, naming --noise-seed)",
+        [*SIM, "--seed", "5"],
+        msg_re="--noise-seed",
+    )
     rng("range-sim-theta-b0-nan", "simulate --theta-b0 nan", [*SIM, "--theta-b0", "nan"])
     rng("range-sim-omega-d-inf", "simulate --omega-d inf", [*SIM, "--omega-d", "inf"])
     rng("range-sim-case-3", "simulate --case 3", [*SIM, "--case", "3"])
@@ -2456,6 +2602,21 @@ def build_cases() -> list[Case]:
         [*SWQ, "--noise", "theta_b=0:0.1:3", "--noise", "noise_theta_b=0:0.1:3"],
     )
     rng(
+        "range-sweep-dup-noise-value-axis",
+        "--noise theta_b=0.1 and --noise theta_b=0:0.2:2 (a value and an axis for one state)",
+        [*SWQ, "--noise", "theta_b=0.1", "--noise", "theta_b=0:0.2:2", "--out", "o"],
+    )
+    rng(
+        "range-sim-dup-noise",
+        "simulate --noise theta_b=0.1 --noise noise_theta_b=0.2 (two stds for one state)",
+        [*SIM, "--noise", "theta_b=0.1", "--noise", "noise_theta_b=0.2"],
+    )
+    rng(
+        "range-tune-dup-plant",
+        "tune --plant l=0.3:0.35 --plant l=0.3:0.4 (two boxes for one parameter)",
+        [*TUNE_TINY, "--plant", "l=0.3:0.35", "--plant", "l=0.3:0.4", "--out", "o"],
+    )
+    rng(
         "range-sweep-m-b-and-delta",
         "--axis m_b and --delta-m-b swept",
         [*SWQ, "--axis", "m_b=40:50:3", "--delta-m-b", "0:1:3"],
@@ -2498,7 +2659,30 @@ def build_cases() -> list[Case]:
     rng("range-tune-baseline-batch-zero", "tune --baseline-batch 0", [*TU, "--baseline-batch", "0"])
     rng("range-tune-weight-unknown", "tune --weight foo=1", [*TU, "--weight", "foo=1"])
     rng("range-tune-weight-negative", "tune --weight w_energy=-1", [*TU, "--weight", "w_energy=-1"])
-    rng("range-tune-tau-w-max-zero", "tune --tau-w-max 0", [*TU, "--tau-w-max", "0"])
+    rng("range-tune-limit-tau-w-zero", "tune --limit-tau-w 0 (a judged limit of 0)",
+        [*TU, "--limit-tau-w", "0"])  # fmt: skip
+    rng("range-tune-limit-tau-w-negative", "tune --limit-tau-w -1", [*TU, "--limit-tau-w=-1"],
+        msg_re=r"> 0|positive")  # fmt: skip
+    rng("range-tune-limit-tau-p-nan", "tune --limit-tau-p nan", [*TU, "--limit-tau-p", "nan"])
+    rng("range-tune-tau-w-max-negative", "tune --tau-w-max -1 (a clip < 0)",
+        [*TU, "--tau-w-max=-1"], msg_re="tau_w_max|tau-w-max")  # fmt: skip
+    rng("range-tune-tau-w-max-range", "tune --tau-w-max 1:2 (a box where one value is taken)",
+        [*TU, "--tau-w-max", "1:2"], msg_re="--tau-w-max")  # fmt: skip
+    rng(
+        "range-tune-tau-w-max-zero",
+        "tune --tau-w-max 0 (a clip at 0, as simulate --tau-w-max 0 takes it)",
+        [*TU, "--tau-w-max", "0", "--out", "o"],
+        "refuse|accept",
+        check=lambda ctx, run: (
+            None
+            if run.rc != 0
+            or ctx.read_json("o/job.json").get("box", {}).get("realism", {}).get("tau_w_max") == 0
+            else "exit 0; tune --tau-w-max 0 did not clip at 0 (job.box.realism)"
+        ),
+    )
+    rng("range-tune-weight-tau-renamed",
+        "tune --weight tau_w_max=100 (a limit, not a weight: refused, naming --limit-tau-w)",
+        [*TU, "--weight", "tau_w_max=100"], msg_re="--limit-tau-w")  # fmt: skip
     rng("range-tune-theta-lo-gt-hi", "tune --theta-b0 0.6:-0.6", [*TU, "--theta-b0", "0.6:-0.6"])
     rng("range-tune-T-1e12", "tune --T 1e12 (a run of years)", [*TU, "--T", "1e12"], warn_within=10)
     rng("range-tune-train-T-1e300", "tune --train-T 1e300", [*TU, "--train-T", "1e300"])
@@ -2529,29 +2713,42 @@ def build_cases() -> list[Case]:
     accepted = lambda what: lambda ctx, run: f"exit 0: {what}" if run.rc == 0 else None  # noqa: E731
     om(
         "one-tune-param-m-w-negative",
-        "tune --param m_w=-1:1 (plant masses <= 0; simulate/sweep refuse m_w <= 0)",
-        [*TU, "--param", "m_w=-1:1", "--out", "o"],
+        "tune --plant m_w=-1:1 (plant masses <= 0; simulate/sweep refuse m_w <= 0)",
+        [*TU, "--plant", "m_w=-1:1", "--out", "o"],
         check=accepted("tune trained on wheel masses in [-1, 1] kg"),
     )
     om(
         "one-tune-param-r-zero",
-        "tune --param r=0 (wheel radius 0)",
-        [*TU, "--param", "r=0", "--out", "o"],
+        "tune --plant r=0 (wheel radius 0)",
+        [*TU, "--plant", "r=0", "--out", "o"],
         check=accepted("tune ran with a wheel radius of 0"),
     )
     om(
         "one-tune-param-g-negative",
-        "tune --param g=-9.81",
-        [*TU, "--param", "g=-9.81", "--out", "o"],
+        "tune --plant g=-9.81",
+        [*TU, "--plant", "g=-9.81", "--out", "o"],
         check=accepted("tune ran with negative gravity"),
     )
     om(
         "one-tune-param-J-w-negative",
-        "tune --param J_w=-1:0",
-        [*TU, "--param", "J_w=-1:0", "--out", "o"],
+        "tune --plant J_w=-1:0",
+        [*TU, "--plant", "J_w=-1:0", "--out", "o"],
         check=accepted("tune ran with negative inertias"),
     )
-    om("one-tune-param-unknown", "tune --param foo=1:2", [*TU, "--param", "foo=1:2", "--out", "o"])
+    om("one-tune-param-unknown", "tune --plant foo=1:2", [*TU, "--plant", "foo=1:2", "--out", "o"])
+    om(
+        "one-tune-param-renamed",
+        "tune --param m_w=1:2 (the old plant-only flag: refused, naming --plant)",
+        [*TU, "--param", "m_w=1:2", "--out", "o"],
+        msg_re="--plant",
+        check=accepted("tune --param taken"),
+    )
+    om(
+        "one-sim-plant-range",
+        "simulate --plant l=0.3:0.4:3 (sweep's grid axis where simulate takes one value)",
+        [*SIM, "--plant", "l=0.3:0.4:3"],
+        msg_re="--plant",
+    )
     om(
         "one-tune-delta-m-b-negative-mass",
         "tune --delta-m-b -60:-50 (m_b < 0; sweep/simulate refuse)",
@@ -2570,8 +2767,8 @@ def build_cases() -> list[Case]:
     )
     om(
         "one-tune-m-b-and-delta",
-        "tune --param m_b=40:50 together with the Δm_b range (sweep refuses both)",
-        [*TU, "--param", "m_b=40:50", "--out", "o"],
+        "tune --plant m_b=40:50 together with the Δm_b range (sweep refuses both)",
+        [*TU, "--plant", "m_b=40:50", "--out", "o"],
         check=accepted("tune combined an absolute m_b range with Δm_b"),
     )
     om(
@@ -2610,51 +2807,88 @@ def build_cases() -> list[Case]:
         files={"g.json": QSMC % '{"c1": 1.5}'},
     )
 
-    def tune_tau_saturates(ctx: Ctx, run: Run):
-        if run.rc != 0:
+    def tune_limits(flag: str, clip: dict[str, float], judged: dict[str, float]):
+        """silent-wrong unless job.json clips exactly `clip` (box.realism) and judges
+        `judged` (objective; the others at TuneObjective's defaults, 150 and 50 N·m)."""
+
+        def check(ctx: Ctx, run: Run):
+            if run.rc != 0:
+                return None
+            try:
+                job = ctx.read_json("o/job.json")
+            except (OSError, ValueError):
+                return "exit 0 but no job.json"
+            realism = job.get("box", {}).get("realism", {})
+            got_clip = {k: realism.get(k) for k in ("tau_w_max", "tau_p_max") if k in realism}
+            objective = job.get("objective", {})
+            want_judged = {"tau_w_max": 150.0, "tau_p_max": 50.0, **judged}
+            got_judged = {k: objective.get(k) for k in want_judged}
+            if got_clip != clip:
+                return f"exit 0; tune {flag} clips {got_clip or 'nothing'} (job.box.realism), not {clip or 'nothing'}"
+            if got_judged != want_judged:
+                return f"exit 0; tune {flag} judges {got_judged} (job.objective), not {want_judged}"
             return None
-        try:
-            job = ctx.read_json("o/job.json")
-        except (OSError, ValueError):
-            return "exit 0 but no job.json"
-        if "tau_w_max" not in job.get("box", {}).get("realism", {}):
-            return (
-                "exit 0; tune --tau-w-max 1 only judges the runs (no saturation: job.box.realism has no "
-                "tau_w_max), while sweep/simulate --tau-w-max saturate the torque"
-            )
-        return None
+
+        return check
 
     om(
         "one-tune-tau-w-max",
-        "tune --tau-w-max 1 (judge-only in tune, a real saturation in sweep/simulate)",
+        "tune --tau-w-max 1 clips the wheel torque (as in sweep/simulate), judged limit unchanged",
         [*TU, "--tau-w-max", "1", "--out", "o"],
-        "refuse|accept",
-        check=tune_tau_saturates,
+        "accept",
+        check=tune_limits("--tau-w-max 1", {"tau_w_max": 1.0}, {}),
     )
 
     def sweep_tau_saturates(ctx: Ctx, run: Run):
         spec = spec_of_run(ctx)
-        if run.rc == 0 and spec is not None and spec.get("fixed", {}).get("tau_w_max") != 1.0:
-            return f"sweep --tau-w-max 1 stored fixed = {spec.get('fixed')}"
+        if run.rc == 0 and spec is not None:
+            if spec.get("realism", {}).get("tau_w_max") != 1.0:
+                return f"sweep --tau-w-max 1 stored realism = {spec.get('realism')}"
+            if "tau_w_max" in spec.get("fixed", {}):
+                return f"sweep --tau-w-max 1 stored as a scenario input: fixed = {spec['fixed']}"
         return None
 
     om(
         "one-sweep-tau-w-max",
-        "contrast: sweep --tau-w-max 1 saturates (fixed tau_w_max)",
+        "contrast: sweep --tau-w-max 1 saturates (realism.tau_w_max)",
         [*SWQ, "--tau-w-max", "1", "--out", "o"],
         "accept",
         check=sweep_tau_saturates,
     )
     om(
         "one-tune-tau-p-max",
-        "tune --tau-p-max 1 (judge-only in tune)",
+        "tune --tau-p-max 1 clips the pendulum torque, judged limit unchanged",
         [*TU, "--tau-p-max", "1", "--out", "o"],
-        "refuse|accept",
-        check=lambda ctx, run: (
-            None
-            if run.rc != 0
-            or "tau_p_max" in ctx.read_json("o/job.json").get("box", {}).get("realism", {})
-            else "exit 0; tune --tau-p-max only judges the runs, sweep/simulate --tau-p-max saturate"
+        "accept",
+        check=tune_limits("--tau-p-max 1", {"tau_p_max": 1.0}, {}),
+    )
+    om(
+        "one-tune-limit-tau-w",
+        "tune --limit-tau-w 1 only judges (clips nothing)",
+        [*TU, "--limit-tau-w", "1", "--out", "o"],
+        "accept",
+        check=tune_limits("--limit-tau-w 1", {}, {"tau_w_max": 1.0}),
+    )
+    om(
+        "one-tune-saturate-limits",
+        "tune --saturate --limit-tau-w 5 --limit-tau-p 4 clips each motor at its judged limit",
+        [*TU, "--saturate", "--limit-tau-w", "5", "--limit-tau-p", "4", "--out", "o"],
+        "accept",
+        check=tune_limits(
+            "--saturate --limit-tau-w 5 --limit-tau-p 4",
+            {"tau_w_max": 5.0, "tau_p_max": 4.0},
+            {"tau_w_max": 5.0, "tau_p_max": 4.0},
+        ),
+    )
+    om(
+        "one-tune-saturate-clip-wins",
+        "tune --saturate --limit-tau-w 5 --tau-w-max 3: the clip flag sets the wheel's clip",
+        [*TU, "--saturate", "--limit-tau-w", "5", "--tau-w-max", "3", "--out", "o"],
+        "accept",
+        check=tune_limits(
+            "--saturate --limit-tau-w 5 --tau-w-max 3",
+            {"tau_w_max": 3.0, "tau_p_max": 50.0},
+            {"tau_w_max": 5.0},
         ),
     )
     om(
@@ -2674,9 +2908,18 @@ def build_cases() -> list[Case]:
     )
     om(
         "one-sim-seed-without-noise",
-        "simulate --seed 5 without noise (ignored)",
-        [*SIM, "--seed", "5"],
+        "simulate --noise-seed 5 without noise (ignored)",
+        [*SIM, "--noise-seed", "5"],
         "refuse|accept",
+    )
+    om(
+        "one-sweep-axis-realism-value",
+        "sweep --axis tau_w_max=5 (one value of a realism option given by its spec name)",
+        [*SWQ, "--axis", "tau_w_max=5", "--out", "o"],
+        "refuse|accept",
+        check=spec_value(
+            "realism.tau_w_max", lambda v: v != 5.0, "--axis tau_w_max=5 was not applied"
+        ),
     )
     om(
         "one-sweep-x-equals-y",
@@ -2739,33 +2982,33 @@ def build_cases() -> list[Case]:
     api(
         "api-grid-plain-tuple",
         "SweepSpec(grid=(('theta_b0', 0, 1, 3),)) (a tuple, not GridAxis)",
-        "RESULT = SweepSpec(grid=(('theta_b0', 0, 1, 3),), T=0.02).to_dict()",
+        "RESULT = SweepSpec(grid=(('theta_b0', 0, 1, 3),), config=SimConfig(T=0.02)).to_dict()",
         fields=E("grid", "GridAxis"),
     )
     api(
         "api-grid-dict",
         "SweepSpec(grid=({'name': 'theta_b0', ...},)) (a dict)",
-        "RESULT = SweepSpec(grid=({'name': 'theta_b0', 'start': 0, 'stop': 1, 'count': 3},), T=0.02).to_dict()",
+        "RESULT = SweepSpec(grid=({'name': 'theta_b0', 'start': 0, 'stop': 1, 'count': 3},), config=SimConfig(T=0.02)).to_dict()",
         fields=E("grid", "GridAxis"),
     )
     api(
         "api-grid-not-tuple",
         "SweepSpec(grid=GridAxis(...)) (not wrapped in a tuple)",
-        "RESULT = SweepSpec(grid=GridAxis('theta_b0', 0, 1, 3), T=0.02).to_dict()",
+        "RESULT = SweepSpec(grid=GridAxis('theta_b0', 0, 1, 3), config=SimConfig(T=0.02)).to_dict()",
         fields=E("grid"),
     )
     api(
         "api-gains-batch",
         "SweepSpec(..., gains={'qsmc': {'c1': [1, 2]}})",
         "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0, 1, 3),), controllers=('qsmc',), "
-        "gains={'qsmc': {'c1': [1, 2]}}, T=0.02).to_dict()",
+        "gains={'qsmc': {'c1': [1, 2]}}, config=SimConfig(T=0.02)).to_dict()",
         fields=E("c1", "gains"),
     )
     api(
         "api-gains-batch-run",
         "run_sweep of a spec with gains c1 = [1, 2]",
         "s = SweepSpec(grid=(GridAxis('theta_b0', 0, 1, 3),), controllers=('qsmc',), "
-        "gains={'qsmc': {'c1': [1, 2]}}, T=0.02)\nRESULT = run_sweep(s, progress=False)['balanced'].values.tolist()",
+        "gains={'qsmc': {'c1': [1, 2]}}, config=SimConfig(T=0.02))\nRESULT = run_sweep(s, progress=False)['balanced'].values.tolist()",
         fields=E("c1", "gains"),
     )
     api(
@@ -2803,8 +3046,8 @@ def build_cases() -> list[Case]:
     )
     api(
         "api-motor-reaction-string",
-        "SweepSpec(..., motor_reaction='no')",
-        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0, 1, 3),), motor_reaction='no').to_dict()",
+        "SweepSpec(..., realism=Realism(motor_reaction='no'))",
+        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0, 1, 3),), realism=Realism(motor_reaction='no')).to_dict()",
         fields=E("motor_reaction"),
     )
     api(
@@ -2946,19 +3189,19 @@ def build_cases() -> list[Case]:
     api(
         "api-gridaxis-numpy",
         "GridAxis('theta_b0', np.float32(0), np.float32(0.2), np.int64(3))",
-        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', np.float32(0), np.float32(0.2), np.int64(3)),), T=0.02).n_points",
+        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', np.float32(0), np.float32(0.2), np.int64(3)),), config=SimConfig(T=0.02)).n_points",
         "accept",
     )
     api(
         "api-gridaxis-count-int64",
         "GridAxis('theta_b0', 0, 0.2, np.int64(3))",
-        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0.0, 0.2, np.int64(3)),), T=0.02).n_points",
+        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0.0, 0.2, np.int64(3)),), config=SimConfig(T=0.02)).n_points",
         "accept",
     )
     api(
         "api-sweepspec-T-float32",
-        "SweepSpec(..., T=np.float32(0.5))",
-        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0.0, 0.2, 3),), T=np.float32(0.5)).T",
+        "SweepSpec(..., config=SimConfig(T=np.float32(0.5)))",
+        "RESULT = SweepSpec(grid=(GridAxis('theta_b0', 0.0, 0.2, 3),), config=SimConfig(T=np.float32(0.5))).config.T",
         "accept",
     )
     api(
@@ -3104,6 +3347,105 @@ def build_cases() -> list[Case]:
         "RandomAxis('theta_b0', 'uniform', False, True)",
         "RESULT = SweepSpec(random=(RandomAxis('theta_b0', 'uniform', False, True),), samples=3).to_dict()",
         fields=E("theta_b0", " a", " b"),
+    )
+    # Realism and the spec's [config]/[realism] pieces (the one options model).
+    G3 = "grid=(GridAxis('theta_b0', 0, 1, 3),)"
+    for label, table_, fields in (
+        ("unknown", "{'tau_w_maxx': 1.0}", ("tau_w_maxx",)),
+        ("negative", "{'tau_w_max': -1.0}", ("tau_w_max",)),
+        ("nan", "{'noise_theta_b': float('nan')}", ("noise_theta_b",)),
+        ("tau-nan", "{'tau_p_max': float('nan')}", ("tau_p_max",)),
+        ("lag-inf", "{'motor_lag': float('inf')}", ("motor_lag",)),
+        ("bool", "{'tau_w_max': True}", ("tau_w_max",)),
+        ("motor-reaction-int", "{'motor_reaction': 1}", ("motor_reaction",)),
+        ("seed-bool", "{'noise_seed': True}", ("noise_seed",)),
+        ("seed-negative", "{'noise_seed': -1}", ("noise_seed",)),
+        ("plant-deltas-unknown", "{'plant_deltas': {'foo': 1.0}}", ("foo", "plant_deltas")),
+        ("plant-deltas-nan", "{'plant_deltas': {'l': float('nan')}}", ("plant_deltas", "l")),
+        ("not-dict", "[('tau_w_max', 1.0)]", ("realism",)),
+    ):
+        api(
+            f"api-realism-from-dict-{label}",
+            f"Realism.from_dict({table_})",
+            f"RESULT = Realism.from_dict({table_}).to_dict()",
+            fields=fields,
+        )
+    api(
+        "api-realism-array",
+        "Realism(tau_w_max=np.array([1.0, 2.0])) (a batch where one value is taken)",
+        "RESULT = Realism(tau_w_max=np.array([1.0, 2.0])).to_dict()",
+        fields=E("tau_w_max"),
+    )
+    api(
+        "api-realism-roundtrip",
+        "control: Realism.from_dict(r.to_dict()) == r",
+        "r = Realism(tau_w_max=3.0, motor_lag=0.01, noise_theta_b=0.002, noise_seed=7, "
+        "motor_reaction=True, plant_deltas={'b_w': 0.1})\n"
+        "RESULT = [Realism.from_dict(r.to_dict()) == r, r.to_dict()]",
+        "accept",
+        check=api_result(lambda r: None if r and r[0] is True else f"round trip differs: {r!r}"),
+    )
+    api(
+        "api-sweepspec-fixed-realism",
+        "SweepSpec(..., fixed={'tau_w_max': 1.0}) (a realism option in fixed)",
+        f"RESULT = SweepSpec({G3}, fixed={{'tau_w_max': 1.0}}).to_dict()",
+        fields=E("realism"),
+    )
+    api(
+        "api-sweepspec-realism-dict",
+        "SweepSpec(..., realism={'tau_w_max': 1.0}) (a dict, not a Realism)",
+        f"RESULT = SweepSpec({G3}, realism={{'tau_w_max': 1.0}}).to_dict()",
+        fields=E("realism", "Realism"),
+    )
+    api(
+        "api-sweepspec-config-dict",
+        "SweepSpec(..., config={'T': 0.02}) (a dict, not a SimConfig)",
+        f"RESULT = SweepSpec({G3}, config={{'T': 0.02}}).to_dict()",
+        fields=E("config", "SimConfig"),
+    )
+    api(
+        "api-sweepspec-flat-T",
+        "SweepSpec(..., T=0.02) (the old flat keyword)",
+        f"RESULT = SweepSpec({G3}, T=0.02).to_dict()",
+        fields=E("'T'", "config"),
+        msg_re="config",  # a note if the refusal does not point to config=SimConfig(T=...)
+    )
+    api(
+        "api-sweepspec-swept-and-realism",
+        "SweepSpec(grid tau_w_max, realism=Realism(tau_w_max=2)) (swept and fixed)",
+        "RESULT = SweepSpec(grid=(GridAxis('tau_w_max', 0, 1, 3),), "
+        "realism=Realism(tau_w_max=2.0)).to_dict()",
+        fields=E("tau_w_max"),
+    )
+    GD = "'grid': [{'name': 'theta_b0', 'start': 0, 'stop': 1, 'count': 3}]"
+    api(
+        "api-from-dict-flat-and-config",
+        "SweepSpec.from_dict with a flat T beside a config table",
+        f"RESULT = SweepSpec.from_dict({{{GD}, 'T': 0.02, 'config': {{'dt': 0.001}}}}).to_dict()",
+        fields=E("config"),
+    )
+    api(
+        "api-from-dict-fixed-realism-beside-realism",
+        "SweepSpec.from_dict with fixed noise_theta_b beside a realism table",
+        f"RESULT = SweepSpec.from_dict({{{GD}, 'fixed': {{'noise_theta_b': 0.1}}, "
+        "'realism': {'noise_seed': 2}}).to_dict()",
+        fields=E("realism"),
+    )
+    api(
+        "api-from-dict-config-unknown",
+        "SweepSpec.from_dict with config {'TT': 1}",
+        f"RESULT = SweepSpec.from_dict({{{GD}, 'config': {{'TT': 1}}}}).to_dict()",
+        fields=E("TT"),
+    )
+    api(
+        "api-from-dict-flat-layout",
+        "control: SweepSpec.from_dict of a flat-layout document",
+        f"s = SweepSpec.from_dict({{{GD}, 'T': 0.02, 'noise_seed': 3, 'fixed': {{'tau_w_max': 2.0}}}})\n"
+        "RESULT = [s.config.T, s.realism.noise_seed, s.realism.tau_w_max, s.fixed]",
+        "accept",
+        check=api_result(
+            lambda r: None if r == [0.02, 3, 2.0, {}] else f"flat layout read as {r!r}"
+        ),
     )
     api(
         "api-valid-control",
@@ -3442,6 +3784,9 @@ def main(argv: list[str] | None = None) -> int:
     if not os.access(args.python, os.X_OK):
         print(f"audit: --python {args.python!r} is not an executable", file=sys.stderr)
         return 2
+    # Every case runs in its own temporary folder: a relative --python (.venv/bin/python)
+    # must be made absolute here, but not resolved (a venv's python is a symlink).
+    args.python = os.path.abspath(args.python)
 
     harness = Harness(args.python, args.timeout, args.mem_limit_mb, args.keep, not args.no_cache)
     started = time.strftime("%Y-%m-%d %H:%M:%S")
