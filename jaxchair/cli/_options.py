@@ -155,12 +155,25 @@ def add_plant_options(
     )
 
 
+def once(flag: str, pairs: Sequence[tuple[str, Any]]) -> dict[str, Any]:
+    """`NAME=VALUE` flags as a table, refusing a name given twice (the last would silently
+    win over the first)."""
+    from jaxchair.cli._app import UsageError
+
+    table: dict[str, Any] = {}
+    for name, value in pairs:
+        if name in table:
+            raise UsageError(f"{flag}: {name} is given twice")
+        table[name] = value
+    return table
+
+
 def nominal_values(args: argparse.Namespace) -> dict[str, float]:
-    return dict(getattr(args, "param", []))
+    return once("--param", getattr(args, "param", []))
 
 
 def plant_values(args: argparse.Namespace) -> dict[str, Any]:
-    return dict(args.plant)
+    return once("--plant", args.plant)
 
 
 # -- realism --------------------------------------------------------------------------
@@ -213,7 +226,7 @@ def add_realism_options(
 
 def realism_values(args: argparse.Namespace) -> dict[str, Any]:
     """The realism flags given, by their sweep names (`tau_w_max`, `noise_theta_b`, ...)."""
-    return {**_given(args, REALISM_FLAGS), **dict(args.noise)}
+    return {**_given(args, REALISM_FLAGS), **once("--noise", args.noise)}
 
 
 # -- gains ----------------------------------------------------------------------------

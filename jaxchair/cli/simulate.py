@@ -125,7 +125,9 @@ def _gains(args: argparse.Namespace, name: str) -> Any:
     controller = get_controller(name)
     gains = _options.one_gains_file(args.gains, controller) or controller.default_gains
     if args.gain:
-        gains = controller.make_gains(**{**gains_to_dict(gains), **dict(args.gain)})
+        gains = controller.make_gains(
+            **{**gains_to_dict(gains), **_options.once("--gain", args.gain)}
+        )
     return gains
 
 

@@ -174,6 +174,7 @@ def _design(args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[str, f
         *args.gain,
         *args.axis,
     ]
+    _options.once("the sweep's flags", named)  # a name once, whichever flag gave it
     grid = [value.as_dict(name) for name, value in named if isinstance(value, Axis)]
     fixed = {name: value for name, value in named if not isinstance(value, Axis)}
     return grid, fixed

@@ -183,7 +183,7 @@ def _objective(args: argparse.Namespace, theta_p_max: float | None) -> Any:
     """`TuneObjective` from `--weight`s, the judged limits and the pendulum range."""
     from jaxchair.studies.tune import TuneObjective
 
-    weights = dict(args.weight)
+    weights = _options.once("--weight", args.weight)
     flags = {**LIMIT_FLAGS, "theta_p_max": "--theta-p-max"}
     clash = sorted(set(weights) & set(flags))
     if clash:
@@ -216,7 +216,7 @@ def _start_gains(args: argparse.Namespace) -> dict[str, float] | None:
 
     gains = _options.one_gains_file(args.gains, get_controller(args.controller))
     start = gains_to_dict(gains) if gains is not None else {}
-    start.update(args.gain)
+    start.update(_options.once("--gain", args.gain))
     return start or None
 
 

@@ -234,7 +234,9 @@ class Realism:
     def __post_init__(self) -> None:
         for name in REALISM_FIELDS:
             value = getattr(self, name)
-            if name in ACTUATOR_NAMES[:2] and value == math.inf:
+            limit = name in ACTUATOR_NAMES[:2]  # a torque limit may be inf: no limit
+            if limit and isinstance(value, (float, np.floating)) and value == math.inf:
+                object.__setattr__(self, name, math.inf)
                 continue
             object.__setattr__(self, name, number(f"realism: {name}", value, low=0.0))
         object.__setattr__(

@@ -148,10 +148,9 @@ class TuneObjective:
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
-            positive = f.name.endswith(("_max", "_scale"))
-            value = number(f"TuneObjective.{f.name}", getattr(self, f.name), low=0.0)
-            if positive and value == 0:
-                raise ValueError(f"TuneObjective.{f.name}: must be > 0, got 0")
+            # Limits and scales divide: > 0; weights may be 0 (a term switched off).
+            rule = {"positive": True} if f.name.endswith(("_max", "_scale")) else {"low": 0.0}
+            value = number(f"TuneObjective.{f.name}", getattr(self, f.name), **rule)
             object.__setattr__(self, f.name, value)
 
 

@@ -480,3 +480,22 @@ def test_plant_means_the_same_in_simulate_and_sweep(capsys, tmp_path):
             assert bool(swept) == value, name
         elif value is not None:
             np.testing.assert_allclose(swept, value, rtol=1e-12, atol=1e-15, err_msg=name)
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["simulate", "--noise", "theta_b=0.1", "--noise", "noise_theta_b=0.2"], "--noise: "),
+        (["simulate", "--gain", "c1=1", "--gain", "c1=2"], "--gain: c1 is given twice"),
+        (["simulate", "--plant", "l=0.3", "--plant", "l=0.4"], "--plant: l is given twice"),
+        (["simulate", "--param", "l=0.3", "--param", "l=0.4"], "--param: l is given twice"),
+        (["tune", "--plant", "l=0.3:0.4", "--plant", "l=0.2:0.3"], "--plant: l is given twice"),
+        (["sweep", "--noise", "theta_b=0:0.1:3", "--noise", "theta_b=0:0.2:3"], "given twice"),
+        (["sweep", "--theta-b0", "0:1:2", "--plant", "l=0.3", "--axis", "l=0.2:0.4:2"], "l is"),
+    ],
+)
+def test_a_name_given_twice_is_refused_not_overwritten(argv, needle, capsys):
+    """The last of two NAME=VALUE flags for one name used to win silently."""
+    assert main([*argv, "--T", "0.05"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0], err

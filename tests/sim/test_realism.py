@@ -536,3 +536,9 @@ def test_realism_objects_are_the_variants_and_the_sweeps():
         jax.random.key_data(sensing.key).tolist()
     )
     assert jc.Realism().objects() == (None, None)  # the paper's chair compiles neither in
+
+
+def test_realism_refuses_an_array_naming_the_option():
+    with pytest.raises(ValueError, match="realism: tau_w_max: must be a number"):
+        jc.Realism(tau_w_max=np.array([1.0, 2.0]))
+    assert type(jc.Realism(tau_w_max=np.float64("inf")).tau_w_max) is float  # plain data
