@@ -32,7 +32,7 @@ from jaxchair.sim._metrics import (
     metrics_init,
     metrics_update,
 )
-from jaxchair.sim._paths import Tick, actuator_path, sensor_path
+from jaxchair.sim._paths import Stage, Tick, actuator_path, sensor_path
 from jaxchair.sim._realism import Actuators, Sensing
 from jaxchair.sim._rk4 import plant_step
 
@@ -252,10 +252,11 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             actuator_state=actuator_state,
         )
 
-    def sense_and_control(carry: SimCarry, scenario: Scenario, gains: Any, t: Array, tick: Tick):
+    def sense_and_control(
+        sensor: Stage | None, carry: SimCarry, scenario: Scenario, gains: Any, t: Array, tick: Tick
+    ):
         """At a control instant, the sensor path's reading and the controller's new
         torques; in between, the held ones (zero-order hold)."""
-        sensor, _ = paths(scenario)
 
         def control_now():
             if sensor is None:
@@ -271,10 +272,9 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
         )
 
-    def actuate(carry: SimCarry, scenario: Scenario, torques: Array, tick: Tick):
+    def actuate(actuator: Stage | None, carry: SimCarry, torques: Array, tick: Tick):
         """The actuator path: what drives the plant over the step, the torque sampled at
         its start, whether a limit was exceeded at a control instant, the path's state."""
-        _, actuator = paths(scenario)
         if actuator is None:
             return torques, torques, None, None
         out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
@@ -290,14 +290,15 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         t = carry.step.astype(dtype) * jnp.asarray(config.dt, dtype)
         dt = jnp.asarray(config.dt, dtype)
         tick = Tick(step=carry.step, instant=carry.step // every)
+        sensor, actuator = paths(scenario)
         torques, diagnostics, seen, sensor_state = sense_and_control(
-            carry, scenario, gains, t, tick
+            sensor, carry, scenario, gains, t, tick
         )
         # The barrier keeps XLA from fusing the controller's arithmetic with what follows
         # it, which differs with and without actuators: "off" actuators (inf limits, zero
         # lag) then reproduce the paper's loop bit for bit, not only to rounding.
         torques = jax.lax.optimization_barrier(torques)
-        drive, sampled, saturated, actuator_state = actuate(carry, scenario, torques, tick)
+        drive, sampled, saturated, actuator_state = actuate(actuator, carry, torques, tick)
         next_state = plant_step(
             model,
             state,

@@ -33,6 +33,7 @@ from jaxchair.sim._config import SimConfig
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
+    REALISM_FIELDS,
     REALISM_LONG_NAMES,
     REALISM_UNITS,
     Realism,
@@ -40,8 +41,6 @@ from jaxchair.sim._realism import (
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
 SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
-REALISM_INPUTS = ACTUATOR_NAMES + NOISE_NAMES
-"""Per-scenario magnitudes of the realism options: actuator limits and lag, noise stds."""
 UNITS = {
     "theta_b0": "rad",
     "omega_d": "rad/s",
@@ -216,7 +215,7 @@ class SweepSpec:
 
 
 _CONFIG_FIELDS = tuple(f.name for f in dataclasses.fields(SimConfig))
-_REALISM_FIELDS = tuple(f.name for f in dataclasses.fields(Realism))
+_REALISM_KEYS = tuple(f.name for f in dataclasses.fields(Realism))
 
 
 def upgrade_layout(d: dict[str, Any]) -> dict[str, Any]:
@@ -225,10 +224,10 @@ def upgrade_layout(d: dict[str, Any]) -> dict[str, Any]:
     and the realism's names move into their tables. A document of today's passes as is."""
     d = dict(d)
     config = {k: d.pop(k) for k in _CONFIG_FIELDS if k in d}
-    realism = {k: d.pop(k) for k in _REALISM_FIELDS if k in d}
+    realism = {k: d.pop(k) for k in _REALISM_KEYS if k in d}
     if isinstance(d.get("fixed"), dict):
         fixed = dict(d["fixed"])
-        realism.update({k: fixed.pop(k) for k in REALISM_INPUTS if k in fixed})
+        realism.update({k: fixed.pop(k) for k in REALISM_FIELDS if k in fixed})
         d["fixed"] = fixed
     for key, moved in (("config", config), ("realism", realism)):
         if moved:
@@ -256,7 +255,7 @@ def known_inputs(controllers: tuple[str, ...]) -> tuple[str, ...]:
     """Every name an axis or fixed value may take for these controllers."""
     gain_sets = [set(get_controller(c).gain_names) for c in controllers]
     common_gains = sorted(set.intersection(*gain_sets)) if gain_sets else []
-    return SCENARIO_INPUTS + PARAM_NAMES + REALISM_INPUTS + tuple(common_gains)
+    return SCENARIO_INPUTS + PARAM_NAMES + REALISM_FIELDS + tuple(common_gains)
 
 
 def _normalise(spec: SweepSpec) -> None:
@@ -342,7 +341,7 @@ def _validate(spec: SweepSpec) -> None:
             f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"
         )
     for name in spec.fixed:
-        if name in REALISM_INPUTS:
+        if name in REALISM_FIELDS:
             raise ValueError(
                 f"sweep spec: fixed: {name!r} is a realism option: give it as "
                 f"realism=Realism({name}=...) ([realism] in a file)"
