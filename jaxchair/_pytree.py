@@ -50,7 +50,8 @@ def check_fields(obj: Any, rules: dict[str, str]) -> None:
 
     Arguments:
     - `obj`: the dataclass instance.
-    - `rules`: field name -> one of `"positive"`, `"nonnegative"`, `"finite"`.
+    - `rules`: field name -> one of `"positive"`, `"nonnegative"`, `"finite"`,
+      `"angle"` (finite and |x| < π/2).
 
     All fields must be real, finite numbers; every non-scalar field must share one batch
     shape (so that a batch of parameters can be vmapped). Raises `ValueError` naming the
@@ -94,6 +95,8 @@ def check_values(owner: str, values: dict[str, Any], rules: dict[str, str]) -> N
             raise ValueError(f"{cls}.{name}: must be > 0, got {value!r}")
         if rule == "nonnegative" and not np.all(arr >= 0):
             raise ValueError(f"{cls}.{name}: must be >= 0, got {value!r}")
+        if rule == "angle" and not np.all(np.abs(arr) < np.pi / 2):
+            raise ValueError(f"{cls}.{name}: must be an angle in (-pi/2, pi/2) rad, got {value!r}")
 
 
 def as_dict(obj: Any) -> dict[str, Any]:

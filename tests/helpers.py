@@ -13,7 +13,8 @@ PAIRS = [("conventional", "hsmc"), ("pendulum", "qsmc")]
 
 
 def random_params(rng: np.random.Generator, n: int | None = None) -> jc.PhysicalParams:
-    """Random physical parameters: positive masses/inertias/lengths, nonzero b and J_b.
+    """Random physical parameters: positive masses/inertias/lengths, nonzero b and J_b,
+    a slope and a rider's lean (SPEC, "Beyond the paper") of up to ±1.2 rad.
 
     With `n`, every field is a 1-D batch of length `n` (for `jax.vmap`). No friction
     (`b_w = b_p = 0`, batched too): the paper's M, H, G are what these tests compare.
@@ -37,6 +38,8 @@ def random_params(rng: np.random.Generator, n: int | None = None) -> jc.Physical
         g=u(1.0, 20.0),
         b_w=jnp.zeros(shape, dtype=jnp.float64),
         b_p=jnp.zeros(shape, dtype=jnp.float64),
+        slope=u(-1.2, 1.2),
+        lean=u(-1.2, 1.2),
     )
 
 

@@ -22,6 +22,9 @@ from cases import cases, machine, produce  # noqa: E402
 pytestmark = [pytest.mark.slow, pytest.mark.cli]
 
 META = json.loads((GOLDEN / "goldens.json").read_text())
+# Inputs added after the goldens were recorded (the world beyond the paper: SPEC), which a
+# case may now also write; each must be at its default, zero, where the paper's numbers stand.
+ADDED = (["params", "slope"], ["params", "lean"])
 VERDICTS = ("fell", "diverged", "balanced", "pendulum_overrun", "balanced_within_limits")
 
 
@@ -36,7 +39,12 @@ def test_golden_case_is_unchanged(tmp_path, stored, name):
     now = produce(sys.executable, tmp_path, only=[name])
     recorded = {k: v for k, v in stored.items() if k == name or k.startswith(f"{name}/")}
     assert recorded, f"no golden recorded for {name}"
-    assert sorted(now) == sorted(recorded), "the case writes other numbers than were recorded"
+    added = {k for k in set(now) - set(recorded) if k.rsplit("/", 2)[-2:] in ADDED}
+    for key in added:  # inputs that came later, at the paper's values
+        assert now[key] == 0, f"{key} = {now[key]}: an input added since, not at its default"
+    assert sorted(set(now) - added) == sorted(recorded), (
+        "the case writes other numbers than were recorded"
+    )
     same_machine = machine() == META["machine"]
     for key, want in recorded.items():
         got = now[key]

@@ -33,3 +33,12 @@ def product(*factors: Any) -> Any:
     for f in factors[1:]:
         out = out * f
     return out
+
+
+def add(first: Any, *terms: Any) -> Any:
+    """`first + terms[0] + …`, left to right, leaving out the terms that are `known_zero`:
+    a zero slope, lean or climbing force adds nothing, not even a `+ 0` XLA must keep."""
+    for term in terms:
+        if not known_zero(term):
+            first = first + term
+    return first

@@ -11,6 +11,7 @@ from jax import Array
 from jaxchair._pytree import check_fields, pytree_dataclass
 from jaxchair._xla.barriers import fusion_barrier
 from jaxchair._xla.linalg import symmetric_inverse_2x2
+from jaxchair._xla.products import add
 from jaxchair.control._base import Controller, register_controller, tracking_errors
 from jaxchair.physics._model import ChairState
 from jaxchair.physics._params import PhysicalParams, Reference, desired_at
@@ -69,9 +70,10 @@ def hsmc(switching: Callable[[Array], Array] = jnp.sign) -> Controller:
         # t comes from the loop's step counter: an unbatched barrier for the trig.
         trig = fusion_barrier(jnp.asarray(t) >= 0, conventional_trig, state.q)
         c = conventional_coefficients(state.q, state.dq, nominal, trig)
-        # M⁻¹_ij is an element of M̂⁻¹ (SPEC); H1 + G1 = G1 and H2 + G2 = H2 (Section 3.1).
+        # M⁻¹_ij is an element of M̂⁻¹ (SPEC); H1 + G1 = G1 and H2 + G2 = H2 (Section 3.1),
+        # unless the controller believes in a slope (G2 ≠ 0).
         inv11, inv12, inv22 = symmetric_inverse_2x2(c.m11, c.m12, c.m22)
-        hg1, hg2 = c.g1, c.h2
+        hg1, hg2 = c.g1, add(c.h2, c.g2)
         sigma1 = gains.c1 * e1 + e2  # Eq. 5
         sigma2 = gains.c2 * e3 + e4
         # Eq. 10: equivalent controls of each first-layer surface.

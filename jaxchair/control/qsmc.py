@@ -10,6 +10,7 @@ from jax import Array
 from jaxchair._pytree import check_fields, pytree_dataclass
 from jaxchair._xla.barriers import fusion_barrier
 from jaxchair._xla.linalg import symmetric_inverse_3x3
+from jaxchair._xla.products import add
 from jaxchair.control._base import Controller, register_controller, tracking_errors
 from jaxchair.physics._model import ChairState
 from jaxchair.physics._params import PhysicalParams, Reference, desired_at
@@ -79,7 +80,7 @@ def qsmc() -> Controller:
         trig, inverse = fusion_barrier(jnp.asarray(t) >= 0, trig_and_inverse, state.q)
         inv11, inv12, inv13, inv22, inv23, _ = inverse
         c = pendulum_coefficients(state.q, state.dq, nominal, trig)
-        hg1, hg2, hg3 = c.h1 + c.g1, c.h2, c.h3 + c.g3
+        hg1, hg2, hg3 = c.h1 + c.g1, add(c.h2, c.g2), c.h3 + c.g3  # G2 = 0 unless a slope
         sigma1 = gains.c1 * e1 + e2  # Eq. 5
         sigma2 = gains.c2 * e3 + e4
         f1 = (

@@ -5,9 +5,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
-from jaxchair._pytree import check_fields, pytree_dataclass
+from jaxchair._pytree import check_fields, is_concrete, pytree_dataclass
 
 # Field name -> validation rule. Masses and the wheel radius must be positive; inertias and
 # lengths may be zero (the paper's J_b = 0 and b = 0); gravity may be zero (free motion).
@@ -25,6 +27,8 @@ _PARAM_RULES = {
     "g": "nonnegative",
     "b_w": "nonnegative",
     "b_p": "nonnegative",
+    "slope": "angle",
+    "lean": "angle",
 }
 
 PARAM_UNITS = {
@@ -41,6 +45,8 @@ PARAM_UNITS = {
     "g": "m/s^2",
     "b_w": "N m s/rad",
     "b_p": "N m s/rad",
+    "slope": "rad",
+    "lean": "rad",
 }
 """Each physical parameter's unit, as written in datasets (UDUNITS)."""
 
@@ -66,6 +72,12 @@ class PhysicalParams:
     - `b_p`: viscous friction of the pendulum joint P, on θ̇_p (already relative to the
       body): torque −b_p θ̇_p on the pendulum and its reaction on the body. Default 0.
       (Not to be confused with `b`, Table 2's distance OP.)
+    - `slope`: the ground's inclination α (rad, |α| < π/2): it rises by α in the +θ_w
+      direction, the wheel centre moving along r θ_w (cos α, sin α) (SPEC, "Beyond the
+      paper"). θ_b stays measured from the true vertical. Not in the paper (default 0).
+    - `lean`: the rider's lean δ (rad, |δ| < π/2): the body's CoG sits at angle θ_b + δ
+      from the vertical, l from the axle, while the pendulum's joint stays on the body's
+      axis θ_b. Not in the paper (default 0).
 
     Any field may be a 1-D array (a batch, e.g. for `jax.vmap`); all batched fields share
     one shape. Non-physical values raise `ValueError` naming the field.
@@ -84,6 +96,8 @@ class PhysicalParams:
     g: Any = 9.81
     b_w: Any = 0.0
     b_p: Any = 0.0
+    slope: Any = 0.0
+    lean: Any = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self, _PARAM_RULES)
@@ -102,6 +116,24 @@ PARAM_NAMES: tuple[str, ...] = tuple(_PARAM_RULES)
 """The `PhysicalParams` field names, the names `--param` and sweep axes use."""
 TABLE_2 = PhysicalParams()
 """The paper's Table 2, the nominal model every controller uses by default."""
+
+
+WORLD_PARAMS: tuple[str, ...] = ("slope", "lean")
+"""The parameters of the world beyond the paper (SPEC): zero on the paper's flat ground."""
+
+
+def is_flat(params: PhysicalParams) -> bool:
+    """Whether `params` has a concrete zero slope and lean (the paper's world)."""
+    values = [getattr(params, name) for name in WORLD_PARAMS]
+    return all(is_concrete(v) and np.all(np.asarray(v) == 0) for v in values)
+
+
+def flat_world(params: PhysicalParams, dtype: Any) -> PhysicalParams:
+    """`params` with slope and lean as concrete zeros of `dtype` (NumPy, not traced), so
+    that a compiled run leaves their terms out and computes the paper's expressions, bit
+    for bit, even where the other parameters are traced (`jaxchair._xla.products`)."""
+    zero = np.zeros((), dtype=jax.dtypes.canonicalize_dtype(dtype))
+    return dataclasses.replace(params, **dict.fromkeys(WORLD_PARAMS, zero))
 
 
 def perturbed(nominal: PhysicalParams, **deltas: Any) -> PhysicalParams:

@@ -6,22 +6,30 @@ entries are `pendulum_coefficients`; Eq. 7 is `pendulum().acceleration`.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 from jax import Array
 
 from jaxchair._xla.linalg import symmetric_solve_3x3
-from jaxchair._xla.products import product
+from jaxchair._xla.products import add, product
 from jaxchair._xla.sincos import sincos
 from jaxchair.physics._forces import _axle_friction, _wheel_force
-from jaxchair.physics._model import Model
+from jaxchair.physics._model import Model, RigidBody
 from jaxchair.physics._params import PhysicalParams
-from jaxchair.physics.conventional import conventional_kinetic_energy, conventional_potential_energy
+from jaxchair.physics._world import add_forces, angle_trig, offset_trig
+from jaxchair.physics.conventional import (
+    CONVENTIONAL_BODIES,
+    climb_energy,
+    conventional_kinetic_energy,
+    conventional_positions,
+    conventional_potential_energy,
+)
 
 
 class PendulumCoefficients(NamedTuple):
-    """The entries of Appendix A's M (symmetric), H and G (G2 = 0), as scalars."""
+    """The entries of Appendix A's M (symmetric), H and G, as scalars; G2 is the slope's (a
+    Python 0.0 on known-flat ground, the paper's G2 = 0)."""
 
     m11: Array
     m12: Array
@@ -34,6 +42,7 @@ class PendulumCoefficients(NamedTuple):
     h3: Array
     g1: Array
     g3: Array
+    g2: Any = 0.0
 
 
 def pendulum_trig(q: Array) -> tuple[Array, Array, Array, Array]:
@@ -52,22 +61,37 @@ def pendulum_coefficients(
     # Angle-sum identities: one sin/cos pair per angle, shared by every term.
     sin_bp = sin_b * cos_p + cos_b * sin_p
     cos_bp = cos_b * cos_p - sin_b * sin_p
+    # Beyond the paper (SPEC): the body's CoG sits at θ_b + δ (lean), and the coupling to the
+    # wheels sees every angle from the ground, + α (slope). Known zeros change nothing.
+    sin_bd, _ = offset_trig(sin_b, cos_b, p.lean)
+    sin_ba, cos_ba = offset_trig(sin_b, cos_b, p.slope)
+    _, cos_bda = offset_trig(sin_b, cos_b, add(p.lean, p.slope))
+    sin_bpa, cos_bpa = offset_trig(sin_bp, cos_bp, p.slope)
     dtheta_b, dtheta_p = dq[0], dq[2]
     m_b, m_p, m_w = p.m_b, p.m_p, p.m_w
     r, l, l_p, b, g = p.r, p.l, p.l_p, p.b, p.g
+    # m_b l sin(θ_b + δ + α) + m_p b sin(θ_b + α) as the paper's (m_b l + m_p b) sin θ_b
+    # plus a lean term added last: with δ = 0, traced or not, h2 keeps the paper's bits
+    # (the term is an exact zero, and the paper's sum is formed, and contracted, as before).
+    sin_d, cos_d = angle_trig(p.lean)
+    lean_h2 = -product(m_b, l, sin_d, r, dtheta_b**2, cos_ba)
     # The joint offset b is zero in Table 2: `product` then leaves its terms out.
     return PendulumCoefficients(
         m11=m_b * l**2 + m_p * b**2 + m_p * l_p**2 - product(2, m_p, b, l_p, cos_p) + p.J_b + p.J_p,
-        m12=m_b * r * l * cos_b + product(m_p, r, b, cos_b) - m_p * r * l_p * cos_bp,
+        m12=m_b * r * l * cos_bda + product(m_p, r, b, cos_ba) - m_p * r * l_p * cos_bpa,
         m13=m_p * l_p**2 - product(m_p, b, l_p, cos_p) + p.J_p,
         m22=(m_b + m_p + 2 * m_w) * r**2 + 2 * p.J_w,
-        m23=-m_p * r * l_p * cos_bp,
+        m23=-m_p * r * l_p * cos_bpa,
         m33=m_p * l_p**2 + p.J_p,
         h1=product(m_p, b, l_p, dtheta_p**2 + 2 * dtheta_b * dtheta_p, sin_p),
-        h2=-(m_b * l + m_p * b) * r * dtheta_b**2 * sin_b
-        + m_p * r * l_p * (dtheta_b + dtheta_p) ** 2 * sin_bp,
+        h2=add(
+            -(m_b * l * cos_d + m_p * b) * r * dtheta_b**2 * sin_ba
+            + m_p * r * l_p * (dtheta_b + dtheta_p) ** 2 * sin_bpa,
+            lean_h2,
+        ),
         h3=-product(m_p, b, l_p, dtheta_b**2, sin_p),
-        g1=-m_b * g * l * sin_b - product(m_p, g, b, sin_b) + m_p * g * l_p * sin_bp,
+        g1=-m_b * g * l * sin_bd - product(m_p, g, b, sin_b) + m_p * g * l_p * sin_bp,
+        g2=product(m_b + m_p + 2 * m_w, g, r, angle_trig(p.slope)[0]),
         g3=m_p * g * l_p * sin_bp,
     )
 
@@ -84,11 +108,26 @@ def pendulum_terms(q: Array, dq: Array, p: PhysicalParams) -> tuple[Array, Array
             jnp.stack([c.m13, c.m23, m33]),
         ]
     )
-    return mass, jnp.stack([c.h1, c.h2, c.h3]), jnp.stack([c.g1, zero, c.g3])
+    return mass, jnp.stack([c.h1, c.h2, c.h3]), jnp.stack([c.g1, c.g2 + zero, c.g3])
+
+
+def pendulum_positions(q: Array, p: PhysicalParams) -> dict[str, Array]:
+    """World-frame CoGs (SPEC, "Beyond the paper"): the wheel's and the body's as in the
+    conventional model, the pendulum's at O + b (sin θ_b, cos θ_b) − l' (sin(θ_b + θ_p),
+    cos(θ_b + θ_p)): the joint P sits on the body's axis whatever the rider's lean."""
+    points = conventional_positions(q, p)
+    phi = q[0] + q[2]
+    joint = points["wheel"] + p.b * jnp.stack([jnp.sin(q[0]), jnp.cos(q[0])])
+    points["pendulum"] = joint - p.l_p * jnp.stack([jnp.sin(phi), jnp.cos(phi)])
+    return points
+
+
+PENDULUM_BODIES = (*CONVENTIONAL_BODIES, RigidBody("pendulum", "m_p", "J_p", rate=(0, 2)))
 
 
 def pendulum_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
-    """T = 2 T_w + T_b + T_p (Section 3.2)."""
+    """T = 2 T_w + T_b + T_p (Section 3.2; the couplings to the wheels at the angles from
+    the ground, + α)."""
     theta_b, theta_p = q[0], q[2]
     dtheta_b, dtheta_w, dtheta_p = dq[0], dq[1], dq[2]
     r, b, l_p = p.r, p.b, p.l_p
@@ -99,9 +138,9 @@ def pendulum_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
         * (
             r**2 * dtheta_w**2
             + b**2 * dtheta_b**2
-            + 2 * r * b * dtheta_b * dtheta_w * jnp.cos(theta_b)
+            + 2 * r * b * dtheta_b * dtheta_w * jnp.cos(add(theta_b, p.slope))
             + l_p**2 * rel**2
-            - 2 * r * l_p * dtheta_w * rel * jnp.cos(theta_b + theta_p)
+            - 2 * r * l_p * dtheta_w * rel * jnp.cos(add(theta_b + theta_p, p.slope))
             - 2 * b * l_p * dtheta_b * rel * jnp.cos(theta_p)
         )
         + 0.5 * p.J_p * rel**2
@@ -110,9 +149,10 @@ def pendulum_kinetic_energy(q: Array, dq: Array, p: PhysicalParams) -> Array:
 
 
 def pendulum_potential_energy(q: Array, p: PhysicalParams) -> Array:
-    """U = 2 U_w + U_b + U_p, U_p = m_p g (b cos θ_b − l' cos(θ_p + θ_b))."""
+    """U = 2 U_w + U_b + U_p, U_p = m_p g (b cos θ_b − l' cos(θ_p + θ_b)) (+ its climb,
+    m_p g r θ_w sin α, on a slope)."""
     u_p = p.m_p * p.g * (p.b * jnp.cos(q[0]) - p.l_p * jnp.cos(q[2] + q[0]))
-    return conventional_potential_energy(q[:2], p) + u_p
+    return conventional_potential_energy(q[:2], p) + u_p + climb_energy(q, p, p.m_p)
 
 
 def pendulum_friction(dq: Array, p: PhysicalParams) -> Array:
@@ -135,7 +175,12 @@ def pendulum(motor_reaction: bool = False) -> Model:
         return jnp.stack(_wheel_force(torques[0], motor_reaction) + [torques[1]])
 
     def acceleration(
-        q: Array, dq: Array, torques: Array, p: PhysicalParams, trig: tuple | None = None
+        q: Array,
+        dq: Array,
+        torques: Array,
+        p: PhysicalParams,
+        trig: tuple | None = None,
+        external: Array | None = None,
     ) -> Array:
         c = pendulum_coefficients(q, dq, p, trig)
         q1, q2 = _wheel_force(torques[0], motor_reaction)
@@ -143,6 +188,7 @@ def pendulum(motor_reaction: bool = False) -> Model:
         r3 = -product(p.b_p, dq[2])
         # Q + Q_f − H − G
         f1, f2, f3 = q1 + r1 - c.h1 - c.g1, q2 + r2 - c.h2, torques[1] + r3 - c.h3 - c.g3
+        f1, f2, f3 = add_forces((f1, f2, f3), (0.0, -c.g2, 0.0), external)
         return jnp.stack(symmetric_solve_3x3(c.m11, c.m12, c.m13, c.m22, c.m23, c.m33, f1, f2, f3))
 
     return Model(
@@ -157,4 +203,6 @@ def pendulum(motor_reaction: bool = False) -> Model:
         potential_energy=pendulum_potential_energy,
         motor_reaction=motor_reaction,
         friction_force=pendulum_friction,
+        positions=pendulum_positions,
+        bodies=PENDULUM_BODIES,
     )

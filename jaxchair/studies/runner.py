@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.physics._params import TABLE_2, PhysicalParams
+from jaxchair.physics._params import TABLE_2, PhysicalParams, flat_world, is_flat
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import check_pairing, make_scenario, simulate
@@ -33,12 +33,24 @@ class RunResult:
 
 @functools.lru_cache(maxsize=32)
 def _compiled(
-    model_name: str, controller_name: str, motor_reaction: bool, config: SimConfig, record: bool
+    model_name: str,
+    controller_name: str,
+    motor_reaction: bool,
+    config: SimConfig,
+    record: bool,
+    flat: bool = True,
 ):
     model = get_model(model_name, motor_reaction=motor_reaction)
     controller = get_controller(controller_name)
 
     def run(scenario, gains):
+        if flat:  # the paper's ground: its terms stay out of the compiled run
+            dtype = scenario.initial.q.dtype
+            scenario = dataclasses.replace(
+                scenario,
+                plant=flat_world(scenario.plant, dtype),
+                nominal=flat_world(scenario.nominal, dtype),
+            )
         return simulate(model, controller, scenario, gains, config=config, record=record)
 
     return model, controller, jax.jit(run)
@@ -69,8 +81,12 @@ def _prepared(
     record: bool,
 ) -> tuple[Any, Any, Any]:
     """The compiled run, its scenario and its gains (default the paper's)."""
-    model_fn, controller_fn, run = _compiled(model, controller, motor_reaction, config, record)
+    model_fn = get_model(model, motor_reaction=motor_reaction)
     scenario = make_scenario(model_fn, **inputs, dtype=dtype, **options)
+    flat = is_flat(scenario.plant) and is_flat(scenario.nominal)
+    model_fn, controller_fn, run = _compiled(
+        model, controller, motor_reaction, config, record, flat
+    )
     return run, scenario, controller_fn.default_gains if gains is None else gains
 
 

@@ -67,7 +67,7 @@ def test_lagrangian_matches_closed_form(name):
     assert_close_per_sample(coriolis, coriolis_el, name="H")
     assert_close_per_sample(gravity, gravity_el, name="G")
     # The random states really exercise H (rates are O(1)): it is not trivially ~0.
-    assert np.min(np.max(np.abs(np.asarray(coriolis_el)), axis=1)) > 1e-3
+    assert np.median(np.max(np.abs(np.asarray(coriolis_el)), axis=1)) > 1e-2
 
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
@@ -93,22 +93,25 @@ def test_lagrangian_detects_a_wrong_term(name):
 
 
 def cog_positions(name, q, p):
-    """Planar positions (x, y) of each body's CoG and its absolute angle, axle height = 0.
+    """Planar positions (x, y) of each body's CoG and its absolute angle, written from
+    SPEC's world-frame conventions ("Beyond the paper"), not from the library.
 
-    Wheel centre O at x = r θ_w (rolling without slip), body CoG at O + l (sin θ_b, cos θ_b)
-    (the seat above the axle), pendulum joint P at O + b (sin θ_b, cos θ_b) and pendulum CoG
-    at P − l' (sin(θ_b + θ_p), cos(θ_b + θ_p)) (θ_p measured from link OP).
+    Wheel centre O at r θ_w (cos α, sin α) (rolling without slip up a slope α), body CoG at
+    O + l (sin(θ_b + δ), cos(θ_b + δ)) (the seat above the axle, the rider leaning by δ),
+    pendulum joint P at O + b (sin θ_b, cos θ_b) and pendulum CoG at
+    P − l' (sin(θ_b + θ_p), cos(θ_b + θ_p)) (θ_p measured from link OP).
     """
     theta_b, theta_w = q[0], q[1]
-    x_o = p.r * theta_w
+    x_o, y_o = p.r * theta_w * jnp.cos(p.slope), p.r * theta_w * jnp.sin(p.slope)
+    seat = theta_b + p.lean
     bodies = {
-        "wheel": (x_o, 0.0 * x_o, theta_w),
-        "body": (x_o + p.l * jnp.sin(theta_b), p.l * jnp.cos(theta_b), theta_b),
+        "wheel": (x_o, y_o, theta_w),
+        "body": (x_o + p.l * jnp.sin(seat), y_o + p.l * jnp.cos(seat), theta_b),
     }
     if name == "pendulum":
         phi = theta_b + q[2]
         x_p = x_o + p.b * jnp.sin(theta_b) - p.l_p * jnp.sin(phi)
-        y_p = p.b * jnp.cos(theta_b) - p.l_p * jnp.cos(phi)
+        y_p = y_o + p.b * jnp.cos(theta_b) - p.l_p * jnp.cos(phi)
         bodies["pendulum"] = (x_p, y_p, phi)
     return bodies
 

@@ -20,12 +20,13 @@ def names(cls, field):
 
 def test_param_names_and_defaults():
     assert jc.physics.PARAM_NAMES == (
-        "m_w", "m_b", "m_p", "J_w", "J_b", "J_p", "r", "l", "l_p", "b", "g", "b_w", "b_p"
+        "m_w", "m_b", "m_p", "J_w", "J_b", "J_p", "r", "l", "l_p", "b", "g", "b_w", "b_p",
+        "slope", "lean",
     )  # fmt: skip
     assert set(jc.physics.PARAM_UNITS) == set(jc.physics.PARAM_NAMES)
     table_2 = dict(
         m_w=16.0, m_b=48.0, m_p=15.45, J_w=0.64, J_b=0.0, J_p=0.19,
-        r=0.26, l=0.3, l_p=0.2, b=0.0, g=9.81, b_w=0.0, b_p=0.0,
+        r=0.26, l=0.3, l_p=0.2, b=0.0, g=9.81, b_w=0.0, b_p=0.0, slope=0.0, lean=0.0,
     )  # fmt: skip
     for name, value in table_2.items():
         assert getattr(jc.TABLE_2, name) == value, name
@@ -194,7 +195,7 @@ def test_unknown_names_rejected():
 
 def test_params_pytree_leaves():
     leaves = jax.tree_util.tree_leaves(jc.TABLE_2)
-    assert len(leaves) == len(jc.physics.PARAM_NAMES) == 13
+    assert len(leaves) == len(jc.physics.PARAM_NAMES) == 15
     assert leaves == [getattr(jc.TABLE_2, n) for n in jc.physics.PARAM_NAMES]
     rebuilt = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(jc.TABLE_2), leaves)
     assert rebuilt == jc.TABLE_2
@@ -241,3 +242,12 @@ def test_params_gradient():
     assert float(grads.m_b) == pytest.approx(0.09)
     assert float(grads.J_b) == pytest.approx(1.0)
     assert float(grads.m_w) == 0.0
+
+
+@pytest.mark.parametrize("field", ["slope", "lean"])
+@pytest.mark.parametrize("value", [np.pi / 2, -np.pi / 2, 2.0, np.inf, np.nan])
+def test_angles_out_of_range_rejected(field, value):
+    """A slope or lean must be a finite angle with |x| < pi/2 (a wall is not a ramp)."""
+    with pytest.raises(ValueError, match=names("PhysicalParams", field)):
+        jc.PhysicalParams(**{field: value})
+    jc.PhysicalParams(**{field: 1.5})  # just inside
