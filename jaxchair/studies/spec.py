@@ -57,6 +57,10 @@ LONG_NAMES = {
 DISTRIBUTIONS = ("uniform", "normal", "lhs")
 MAX_POINTS = 2**31 - 1
 """The most scenarios a sweep may have: each one's flat index (its noise key) is an int32."""
+MAX_POINT_VALUES = 2**19
+"""The most values an explicit design (`SweepSpec.points`) may hold, over all its inputs: the
+spec, points included, is stored as JSON in `run.json` (read back up to 16 MiB) and in the
+dataset's attributes, at about 20 bytes a value."""
 PRECISIONS = ("float64", "float32")
 
 
@@ -115,7 +119,11 @@ class SweepSpec:
     - `controllers`: controller names; each drives its default model (hsmc: conventional,
       qsmc: pendulum). Results have a `controller` dimension.
     - `grid`: `GridAxis` tuple for a Cartesian grid design, or
-    - `random` + `samples` + `seed`: `RandomAxis` tuple for a Monte Carlo design.
+    - `random` + `samples` + `seed`: `RandomAxis` tuple for a Monte Carlo design, or
+    - `points`: input name -> values, an explicit design: scenario i takes every input's
+      i-th value (the Saltelli design of `jaxchair.studies.sensitivity`, a design file).
+      Results have a `sample` dimension, as for a random design. At most
+      `MAX_POINT_VALUES` values in all: they are stored with the spec.
     - `fixed`: values of inputs that are not swept. Axis and fixed names are SPEC's:
       `theta_b0`, `omega_d`, `delta_m_b`; a physical parameter name (the plant's value,
       the controller keeps its nominal model), e.g. `l` (rider height) with `delta_m_b`,
@@ -138,6 +146,7 @@ class SweepSpec:
     random: tuple[RandomAxis, ...] = ()
     samples: int = 0
     seed: int = 0
+    points: dict[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
     fixed: dict[str, float] = dataclasses.field(default_factory=dict)
     params: dict[str, float] = dataclasses.field(default_factory=dict)
     gains: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
@@ -156,14 +165,18 @@ class SweepSpec:
     # -- derived ------------------------------------------------------------------------
     @property
     def design(self) -> str:
-        return "grid" if self.grid else "random"
+        return "grid" if self.grid else "points" if self.points else "random"
 
     @property
     def axes(self) -> tuple[str, ...]:
+        if self.points:
+            return tuple(self.points)
         return tuple(a.name for a in (self.grid or self.random))
 
     @property
     def n_points(self) -> int:
+        if self.points:
+            return len(next(iter(self.points.values())))
         return int(np.prod([a.count for a in self.grid])) if self.grid else self.samples
 
     @property
@@ -190,6 +203,9 @@ class SweepSpec:
         d["controllers"] = list(self.controllers)
         d["grid"] = [dataclasses.asdict(a) for a in self.grid]
         d["random"] = [dataclasses.asdict(a) for a in self.random]
+        d["points"] = {name: list(values) for name, values in self.points.items()}
+        if not self.points:  # a grid or random spec's document (and fingerprint) as before
+            del d["points"]
         return d
 
     def to_json(self) -> str:
@@ -272,6 +288,7 @@ def _normalise(spec: SweepSpec) -> None:
                     f"sweep spec: {field}[{i}]: expected a {kind.__name__}, got {axis!r}"
                 )
     put("samples", integer("sweep spec: samples", spec.samples))
+    put("points", _points(spec.points))
     put("seed", integer("sweep spec: seed", spec.seed, high=MAX_SEED))
     for name, kind in (("config", SimConfig), ("realism", Realism)):
         if not isinstance(getattr(spec, name), kind):
@@ -296,6 +313,32 @@ def _normalise(spec: SweepSpec) -> None:
         put("chunk_size", integer("sweep spec: chunk_size", spec.chunk_size, low=1))
 
 
+def _points(value: Any) -> dict[str, tuple[float, ...]]:
+    """An explicit design's table of name -> finite numbers, all of one length (NumPy arrays
+    are taken as lists)."""
+    points = table("sweep spec: points", value)
+    total = 0
+    out = {}
+    for name, values in points.items():
+        where = f"sweep spec: points.{name}"
+        if isinstance(values, np.ndarray) and values.ndim == 1:
+            values = values.tolist()
+        values = sequence(where, values)
+        total += len(values)
+        if total > MAX_POINT_VALUES:
+            raise ValueError(
+                f"sweep spec: points: more than {MAX_POINT_VALUES} values in all; an explicit "
+                "design is stored with the spec (use a grid or random design for more)"
+            )
+        out[name] = tuple(number(f"{where}[{i}]", v) for i, v in enumerate(values))
+    lengths = {len(v) for v in out.values()}
+    if len(lengths) > 1:
+        raise ValueError(f"sweep spec: points: every input needs as many values, got {lengths}")
+    if 0 in lengths:
+        raise ValueError("sweep spec: points: at least one value per input is needed")
+    return out
+
+
 def _validate(spec: SweepSpec) -> None:
     _normalise(spec)
     if not spec.controllers:
@@ -307,24 +350,24 @@ def _validate(spec: SweepSpec) -> None:
         raise ValueError(f"sweep spec: controllers: duplicate in {list(spec.controllers)}")
     if spec.grid and spec.random:
         raise ValueError("sweep spec: give grid axes or random axes, not both")
-    if not spec.grid and not spec.random:
+    if spec.points and (spec.grid or spec.random):
+        raise ValueError("sweep spec: give points or axes (grid, random), not both")
+    if not spec.grid and not spec.random and not spec.points:
         raise ValueError("sweep spec: no axis to sweep (give grid or random axes)")
     known = known_inputs(spec.controllers)
     seen: set[str] = set()
-    for axis in spec.grid + spec.random:
-        if axis.name not in known:
+    for name in spec.axes:  # one design's: the others are empty
+        if name not in known:
             all_gains = {g for c in spec.controllers for g in get_controller(c).gain_names}
             hint = (
                 f" (a gain of only some of {list(spec.controllers)}; sweep those controllers separately)"
-                if axis.name in all_gains
+                if name in all_gains
                 else ""
             )
-            raise ValueError(
-                f"sweep spec: unknown axis {axis.name!r}{hint}; known: {', '.join(known)}"
-            )
-        if axis.name in seen:
-            raise ValueError(f"sweep spec: axis {axis.name!r} given twice")
-        seen.add(axis.name)
+            raise ValueError(f"sweep spec: unknown axis {name!r}{hint}; known: {', '.join(known)}")
+        if name in seen:
+            raise ValueError(f"sweep spec: axis {name!r} given twice")
+        seen.add(name)
     if {"m_b", "delta_m_b"} <= seen:
         raise ValueError("sweep spec: sweep m_b or delta_m_b, not both")
     if spec.grid:
@@ -336,6 +379,11 @@ def _validate(spec: SweepSpec) -> None:
             )
         if spec.samples or spec.seed:
             raise ValueError("sweep spec: samples and seed belong to a random design, not a grid")
+    elif spec.points:
+        if spec.samples or spec.seed:
+            raise ValueError(
+                "sweep spec: samples and seed belong to a random design, not explicit points"
+            )
     elif not 1 <= spec.samples <= MAX_POINTS:
         raise ValueError(
             f"sweep spec: samples must be an integer in [1, {MAX_POINTS}], got {spec.samples}"

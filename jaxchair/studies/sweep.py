@@ -74,8 +74,10 @@ def sample_points(spec: SweepSpec) -> dict[str, np.ndarray]:
 
     Grid: the Cartesian product in C order (the last axis fastest). Random: drawn from
     `jax.random.key(spec.seed)`, one independent key per axis, so the same seed gives the
-    same samples on every machine.
+    same samples on every machine. Points: the spec's own values.
     """
+    if spec.points:
+        return {name: np.asarray(values, dtype=np.float64) for name, values in spec.points.items()}
     if spec.grid:
         mesh = np.meshgrid(*[a.values() for a in spec.grid], indexing="ij")
         return {a.name: m.ravel() for a, m in zip(spec.grid, mesh, strict=True)}
@@ -525,7 +527,8 @@ def to_dataset(
     metrics: dict[str, dict[str, np.ndarray]],
     attrs: dict[str, Any],
 ) -> Any:
-    """Label the flat per-controller metrics: grid axes as dimensions, or a `sample` dimension."""
+    """Label the flat per-controller metrics: grid axes as dimensions, or a `sample` dimension
+    (random and explicit designs) with the inputs as its coordinates."""
     import xarray as xr
 
     from jaxchair import __version__
@@ -541,11 +544,11 @@ def to_dataset(
         }
     else:
         dims = ("controller", "sample")
-        shape = (spec.samples,)
+        shape = (spec.n_points,)
         coords = {
             "sample": (
                 "sample",
-                np.arange(spec.samples),
+                np.arange(spec.n_points),
                 {"units": "1", "long_name": "index of the random sample"},
             )
         }
