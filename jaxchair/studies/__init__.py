@@ -7,6 +7,8 @@
 - `jaxchair.studies.boundary`: the stability boundary by bisection (`find_boundary`).
 - `jaxchair.studies.tune`, `jaxchair.studies.tune_job`: gain refinement by gradients
   through the simulation, or CMA-ES.
+- `jaxchair.studies.sensitivity`: Sobol' indices over input ranges (SALib on the sweep
+  engine); the module is callable, `jc.studies.sensitivity(ranges, ...)`.
 - `jaxchair.studies.reproduce`: the paper's Section 5 and its claims.
 - `jaxchair.studies.runner`: one scenario by names, as the command line runs it.
 """
@@ -16,6 +18,7 @@ from jaxchair.studies import (
     engine,
     reproduce,
     runner,
+    sensitivity,
     spec,
     sweep,
     tune,
@@ -28,6 +31,7 @@ __all__ = [
     "engine",
     "reproduce",
     "runner",
+    "sensitivity",
     "spec",
     "sweep",
     "tune",
