@@ -3,10 +3,10 @@
 Input is validated completely before any compute; bad input exits with status 2 and one
 line on stderr (no traceback). Entry points compute in float64 unless asked otherwise.
 
-One module per command (`simulate`, `sweep`, `boundary`, `tune`, `reproduce`, `plot`,
-`bench`), each with `add_parser(subparsers)` and `run(args) -> int`; the flags they share
-are defined once in `_options`, their value types in `_types`, and the reporting of
-errors in `_app`. The reference page is docs/cli.md.
+One module per command (`simulate`, `sweep`, `boundary`, `tune`, `sensitivity`,
+`reproduce`, `plot`, `bench`), each with `add_parser(subparsers)` and `run(args) -> int`;
+the flags they share are defined once in `_options`, their value types in `_types`, and
+the reporting of errors in `_app`. The reference page is docs/cli.md.
 """
 
 from __future__ import annotations
@@ -17,14 +17,24 @@ import sys
 import traceback
 from collections.abc import Sequence
 
-from jaxchair.cli import _app, bench, boundary, plot, reproduce, simulate, sweep, tune
+from jaxchair.cli import (
+    _app,
+    bench,
+    boundary,
+    plot,
+    reproduce,
+    sensitivity,
+    simulate,
+    sweep,
+    tune,
+)
 from jaxchair.cli._app import UsageError
 from jaxchair.cli._types import finite_float, name_value, positive_int, seed
 
 _computing = _app.computing
 """The compute stage every command runs through (`_app.run_stage`); tests replace it here."""
 
-COMMANDS = (reproduce, simulate, sweep, bench, boundary, tune, plot)
+COMMANDS = (reproduce, simulate, sweep, bench, boundary, tune, sensitivity, plot)
 """The command modules, in the order `jaxchair --help` lists them."""
 
 __all__ = ["COMMANDS", "UsageError", "build_parser", "finite_float", "main", "name_value"]
