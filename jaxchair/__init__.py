@@ -45,6 +45,7 @@ from jaxchair.sim import (
     PAPER_CASES,
     Actuators,
     Metrics,
+    Push,
     Realism,
     Scenario,
     Sensing,
@@ -86,6 +87,7 @@ __all__ = [
     # simulation
     "PAPER_CASES",
     "Actuators",
+    "Push",
     "Metrics",
     "Realism",
     "Scenario",

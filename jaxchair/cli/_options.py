@@ -26,6 +26,7 @@ from jaxchair.cli._types import (
     pair_type,
     param_name,
     positive_int,
+    push_pulse,
     realism_check,
     seed,
     value_type,
@@ -191,20 +192,48 @@ def _realism_flags() -> dict[str, tuple[str, str]]:
     }
 
 
+def _push_names() -> tuple[str, ...]:
+    from jaxchair.sim._realism import PUSH_NAMES
+
+    return PUSH_NAMES
+
+
 REALISM_FLAGS = _realism_flags()
+PUSH_FLAGS = _push_names()
 
 
 def add_realism_options(
-    parser: argparse.ArgumentParser, grammar: Grammar, *, noise_seed: bool = True
+    parser: argparse.ArgumentParser,
+    grammar: Grammar,
+    *,
+    noise_seed: bool = True,
+    push: Grammar | None = None,
 ) -> None:
     """`--tau-w-max`, `--tau-p-max`, `--motor-lag`, `--noise STATE=...` (the actuators and
-    sensing of SPEC's realism options, by the sweep's names) and `--noise-seed`."""
+    sensing of SPEC's realism options, by the sweep's names), `--noise-seed`, and the push:
+    `--push-force`, `--push-start`, `--push-duration` (one pulse, in `push`'s grammar,
+    default `grammar`'s), or with `grammar` VALUE and `push` None, `--push F:S:D`
+    (repeatable: several pulses)."""
+    pulses = grammar is Grammar.VALUE and push is None
     for name, (flag, what) in REALISM_FLAGS.items():
+        if name in PUSH_FLAGS and pulses:
+            continue
+        kind = (push or grammar) if name in PUSH_FLAGS else grammar
         parser.add_argument(
             flag,
-            type=value_type(grammar, realism_check(name)),
-            metavar=grammar.value,
+            type=value_type(kind, realism_check(name)),
+            metavar=kind.value,
             help=f"{what} (default none)",
+        )
+    if pulses:
+        parser.add_argument(
+            "--push",
+            type=push_pulse,
+            action="append",
+            default=[],
+            metavar="FORCE:START:DURATION",
+            help="a horizontal push on the body's CoG: force (N, + forward), start and "
+            "duration (s), on over [start, start + duration) (repeatable; default none)",
         )
     parser.add_argument(
         "--noise",
@@ -225,8 +254,15 @@ def add_realism_options(
 
 
 def realism_values(args: argparse.Namespace) -> dict[str, Any]:
-    """The realism flags given, by their sweep names (`tau_w_max`, `noise_theta_b`, ...)."""
-    return {**_given(args, REALISM_FLAGS), **once("--noise", args.noise)}
+    """The realism flags given, by their sweep names (`tau_w_max`, `noise_theta_b`, ...;
+    several `--push` pulses as tuples of `push_force`, `push_start`, `push_duration`)."""
+    values = {**_given(args, REALISM_FLAGS), **once("--noise", args.noise)}
+    pulses = getattr(args, "push", None) or []
+    if pulses:
+        columns = tuple(zip(*pulses, strict=True))
+        one = len(pulses) == 1
+        values.update({k: c[0] if one else c for k, c in zip(PUSH_FLAGS, columns, strict=True)})
+    return values
 
 
 # -- gains ----------------------------------------------------------------------------

@@ -192,6 +192,20 @@ def noise_name(name: str) -> str:
     return full
 
 
+def push_pulse(text: str) -> tuple[float, float, float]:
+    """`FORCE:START:DURATION`: one push pulse (N, s, s), checked as `Push` checks it."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(
+            f"expected FORCE:START:DURATION (N, s, s), e.g. 100:1:0.2, got {text!r}"
+        )
+    force, start, duration = (finite_float(p) for p in parts)
+    for name, value in (("START", start), ("DURATION", duration)):
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {value:g} in {text!r}")
+    return force, start, duration
+
+
 def realism_check(name: str) -> Check:
     """A number for realism magnitude `name` (`tau_w_max`, `motor_lag`, `noise_theta_b`,
     ...), checked as `Actuators` and `Sensing` check it, in every command alike."""

@@ -96,7 +96,8 @@ def _prepare(args: argparse.Namespace) -> _Run:
     config = _options.config_values(args)
     precision = config.pop("precision", "float64")
     noise_seed = 0 if args.noise_seed is None else args.noise_seed
-    realism, actuators, sensing = _realism(args, noise_seed)
+    config = SimConfig(**config)
+    realism, (actuators, sensing, push) = _realism(args, noise_seed, config.dt)
     _check_outputs(args)
     call = dict(
         model=model,
@@ -105,12 +106,13 @@ def _prepare(args: argparse.Namespace) -> _Run:
         gains=_gains(args, controller),
         nominal=nominal,
         plant_deltas=deltas,
-        config=SimConfig(**config),
+        config=config,
         motor_reaction=bool(args.motor_reaction),
         dtype=jnp.float64 if precision == "float64" else jnp.float32,
         record=args.out is not None,
         actuators=actuators,
         sensing=sensing,
+        push=push,
     )
     _check_run_memory(call)
     plant = _options.plant_values(args)
@@ -155,18 +157,26 @@ def _check_outputs(args: argparse.Namespace) -> None:
         )
 
 
-def _realism(args: argparse.Namespace, noise_seed: int) -> tuple[dict[str, float], Any, Any]:
-    """The realism flags by name, and the `Actuators` and `Sensing` they make (or None)."""
-    from jaxchair.sim._realism import ACTUATOR_NAMES, NOISE_NAMES, realism_objects
+def _realism(args: argparse.Namespace, noise_seed: int, dt: float) -> tuple[dict[str, float], Any]:
+    """The realism flags by name, and the `Actuators`, `Sensing` and `Push` they make (or
+    None)."""
+    from jaxchair.sim._realism import (
+        ACTUATOR_NAMES,
+        NOISE_NAMES,
+        check_push_timing,
+        realism_objects,
+    )
 
     realism = _options.realism_values(args)
-    actuators, sensing = realism_objects(
+    check_push_timing(realism, dt)
+    objects = realism_objects(
         realism,
         actuators=any(k in realism for k in ACTUATOR_NAMES),
         noise=any(realism.get(k, 0) != 0 for k in NOISE_NAMES),
         key=noise_seed,  # a seed: the key is made only if there is noise
+        push="push_force" in realism,
     )
-    return realism, actuators, sensing
+    return realism, objects
 
 
 def _check_run_memory(call: dict[str, Any]) -> None:

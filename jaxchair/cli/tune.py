@@ -43,7 +43,7 @@ def add_parser(sub: Any) -> None:
     )
     _options.add_scenario_options(p, Grammar.BOX)
     _options.add_plant_options(p, Grammar.BOX, nominal=False)
-    _options.add_realism_options(p, Grammar.VALUE, noise_seed=False)
+    _options.add_realism_options(p, Grammar.VALUE, noise_seed=False, push=Grammar.BOX)
     _options.add_config_options(p, ("T", "dt", "control_every", "delay_periods", "theta_p_max"))
     _options.add_gains_options(p, Grammar.VALUE)
     _add_objective_options(p)

@@ -4,19 +4,25 @@
 - `pendulum()`: the 3-DOF chair with the pendulum-like mass, Section 3.2 and Appendix A
   (`physics/pendulum.py`).
 - `Model`, `ChairState`: the protocol both follow, and their state (`physics/_model.py`).
+- Beyond the paper (SPEC): `slope` and `lean` parameters, world-frame `positions`, and
+  `push_force`, a push's generalized forces (`physics/_world.py`).
 """
 
 from jaxchair.physics._model import (
     ChairState,
     Model,
+    RigidBody,
     forward_dynamics,
+    kinematic_energies,
     lagrangian_terms,
+    push_force,
     total_energy,
 )
 from jaxchair.physics._params import (
     PARAM_NAMES,
     PARAM_UNITS,
     TABLE_2,
+    WORLD_PARAMS,
     Desired,
     PhysicalParams,
     Reference,
@@ -37,14 +43,18 @@ __all__ = [
     "Model",
     "PhysicalParams",
     "Reference",
+    "RigidBody",
+    "WORLD_PARAMS",
     "conventional",
     "conventional_terms",
     "desired_at",
     "forward_dynamics",
     "get_model",
+    "kinematic_energies",
     "lagrangian_terms",
     "pendulum",
     "pendulum_terms",
     "perturbed",
+    "push_force",
     "total_energy",
 ]

@@ -5,7 +5,7 @@
 - `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
 - `Metrics`: what a run reports (`sim/_metrics.py`).
 - `Realism`: every option beyond the paper, by name, and the one codec from those names
-  to `Actuators` and `Sensing` (`sim/_realism.py`); the sensor and actuator paths they
+  to `Actuators`, `Sensing` and `Push` (`sim/_realism.py`); the sensor and actuator paths they
   make are chains of small stages (`sim/_paths.py`).
 """
 
@@ -25,10 +25,14 @@ from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
+    PUSH_NAMES,
     REALISM_FIELDS,
     Actuators,
+    Push,
     Realism,
+    RealismObjects,
     Sensing,
+    push_at,
     realism_objects,
     sensing_key,
 )
@@ -39,10 +43,13 @@ __all__ = [
     "METRIC_NAMES",
     "NOISE_NAMES",
     "PAPER_CASES",
+    "PUSH_NAMES",
     "REALISM_FIELDS",
     "Actuators",
     "Metrics",
+    "Push",
     "Realism",
+    "RealismObjects",
     "Scenario",
     "Sensing",
     "SimCarry",
@@ -54,6 +61,7 @@ __all__ = [
     "make_scenario",
     "metrics_to_python",
     "plant_step",
+    "push_at",
     "realism_objects",
     "rk4_step",
     "sensing_key",

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxchair._pytree import check_values, pytree_dataclass
+from jaxchair._pytree import check_values, is_concrete, pytree_dataclass
 from jaxchair.control import Controller
 from jaxchair.physics._model import ChairState, Model
 from jaxchair.physics._params import TABLE_2, PhysicalParams, Reference, perturbed
@@ -33,7 +33,7 @@ from jaxchair.sim._metrics import (
     metrics_update,
 )
 from jaxchair.sim._paths import Stage, Tick, actuator_path, sensor_path
-from jaxchair.sim._realism import Actuators, Sensing
+from jaxchair.sim._realism import Actuators, Push, Sensing, check_push_timing, push_at
 from jaxchair.sim._rk4 import plant_step
 
 
@@ -49,6 +49,7 @@ class Scenario:
     - `actuators`: torque limits and motor lag (`Actuators`); `None` (default): the
       paper's unlimited, instant torque, and none of that code is compiled.
     - `sensing`: measurement noise (`Sensing`); `None` (default): perfect feedback.
+    - `push`: pushes on the body (`Push`); `None` (default): none, and none compiled.
     """
 
     initial: ChairState
@@ -57,6 +58,7 @@ class Scenario:
     reference: Reference
     actuators: Actuators | None = None
     sensing: Sensing | None = None
+    push: Push | None = None
 
 
 PAPER_CASES: dict[int, dict[str, float]] = {
@@ -97,6 +99,7 @@ def make_scenario(
     dtype: Any = None,
     actuators: Actuators | None = None,
     sensing: Sensing | None = None,
+    push: Push | None = None,
 ) -> Scenario:
     """A scenario in the paper's terms: all initial values zero but θ_b0 (SPEC).
 
@@ -111,6 +114,7 @@ def make_scenario(
     - `dtype`: floating dtype of every leaf; default JAX's default float dtype.
     - `actuators`: torque limits / motor lag (`Actuators`); default none (the paper).
     - `sensing`: measurement noise (`Sensing`); default none (the paper).
+    - `push`: pushes on the body's CoG (`Push`); default none (the paper).
 
     Arguments may be tracers, so this composes with `jax.vmap`.
     """
@@ -134,6 +138,7 @@ def make_scenario(
         reference=Reference(omega_d=omega_d),
         actuators=actuators,
         sensing=sensing,
+        push=push,
     )
     return cast_floats(scenario, dtype)
 
@@ -168,7 +173,7 @@ class Simulator(NamedTuple):
     - `step(carry, scenario, gains) -> (carry, record)`, `record` a dict of this step's
       sample (t, q, dq, tau, power, diagnostics, alive; with actuators also `tau_cmd`, the
       commanded torque; with noise or delay also `q_meas`, `dq_meas`, what the controller
-      read for the torque it holds).
+      read for the torque it holds; with a push, `push`, its force at the step's start).
     """
 
     init: Callable[[Scenario, Any], SimCarry]
@@ -299,6 +304,9 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         # lag) then reproduce the paper's loop bit for bit, not only to rounding.
         torques = jax.lax.optimization_barrier(torques)
         drive, sampled, saturated, actuator_state = actuate(actuator, carry, torques, tick)
+        pushes = None
+        if scenario.push is not None:  # at RK4's stage instants: a known function of time
+            pushes = tuple(push_at(scenario.push, s) for s in (t, t + dt / 2, t + dt))
         next_state = plant_step(
             model,
             state,
@@ -306,6 +314,7 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             scenario.plant,
             dt,
             barrier=carry.step >= 0,  # unbatched and not a constant: see fusion_barrier
+            push=pushes,
         )
         acc, keep = metrics_update(
             carry.metrics,
@@ -335,7 +344,10 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             actuator_state=actuator_state,
         )
         commanded = None if saturated is None else torques
-        return new_carry, _sample(t, carry, sampled, diagnostics, commanded, seen)
+        record = _sample(t, carry, sampled, diagnostics, commanded, seen)
+        if pushes is not None:
+            record["push"] = pushes[0]
+        return new_carry, record
 
     return Simulator(init=init, step=step)
 
@@ -407,6 +419,12 @@ def simulate(
     check_run_inputs(model, controller, scenario, gains)
     if not isinstance(config, SimConfig):
         raise ValueError(f"config: expected a SimConfig, got {type(config).__name__}")
+    push = scenario.push
+    if push is not None and is_concrete(push.duration) and is_concrete(push.force):
+        check_push_timing(
+            {"push_force": scenario.push.force, "push_duration": scenario.push.duration},
+            config.dt,
+        )
     gains = cast_floats(gains, scenario.initial.q.dtype)
     sim = closed_loop(model, controller, config)
 

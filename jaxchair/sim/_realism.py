@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -44,7 +44,10 @@ NOISE_NAMES: tuple[str, ...] = (
 )
 """The `Sensing` standard deviations, one per state the controller reads."""
 
-REALISM_FIELDS: tuple[str, ...] = ACTUATOR_NAMES + NOISE_NAMES
+PUSH_NAMES: tuple[str, ...] = ("push_force", "push_start", "push_duration")
+"""The `Push` fields: a horizontal force on the body's CoG, its start and its duration."""
+
+REALISM_FIELDS: tuple[str, ...] = ACTUATOR_NAMES + NOISE_NAMES + PUSH_NAMES
 """The per-run realism magnitudes, by name: sweepable, and per scenario under `vmap`."""
 
 REALISM_UNITS = {
@@ -57,12 +60,18 @@ REALISM_UNITS = {
     "noise_dtheta_b": "rad/s",
     "noise_dtheta_w": "rad/s",
     "noise_dtheta_p": "rad/s",
+    "push_force": "N",
+    "push_start": "s",
+    "push_duration": "s",
 }
 REALISM_LONG_NAMES = {
     "tau_w_max": "wheel torque limit τ_w,max",
     "tau_p_max": "pendulum torque limit τ_p,max",
     "motor_lag": "motor time constant T_m",
     **{name: f"measurement noise std of {name[6:]}" for name in NOISE_NAMES},
+    "push_force": "push: horizontal force on the body's CoG",
+    "push_start": "push: start time",
+    "push_duration": "push: duration",
 }
 
 
@@ -165,15 +174,75 @@ class Sensing:
 
 
 _NOISE_RULES = dict.fromkeys(NOISE_NAMES, "nonnegative")
+_PUSH_RULES = {"force": "finite", "start": "nonnegative", "duration": "nonnegative"}
+
+
+@pytree_dataclass
+class Push:
+    """Pushes on the chair: horizontal forces on the body's centre of gravity (SPEC,
+    "Beyond the paper"), as pulses.
+
+    Arguments:
+    - `force`: each pulse's force in N (+ forward, in the +θ_w direction).
+    - `start`: when each pulse starts (s).
+    - `duration`: how long each lasts (s); a nonzero pulse must last at least one step
+      (`check_push_timing`).
+
+    Each field is a number (one pulse) or a 1-D array of pulses; the pulses add. A pulse
+    acts on [start, start + duration), evaluated at each RK4 stage's own time: it is a
+    known function of time, not a held input, and it reaches the plant as the generalized
+    forces Q_i = F ∂x_b/∂q_i (`jaxchair.physics.push_force`). The controller is not told.
+    """
+
+    force: Any = 0.0
+    start: Any = 0.0
+    duration: Any = 0.0
+
+    def __post_init__(self) -> None:
+        for name in _PUSH_RULES:  # a list of pulses is one array leaf, not a pytree of them
+            if isinstance(value := getattr(self, name), (list, tuple)):
+                object.__setattr__(self, name, np.asarray(value, dtype=float))
+        check_fields(self, _PUSH_RULES)
+
+
+def push_at(push: Push, t: Array) -> Array:
+    """The total push force at time `t`: Σ force_i over the pulses on at t."""
+    on = (t >= push.start) & (t < push.start + push.duration)
+    return jnp.sum(jnp.where(on, jnp.asarray(push.force, t.dtype), jnp.zeros((), t.dtype)))
+
+
+def check_push_timing(values: dict[str, Any], dt: float) -> None:
+    """Refuse a nonzero pulse shorter than the step `dt`: RK4 samples the force at its
+    stage instants only (start, midpoint, end), so a shorter pulse could be missed whole.
+    `values` holds `push_force`, `push_duration` (numbers or arrays; missing: no push)."""
+    force = np.asarray(values.get("push_force", 0.0), dtype=float)
+    duration = np.asarray(values.get("push_duration", 0.0), dtype=float)
+    short = (force != 0) & (duration < dt)
+    if np.any(short):
+        worst = float(np.min(np.broadcast_to(duration, short.shape)[short]))
+        raise ValueError(
+            f"push_duration: a push of {worst:g} s is shorter than the step dt = {dt:g} s; "
+            "RK4 samples the force at its stage instants and could miss it: give a "
+            "duration >= dt"
+        )
+
+
+class RealismObjects(NamedTuple):
+    """What the closed loop runs for a scenario's realism options, `None` where off."""
+
+    actuators: Actuators | None
+    sensing: Sensing | None
+    push: Push | None = None
 
 
 def realism_objects(
-    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None
-) -> tuple[Actuators | None, Sensing | None]:
-    """The one codec from option names to the closed loop's objects: `Actuators` and
-    `Sensing` from the names of `REALISM_FIELDS` (missing ones off), or `None` where the
-    option is not compiled in (`actuators`, `noise` false). `values` may hold tracers (a
-    swept magnitude inside a vmapped rollout); `key` is the noise key (default seed 0)."""
+    values: dict[str, Any], actuators: bool, noise: bool, key: Any = None, push: bool = False
+) -> RealismObjects:
+    """The one codec from option names to the closed loop's objects: `Actuators`,
+    `Sensing` and `Push` from the names of `REALISM_FIELDS` (missing ones off), or `None`
+    where the option is not compiled in (`actuators`, `noise`, `push` false). `values` may
+    hold tracers (a swept magnitude inside a vmapped rollout); `key` is the noise key
+    (default seed 0)."""
     act = None
     if actuators:
         act = Actuators(
@@ -185,19 +254,29 @@ def realism_objects(
     if noise:
         stds = {n: values.get(n, 0.0) for n in NOISE_NAMES}
         sensing = Sensing(**stds, key=0 if key is None else key)
-    return act, sensing
+    pulses = None
+    if push:
+        pulses = Push(
+            force=values.get("push_force", 0.0),
+            start=values.get("push_start", 0.0),
+            duration=values.get("push_duration", 0.0),
+        )
+    return RealismObjects(act, sensing, pulses)
 
 
-def check_realism(values: dict[str, Any]) -> None:
+def check_realism(values: dict[str, Any], dt: float | None = None) -> None:
     """Validate realism magnitudes by their names (`tau_w_max`, `motor_lag`,
-    `noise_theta_b`, ...; missing ones are off), as `Actuators` and `Sensing` would, without
-    making a PRNG key (which would start JAX's backend before a command has configured it).
-    """
-    realism_objects(values, actuators=True, noise=False)
+    `noise_theta_b`, `push_force`, ...; missing ones are off), as `Actuators`, `Sensing`
+    and `Push` would, without making a PRNG key (which would start JAX's backend before a
+    command has configured it); with the step `dt`, also the pushes' timing
+    (`check_push_timing`)."""
+    realism_objects(values, actuators=True, noise=False, push=True)
     stds = object.__new__(Sensing)  # the fields only: no key
     for name in NOISE_NAMES:
         object.__setattr__(stds, name, values.get(name, 0.0))
     check_fields(stds, _NOISE_RULES)
+    if dt is not None:
+        check_push_timing(values, dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -212,6 +291,9 @@ class Realism:
     - `tau_w_max`, `tau_p_max`: torque limits in N·m (`inf`: none).
     - `motor_lag`: motor time constant T_m in s (0: none).
     - `noise_theta_b`, ..., `noise_dtheta_p`: measurement-noise standard deviations.
+    - `push_force`, `push_start`, `push_duration`: pushes on the body's CoG (`Push`): a
+      number each (one pulse) or equal-length tuples (several pulses; a swept push name
+      sets that field of every pulse). No push while `push_force` is 0.
     - `noise_seed`: run i's noise key is `sensing_key(noise_seed, i)`.
     - `motor_reaction`: the wheel motor's reaction torque acts on the body (SPEC option).
     - `plant_deltas`: additive plant-only parameter changes, e.g. `{"b_w": 0.05}` (friction
@@ -227,12 +309,23 @@ class Realism:
     noise_dtheta_b: float = 0.0
     noise_dtheta_w: float = 0.0
     noise_dtheta_p: float = 0.0
+    push_force: float | tuple[float, ...] = 0.0
+    push_start: float | tuple[float, ...] = 0.0
+    push_duration: float | tuple[float, ...] = 0.0
     noise_seed: int = 0
     motor_reaction: bool = False
     plant_deltas: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in REALISM_FIELDS:
+        for name in PUSH_NAMES:
+            object.__setattr__(self, name, _pulses(name, getattr(self, name)))
+        lengths = {len(v) for n in PUSH_NAMES if isinstance(v := getattr(self, n), tuple)}
+        if len(lengths) > 1:
+            raise ValueError(
+                f"realism: push_force, push_start, push_duration list one value per pulse: "
+                f"lengths {sorted(lengths)} differ"
+            )
+        for name in ACTUATOR_NAMES + NOISE_NAMES:
             value = getattr(self, name)
             limit = name in ACTUATOR_NAMES[:2]  # a torque limit may be inf: no limit
             if limit and isinstance(value, (float, np.floating)) and value == math.inf:
@@ -282,10 +375,26 @@ class Realism:
     def has_noise(self) -> bool:
         return any(n in NOISE_NAMES for n in self.magnitudes)
 
-    def objects(self, index: Any = 0) -> tuple[Actuators | None, Sensing | None]:
-        """`(actuators, sensing)` of run `index` (its noise key), `None` where off."""
+    @property
+    def has_push(self) -> bool:
+        return "push_force" in self.magnitudes
+
+    def objects(self, index: Any = 0) -> RealismObjects:
+        """`(actuators, sensing, push)` of run `index` (its noise key), `None` where off."""
         key = sensing_key(self.noise_seed, index) if self.has_noise else None
-        return realism_objects(self.magnitudes, self.has_actuators, self.has_noise, key)
+        return realism_objects(
+            self.magnitudes, self.has_actuators, self.has_noise, key, push=self.has_push
+        )
+
+
+def _pulses(name: str, value: Any) -> float | tuple[float, ...]:
+    """A push field: a number, or a list of numbers (one per pulse) as a tuple."""
+    low = None if name == "push_force" else 0.0
+    if isinstance(value, (list, tuple)):
+        if not value:
+            raise ValueError(f"realism: {name}: an empty list of pulses")
+        return tuple(number(f"realism: {name}[{i}]", v, low=low) for i, v in enumerate(value))
+    return number(f"realism: {name}", value, low=low)
 
 
 def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:

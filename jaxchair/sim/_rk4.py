@@ -11,7 +11,7 @@ import jax
 from jax import Array
 
 from jaxchair._xla.barriers import fusion_barrier
-from jaxchair.physics import ChairState, Model, PhysicalParams
+from jaxchair.physics import ChairState, Model, PhysicalParams, push_force
 
 
 def rk4_step(vector_field: Callable[[Any], Any], x: Any, dt: Any) -> Any:
@@ -42,6 +42,7 @@ def plant_step(
     params: PhysicalParams,
     dt: Any,
     barrier: Any = None,
+    push: tuple[Array, Array, Array] | None = None,
 ) -> ChairState:
     """Advance the plant one RK4 step of `dt` with `torques` held constant.
 
@@ -51,11 +52,16 @@ def plant_step(
     `barrier`: an unbatched, always-true traced boolean (the closed loop passes
     `step >= 0`) behind which each stage's sines and cosines are computed once
     (`fusion_barrier`); `None` computes them inline. Same numbers either way.
+
+    `push`: the horizontal push on the body's CoG (N) at RK4's stage instants, or `None`;
+    each stage turns it into generalized forces at its own state (`push_force`).
     """
     stages = torques if isinstance(torques, tuple) else (torques, torques, torques)
 
     def vector_field(x: ChairState, stage: int) -> ChairState:
         trig = fusion_barrier(barrier, model.trig, x.q)
-        return ChairState(q=x.dq, dq=model.acceleration(x.q, x.dq, stages[stage], params, trig))
+        external = None if push is None else push_force(model, x.q, push[stage], params)
+        acc = model.acceleration(x.q, x.dq, stages[stage], params, trig, external=external)
+        return ChairState(q=x.dq, dq=acc)
 
     return _rk4_staged(vector_field, state, dt)

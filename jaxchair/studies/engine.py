@@ -59,11 +59,14 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
     fixed = spec.scenario_values
     plant_deltas = spec.realism.plant_deltas or None
     has_actuators, has_noise = spec.has_actuators, spec.has_noise
+    has_push = spec.realism.has_push or "push_force" in spec.axes
 
     def one(point: dict[str, Any]):
         values = {**fixed, **point}
         key = sensing_key(spec.realism.noise_seed, point[INDEX]) if has_noise else None
-        actuators, sensing = realism_objects(values, has_actuators, has_noise, key)
+        actuators, sensing, push = realism_objects(
+            values, has_actuators, has_noise, key, push=has_push
+        )
         scenario = make_scenario(
             model,
             theta_b0=values["theta_b0"],
@@ -74,6 +77,7 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
             dtype=dtype,
             actuators=actuators,
             sensing=sensing,
+            push=push,
         )
         plant = {k: values[k] for k in PARAM_NAMES if k in values}
         if "m_b" in plant:  # an absolute plant mass, plus any Δm_b

@@ -234,13 +234,14 @@ def variant_options(variant: Variant | None, T: float, dt: float) -> tuple[SimCo
     if variant is None:
         return SimConfig(T=T, dt=dt), {}
     config = dataclasses.replace(variant.config, T=T, dt=dt)
-    actuators, sensing = variant.realism.objects()
+    actuators, sensing, push = variant.realism.objects()
     realism = variant.realism
     options: dict[str, Any] = {
         "plant_deltas": dict(realism.plant_deltas),
         "motor_reaction": realism.motor_reaction,
         "actuators": actuators,
         "sensing": sensing,
+        "push": push,
     }
     return config, options
 

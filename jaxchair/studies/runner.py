@@ -16,7 +16,7 @@ from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import check_pairing, make_scenario, simulate
 from jaxchair.sim._metrics import metrics_to_python
-from jaxchair.sim._realism import Actuators, Sensing
+from jaxchair.sim._realism import Actuators, Push, Sensing
 
 
 @dataclasses.dataclass
@@ -137,6 +137,7 @@ def run_scenario(
     record: bool = True,
     actuators: Actuators | None = None,
     sensing: Sensing | None = None,
+    push: Push | None = None,
 ) -> RunResult:
     """Simulate one scenario by names and numbers; compiled once per (model, controller, config).
 
@@ -144,7 +145,8 @@ def run_scenario(
     SPEC's scenario inputs, the controller's gains pytree (default the paper's), the nominal
     parameters, plant-only perturbations, static config (control period, delay), the
     motor-reaction option, dtype, and the realism options `actuators` (torque limits, motor
-    lag) and `sensing` (measurement noise), both off by default.
+    lag), `sensing` (measurement noise) and `push` (pushes on the body), all off by
+    default.
     """
     model, controller = resolve_pairing(model, controller)
     run, scenario, gains = _prepared(
@@ -152,7 +154,13 @@ def run_scenario(
         controller,
         dict(theta_b0=theta_b0, omega_d=omega_d, delta_m_b=delta_m_b),
         gains,
-        dict(nominal=nominal, plant_deltas=plant_deltas, actuators=actuators, sensing=sensing),
+        dict(
+            nominal=nominal,
+            plant_deltas=plant_deltas,
+            actuators=actuators,
+            sensing=sensing,
+            push=push,
+        ),
         config,
         motor_reaction,
         dtype,

@@ -44,6 +44,8 @@ from jaxchair.sim._metrics import Metrics, metrics_finalize
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
+    PUSH_NAMES,
+    REALISM_FIELDS,
     check_realism,
     realism_objects,
     sensing_key,
@@ -290,14 +292,31 @@ class ScenarioBox:
     - `realism`: fixed realism magnitudes by their sweep names (`tau_w_max`, `tau_p_max`:
       real torque saturation; `motor_lag`; `noise_theta_b` … `noise_dtheta_p`: measurement
       noise, drawn afresh for every scenario of every batch), e.g.
-      `{"tau_w_max": 150.0, "noise_theta_b": 0.002}`; empty: the paper's ideal chair.
+      `{"tau_w_max": 150.0, "noise_theta_b": 0.002}`; empty: the paper's ideal chair. The
+      push's (`push_force`, `push_start`, `push_duration`: one pulse) may also be
+      `(low, high)` ranges, drawn per scenario like the inputs above.
     """
 
     theta_b0: tuple[float, float] | float = (-0.6, 0.6)
     delta_m_b: tuple[float, float] | float = (-30.0, 40.0)
     omega_d: tuple[float, float] | float = 10.0
     params: dict[str, tuple[float, float] | float] = dataclasses.field(default_factory=dict)
-    realism: dict[str, float] = dataclasses.field(default_factory=dict)
+    realism: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def has_push(self) -> bool:
+        return "push_force" in self.realism
+
+    @property
+    def fixed_realism(self) -> dict[str, float]:
+        """The realism magnitudes that are numbers (the push's ranges are `ranges()`'s)."""
+        return {k: v for k, v in self.realism.items() if not isinstance(v, (tuple, list))}
+
+    @property
+    def central_realism(self) -> dict[str, float]:
+        """The realism magnitudes with each range at its midpoint (held-out maps, checks)."""
+        ranges = self.ranges()
+        return {k: 0.5 * sum(ranges[k]) if k in ranges else v for k, v in self.realism.items()}
 
     @property
     def has_actuators(self) -> bool:
@@ -308,13 +327,19 @@ class ScenarioBox:
         return any(k in NOISE_NAMES for k in self.realism)
 
     def __post_init__(self) -> None:
-        unknown_realism = sorted(set(self.realism) - set(ACTUATOR_NAMES) - set(NOISE_NAMES))
+        unknown_realism = sorted(set(self.realism) - set(REALISM_FIELDS))
         if unknown_realism:
             raise ValueError(
                 f"ScenarioBox.realism: unknown option(s) {unknown_realism}; known: "
-                f"{list(ACTUATOR_NAMES) + list(NOISE_NAMES)}"
+                f"{list(REALISM_FIELDS)}"
             )
-        check_realism(self.realism)
+        ranged = sorted(set(self.realism) - set(self.fixed_realism))
+        if set(ranged) - set(PUSH_NAMES):
+            raise ValueError(
+                f"ScenarioBox.realism: only the push may take a (low, high) range, not "
+                f"{sorted(set(ranged) - set(PUSH_NAMES))}"
+            )
+        check_realism(self.fixed_realism)
         unknown = sorted(set(self.params) - set(PARAM_NAMES))
         if unknown:
             raise ValueError(
@@ -325,6 +350,8 @@ class ScenarioBox:
             lo, hi = value
             if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
                 raise ValueError(f"ScenarioBox.{name}: need finite low <= high, got {value!r}")
+        for corner in (0, 1):  # a ranged push, at both ends
+            check_realism({**self.fixed_realism, **{k: ranges[k][corner] for k in ranged}})
         # The plant at the box's corners must be physical, as `sweep` and `simulate` demand:
         # every parameter rule is a lower bound, so the low corner decides (m_b: its own low
         # value, or the nominal one, plus the lowest Δm_b).
@@ -357,6 +384,7 @@ class ScenarioBox:
         out["delta_m_b"] = pair("delta_m_b", self.delta_m_b)
         out["omega_d"] = pair("omega_d", self.omega_d)
         out.update({k: pair(k, v) for k, v in self.params.items()})
+        out.update({k: pair(k, v) for k, v in self.realism.items() if k not in self.fixed_realism})
         return out
 
 
@@ -384,14 +412,18 @@ def scenarios_from_inputs(
     """A batch of scenarios (leading axis) from input columns (`sample_box`'s output), with
     the fixed realism magnitudes `realism` (a `ScenarioBox.realism`) on every scenario."""
     dtype = jnp.result_type(float) if dtype is None else dtype
-    realism = dict(realism or {})
+    has_push = "push_force" in (realism or {}) or "push_force" in inputs
+    realism = {k: v for k, v in (realism or {}).items() if not isinstance(v, (tuple, list))}
     has_actuators = any(k in ACTUATOR_NAMES for k in realism)
     has_noise = any(k in NOISE_NAMES for k in realism)
 
     def one(values: dict[str, Array]) -> Scenario:
         plant = {k: v - getattr(nominal, k) for k, v in values.items() if k in PARAM_NAMES}
         key = sensing_key(0, values[NOISE_INDEX]) if has_noise else None
-        actuators, sensing = realism_objects(realism, has_actuators, has_noise, key)
+        magnitudes = {**realism, **{k: v for k, v in values.items() if k in PUSH_NAMES}}
+        actuators, sensing, push = realism_objects(
+            magnitudes, has_actuators, has_noise, key, push=has_push
+        )
         return make_scenario(
             model,
             theta_b0=values["theta_b0"],
@@ -402,6 +434,7 @@ def scenarios_from_inputs(
             dtype=dtype,
             actuators=actuators,
             sensing=sensing,
+            push=push,
         )
 
     return jax.vmap(one)(inputs)

@@ -211,7 +211,7 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
         fixed=fixed,
         gains={job.controller: gains_to_dict(gains)},
         config=job.config,
-        realism=Realism(**job.box.realism, motor_reaction=job.motor_reaction),
+        realism=Realism(**job.box.central_realism, motor_reaction=job.motor_reaction),
     )
 
 
@@ -450,8 +450,8 @@ def _check_scenario(job: TuneJob, gains: Any) -> dict[str, Any]:
     from jaxchair.studies.runner import run_scenario
 
     omega_lo, omega_hi = job.box.ranges()["omega_d"]
-    actuators, sensing = realism_objects(
-        job.box.realism, job.box.has_actuators, job.box.has_noise, 0
+    actuators, sensing, push = realism_objects(
+        job.box.central_realism, job.box.has_actuators, job.box.has_noise, 0, push=job.box.has_push
     )
     inputs = {"theta_b0": 0.1, "omega_d": 0.5 * (omega_lo + omega_hi), "delta_m_b": 20.0}
     check = run_scenario(
@@ -463,6 +463,7 @@ def _check_scenario(job: TuneJob, gains: Any) -> dict[str, Any]:
         motor_reaction=job.motor_reaction,
         actuators=actuators,
         sensing=sensing,
+        push=push,
         record=False,
     )
     return {"inputs": inputs, "metrics": check.metrics}
