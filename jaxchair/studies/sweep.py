@@ -114,7 +114,7 @@ def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
     plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
     try:
         nominal.replace(**plant)
-        check_realism({k: column(v) for k, v in values.items()})
+        check_realism({k: column(v) for k, v in values.items()}, dt=spec.config.dt)
         for name in spec.controllers:
             controller = get_controller(name)
             swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}
