@@ -22,6 +22,10 @@ balance. Peaks and energies of runs that fall are "large" rather than precise (R
 far to trust the numbers"); `condition="balanced"` computes an output's indices among balanced
 runs only (`analyze_output`).
 
+Noise: where a noise std is ranged or set, every run draws its own noise (scenario i's key is
+`sensing_key(noise_seed, i)`), so the realisation acts as one more, unlisted input and adds a
+little to every total index; without noise, an input the model ignores has ST = 0 exactly.
+
 References: I. M. Sobol' (2001), Math. Comput. Simul. 55, 271–280; A. Saltelli (2002), Comput.
 Phys. Commun. 145, 280–297; A. Saltelli et al. (2010), Comput. Phys. Commun. 181, 259–270;
 I. M. Sobol' et al. (2007), Reliab. Eng. Syst. Saf. 92, 957–960; J. Herman, W. Usher
@@ -197,12 +201,22 @@ class SensitivitySpec:
             seed=self.seed,
         )
 
-    @functools.cached_property
+    @property
     def sweep(self) -> SweepSpec:
         """The runs as an explicit-points sweep, drawn once (a property of a frozen spec)."""
+        return self._drawn[0]
+
+    @property
+    def design_seconds(self) -> float:
+        """Wall seconds drawing the design took (SALib's sampler is a Python loop)."""
+        return self._drawn[1]
+
+    @functools.cached_property
+    def _drawn(self) -> tuple[SweepSpec, float]:
+        start = time.perf_counter()
         x = self.design()
         points = {name: x[:, i] for i, name in enumerate(self.names)}
-        return SweepSpec(points=points, **self.settings)
+        return SweepSpec(points=points, **self.settings), time.perf_counter() - start
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for `analysis.json` (the sweep's settings as its spec holds them)."""
@@ -493,7 +507,6 @@ def sensitivity(
 
     Example: `jc.studies.sensitivity({"delta_m_b": (-20, 20), "l": (0.25, 0.35)})`.
     """
-    started = time.perf_counter()
     spec = _spec(ranges, options)
     sweep = spec.sweep
     sampled = time.perf_counter()
@@ -520,7 +533,7 @@ def sensitivity(
             outputs,
             _label(ds, spec),
             {
-                "sampling": sampled - started,
+                "sampling": spec.design_seconds,
                 "runs": computed - sampled,
                 "analysis": time.perf_counter() - computed,
             },
