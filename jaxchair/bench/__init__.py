@@ -1,4 +1,4 @@
-"""`jaxchair bench`: the sweep engine's throughput against NumPy and scipy baselines.
+"""`jaxchair bench`: the sweep engine's throughput against NumPy, numba, diffrax and scipy.
 
 Nothing else in jaxchair imports this package.
 """

@@ -15,6 +15,7 @@ import numpy as np
 
 from jaxchair.bench._machine import enable_x64
 from jaxchair.bench._numpy import simulate_numpy, solve_ivp_integrator
+from jaxchair.bench._peers import PEERS
 from jaxchair.bench._scenarios import (
     CONTROLLER,
     DT,
@@ -29,7 +30,7 @@ from jaxchair.sim._metrics import METRIC_NAMES
 if TYPE_CHECKING:
     from jaxchair.bench._settings import BenchSettings
 
-FLOAT64_RTOL = 1e-9  # two float64 implementations of the same arithmetic
+FLOAT64_RTOL = 1e-9  # two float64 implementations of the same arithmetic (the peers too)
 FLOAT32_RTOL = 1e-3  # a float32 run against the float64 reference
 SCIPY_RTOL = 1e-5  # RK45 at rtol = atol = 1e-10 against fixed-step RK4
 SCIPY_TOL = 1e-10  # solve_ivp's rtol and atol
@@ -44,6 +45,9 @@ SCIPY_CHECK_METRICS = (
     "final_dtheta_w",
 )
 WRONG = "WRONG"
+# The peers' config: the horizon is each call's `n_steps`, so one config (and one compile
+# per batch shape) serves the check and every timed call.
+PEER_CONFIG = SimConfig(dt=DT)
 
 
 def run_checks(
@@ -68,6 +72,8 @@ def run_checks(
             )
     if s.runs("scipy"):
         checks["scipy/float64"] = _check_scipy(points, s.scipy_check, s.numpy_plant)
+    for name in s.available_peers:
+        checks[f"{name}/float64"] = check_peer(name, points, steps, reference)
     reference_falls = int(np.sum(reference["fell"]))
     for key, report in checks.items():
         # The scipy check runs on fewer scenarios, without the falling one.
@@ -103,6 +109,17 @@ def _check_numpy(
         report["ok"] = False
         report["failures"].append(f"numpy baseline did not compute in {dtype}")
     return report
+
+
+def check_peer(
+    name: str, points: dict[str, np.ndarray], steps: int, reference: dict[str, np.ndarray]
+) -> dict[str, Any]:
+    """A peer's report (float64, `FLOAT64_RTOL`): its metrics after `steps` steps of the
+    check scenarios against the reference's."""
+    run, _workers = PEERS[name].load_runner()(
+        points["theta_b0"], points["delta_m_b"], OMEGA_D, controller=CONTROLLER, config=PEER_CONFIG
+    )
+    return compare_metrics(run(steps), reference, FLOAT64_RTOL)
 
 
 def _check_scipy(

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import platform
 import resource
@@ -11,6 +10,8 @@ from typing import Any
 
 import jax
 import numpy as np
+
+from jaxchair.bench._peers import peer_versions
 
 
 def enable_x64() -> None:
@@ -41,7 +42,7 @@ def machine_info() -> dict[str, Any]:
         "jaxlib": jaxlib.__version__,
         "numpy": np.__version__,
         "scipy": scipy.__version__,
-        "diffrax": _diffrax_version(),
+        **peer_versions(),
         "XLA_FLAGS": os.environ.get("XLA_FLAGS"),
         "jax_devices": f"{len(devices)} x {devices[0].platform}",
         "jax_compilation_cache_dir": jax.config.jax_compilation_cache_dir,
@@ -71,11 +72,3 @@ def _cpu_model() -> str | None:
     except OSError:
         pass
     return platform.processor() or None
-
-
-def _diffrax_version() -> str | None:
-    if importlib.util.find_spec("diffrax") is None:
-        return None
-    import diffrax
-
-    return getattr(diffrax, "__version__", "unknown")

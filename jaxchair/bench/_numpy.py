@@ -115,7 +115,8 @@ def inverse_sym3(m11, m12, m13, m22, m23, m33):
 
 
 def solve_sym3(m11, m12, m13, m22, m23, m33, f1, f2, f3):
-    """x with the symmetric M x = f by Cramer's rule (adj(M) f / det), as the library."""
+    """x with the symmetric M x = f by Cramer's rule (adj(M) f / det), as the library
+    (plain arithmetic: the numba kernel compiles it for scalars)."""
     co11 = m22 * m33 - m23 * m23
     co12 = m13 * m23 - m12 * m33
     co13 = m12 * m23 - m13 * m22
@@ -123,11 +124,11 @@ def solve_sym3(m11, m12, m13, m22, m23, m33, f1, f2, f3):
     co23 = m12 * m13 - m11 * m23
     co33 = m11 * m22 - m12 * m12
     det = m11 * co11 + m12 * co12 + m13 * co13
-    return [
+    return (
         (co11 * f1 + co12 * f2 + co13 * f3) / det,
         (co12 * f1 + co22 * f2 + co23 * f3) / det,
         (co13 * f1 + co23 * f2 + co33 * f3) / det,
-    ]
+    )
 
 
 class ConventionalCoeffs:
@@ -164,7 +165,7 @@ def inverse_sym2(m11, m12, m22):
 def solve_sym2(m11, m12, m22, f1, f2):
     """x with [[m11, m12], [m12, m22]] x = f by Cramer's rule, as the library."""
     det = m11 * m22 - m12 * m12
-    return [(m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det]
+    return (m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det
 
 
 def _sum_terms(*terms):
@@ -202,10 +203,10 @@ def accelerations(
     if coeffs.n_dof == 3:
         q_force = (body, tau_w, torques[1])
         f = [_neg_sum(q_force[i], h[i], g[i]) for i in range(3)]
-        return solve_sym3(*mass, *f)
+        return list(solve_sym3(*mass, *f))
     q_force = (body, tau_w)
     f = [_neg_sum(q_force[i], h[i], g[i]) for i in range(2)]
-    return solve_sym2(*mass, *f)
+    return list(solve_sym2(*mass, *f))
 
 
 def pendulum_terms_numpy(q: np.ndarray, dq: np.ndarray, params: dict[str, Any], dtype=None):

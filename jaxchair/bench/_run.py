@@ -9,9 +9,15 @@ times, in scenario-steps per second (one RK4 step of one scenario, controller in
   several repeats;
 - `numpy`: the plain-NumPy baseline of `jaxchair.bench._numpy` (structure of arrays,
   vectorized over scenarios, the same equations, RK4 and zero-order hold);
+- `numba`: a hand-written scalar kernel of the same rollout, `prange` over scenarios on all
+  cores (`jaxchair.bench._numba`), float64;
+- `diffrax`: the library's vector field and controller under a vmapped `diffeqsolve` per
+  step, classical RK4 from a Butcher tableau (`jaxchair.bench._diffrax`), float64;
 - `scipy`: a per-scenario `scipy.integrate.solve_ivp` (RK45) loop on a small subset, one
-  call per scenario per control interval with the torques held;
-- `diffrax`: reported as skipped unless the package is importable.
+  call per scenario per control interval with the torques held.
+
+numba and diffrax come with `pip install jaxchair[bench]`; where one is missing its row and
+its `vs` column say "skipped" (`_peers`).
 
 The steps, one module each: the settings (`_settings`), the agreement check before any
 timing (`_checks`), the timed rounds (`_timing`), the sweep-level measurements (`_sweeps`),
@@ -44,7 +50,7 @@ __all__ = ["format_table", "run_bench", "to_json_ready"]
 
 _MEMORY_NOTE = (
     "ru_maxrss is the process's high-water mark; phases run in the order "
-    "checks, scipy, then numpy and jaxchair of both dtypes interleaved per batch. tracemalloc_peak_mib (numpy rows) is what NumPy "
+    "checks, scipy, then numpy, the peers and jaxchair of both dtypes interleaved per batch. tracemalloc_peak_mib (numpy rows) is what NumPy "
     "allocated during a 3-step run; xla_temp_mib (jaxchair rows) is XLA's temp buffer "
     "per device."
 )
@@ -84,7 +90,8 @@ def run_bench(
     - `seed`: the `jax.random` seed of the scenarios.
     - `check`: (scenarios, seconds) of the agreement check of jaxchair and NumPy with the
       library's `simulate` (the last scenario falls); `scipy_check` likewise for scipy.
-    - `implementations`: which of `jaxchair`, `numpy`, `scipy`, `diffrax` to run.
+    - `implementations`: which of `jaxchair`, `numpy`, `numba`, `diffrax`, `scipy` to run
+      (a peer that is not installed gets a skipped row).
     - `numpy_plant`: plant parameter overrides for the NumPy and scipy runs only: a
       deliberately wrong implementation, to see the agreement check refuse it.
     - `grid`: (θ_b0 count, Δm_b count, T) of the stability grid swept in float64 and
@@ -96,7 +103,7 @@ def run_bench(
     float64 needs `jax_enable_x64`; it is switched on here. Returns `settings`, `machine`,
     `checks` (one report per implementation and dtype), `results` (one row per
     implementation, dtype and batch: `status` `ok` / `WRONG` / `skipped`, `steps_per_s`,
-    `vs_numpy`, `vs_scipy`, compile seconds, memory), `ratios`, `flops`, `memory`,
+    `vs_numpy`, `vs_numba`, `vs_diffrax`, `vs_scipy`, compile seconds, memory), `ratios`, `flops`, `memory`,
     `targets` and `total_s`.
     """
     started = time.perf_counter()
@@ -130,7 +137,7 @@ def _measure(s: BenchSettings, say: Callable[[str], None]) -> dict[str, Any]:
     runner = _EngineRunner(s.seed)
     checks = run_checks(s, runner, say)
     memory["after_checks"] = peak_rss_mib()
-    rows, costs = _timed_rows(s, runner, checks, memory, machine["diffrax"], say)
+    rows, costs = _timed_rows(s, runner, checks, memory, say)
     engine_ok = s.runs("jaxchair") and passed(checks, "jaxchair", s.dtypes[0])
     sweeps = measure_sweeps(s, engine_ok, say)
     rows = _sorted_rows(rows, s.dtypes)
@@ -161,23 +168,17 @@ def _timed_rows(
     runner: _EngineRunner,
     checks: dict[str, dict[str, Any]],
     memory: dict[str, float],
-    diffrax_version: str | None,
     say: Callable[[str], None],
 ) -> tuple[list[dict[str, Any]], dict[str, dict[str, Any]]]:
-    """Every implementation's rows, in the order they run (scipy first, then NumPy and the
-    engine per batch), and the engines' XLA costs; `memory` gets the peak after scipy."""
+    """Every implementation's rows, in the order they run (scipy first, a skipped row per
+    missing peer, then NumPy, the peers and the engine per batch), and the engines' XLA
+    costs; `memory` gets the peak after scipy."""
     points = bench_points(s.largest_batch, s.seed)
     rows = []
     if s.runs("scipy"):
         rows.append(time_scipy(s, points, passed(checks, "scipy", "float64"), say))
         memory["after_scipy"] = peak_rss_mib()
-    if s.runs("diffrax"):
-        reason = (
-            "diffrax is not installed"
-            if diffrax_version is None
-            else "diffrax is installed but this harness has no diffrax run yet"
-        )
-        rows.append(skipped_row("diffrax", reason))
+    rows += [skipped_row(name) for name in s.missing_peers]
     batch_rows, costs = time_batches(s, runner, points, checks, say)
     return rows + batch_rows, costs
 

@@ -22,7 +22,7 @@ FALLING_SCENARIO = {"theta_b0": 1.3, "delta_m_b": 20.0}
 ENGINE_TARGET_SCENARIO_STEPS = 20_000_000
 MIN_STEPS, MAX_STEPS = 100, 20_000
 
-IMPLEMENTATIONS = ("jaxchair", "numpy", "scipy", "diffrax")
+IMPLEMENTATIONS = ("jaxchair", "numpy", "numba", "diffrax", "scipy")
 
 
 def bench_spec(n: int, steps: int, precision: str, seed: int = 0) -> Any:

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from jaxchair.bench._checks import FLOAT32_RTOL, FLOAT64_RTOL, SCIPY_RTOL, SCIPY_TOL
+from jaxchair.bench._peers import PEERS
 from jaxchair.bench._scenarios import (
     CONTROLLER,
     DELTA_M_B_RANGE,
@@ -45,6 +46,16 @@ class BenchSettings:
 
     def runs(self, impl: str) -> bool:
         return impl in self.implementations
+
+    @property
+    def available_peers(self) -> tuple[str, ...]:
+        """The peers (`_peers.PEERS`) asked for and importable."""
+        return tuple(n for n, p in PEERS.items() if self.runs(n) and p.version() is not None)
+
+    @property
+    def missing_peers(self) -> tuple[str, ...]:
+        """The peers asked for but not installed: their rows say skipped."""
+        return tuple(n for n in PEERS if self.runs(n) and n not in self.available_peers)
 
 
 def parse_settings(**arguments: Any) -> BenchSettings:
@@ -101,6 +112,7 @@ def settings_record(s: BenchSettings) -> dict[str, Any]:
         "scipy_subset": {"scenarios": s.scipy_subset[0], "T": s.scipy_subset[1]},
         "tolerances": {
             "float64": FLOAT64_RTOL,
+            "peers": FLOAT64_RTOL,
             "float32": FLOAT32_RTOL,
             "scipy": SCIPY_RTOL,
             "scipy_solve_ivp_rtol_atol": SCIPY_TOL,

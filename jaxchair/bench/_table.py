@@ -5,14 +5,19 @@ from __future__ import annotations
 from typing import Any
 
 from jaxchair.bench._checks import WRONG
+from jaxchair.bench._peers import SKIP_NOTE
 
 # Repeats further apart than this say the machine itself moved during the run.
 NOISY_SPREAD = 0.15
+# The ratio columns, in order: `vs_<name>` of each row.
+_VS = ("numpy", "numba", "diffrax", "scipy")
 
 
 def format_table(result: dict[str, Any]) -> str:
     """The benchmark as a fixed-width text table, with machine, checks, FLOPs and targets."""
-    lines = _header(result) + _results(result["results"])
+    skipped = [r["impl"] for r in result["results"] if r["status"] == "skipped"]
+    lines = _header(result) + _results(result["results"], skipped)
+    lines += [f"{name}: skipped ({SKIP_NOTE})" for name in skipped]
     lines += [
         "",
         "mem MiB: numpy = tracemalloc peak of a 3-step run; jaxchair = XLA temp buffers per "
@@ -46,15 +51,28 @@ def _header(result: dict[str, Any]) -> list[str]:
         f"scipy {m['scipy']}, python {m['python']}; XLA_FLAGS={m['XLA_FLAGS']!r}; "
         f"devices {m['jax_devices']}",
         "",
-        f"{'impl':<9} {'dtype':<8} {'batch':>6} {'steps':>6} {'scen-steps/s':>13} "
-        f"{'vs numpy':>9} {'vs scipy':>9} {'median s':>9} {'compile s':>9} {'dev':>3} "
-        f"{'RSS MiB':>8} {'mem MiB':>8}",
+        f"{'impl':<9} {'dtype':<8} {'batch':>6} {'steps':>6} {'scen-steps/s':>13}"
+        + "".join(f"{'vs ' + name:>11}" for name in _VS)
+        + f" {'median s':>9} {'compile s':>9} {'dev':>3} {'RSS MiB':>8} {'mem MiB':>8}",
     ]
     return [*lines, "-" * len(lines[-1])]
 
 
-def _results(rows: list[dict[str, Any]]) -> list[str]:
-    """One line per row; a row that was not timed shows its status (and why)."""
+def _ratio(row: dict[str, Any], name: str, skipped: list[str]) -> str:
+    """A `vs <name>` cell: the ratio, "skipped" where that peer is not installed, else "-"."""
+    value = row.get(f"vs_{name}")
+    if value is not None:
+        return f"{_fmt(value, '.4g' if name == 'scipy' else '.3g', 9)}x"
+    # Only where a ratio would stand: the peers time float64, at the batch sizes.
+    if name in skipped and row["status"] == "ok" and row["dtype"] == "float64":
+        if row["impl"] not in (name, "scipy"):
+            return "skipped".rjust(10)
+    return "-".rjust(9) + " "
+
+
+def _results(rows: list[dict[str, Any]], skipped: list[str]) -> list[str]:
+    """One line per row; a row that was not timed shows its status (and why); `skipped`:
+    the peers not installed, whose columns say so."""
     lines = []
     for r in rows:
         if r["status"] != "ok":
@@ -64,10 +82,9 @@ def _results(rows: list[dict[str, Any]]) -> list[str]:
         mem = r["tracemalloc_peak_mib"] if r["impl"] == "numpy" else r["xla_temp_mib"]
         lines.append(
             f"{r['impl']:<9} {r['dtype']:<8} {_fmt(r['batch'], 'd', 6)} "
-            f"{_fmt(r['steps'], 'd', 6)} {rate} "
-            f"{_fmt(r['vs_numpy'], '.3g', 8)}{'x' if r['vs_numpy'] is not None else ' '} "
-            f"{_fmt(r['vs_scipy'], '.4g', 8)}{'x' if r['vs_scipy'] is not None else ' '} "
-            f"{_fmt(r['median_s'], '.3f', 9)} {_fmt(r['compile_s'], '.2f', 9)} "
+            f"{_fmt(r['steps'], 'd', 6)} {rate}"
+            + "".join(f" {_ratio(r, name, skipped)}" for name in _VS)
+            + f" {_fmt(r['median_s'], '.3f', 9)} {_fmt(r['compile_s'], '.2f', 9)} "
             f"{_fmt(r['devices'], 'd', 3)} {_fmt(r['peak_rss_mib'], '.0f', 8)} "
             f"{_fmt(mem, '.2f', 8)}"
             + (f"  ({r['note']})" if r["note"] and r["status"] != "ok" else "")

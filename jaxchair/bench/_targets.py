@@ -10,6 +10,7 @@ from jaxchair.bench._timing import paired_ratio, repeat_spread
 # its threshold, and whether a larger measurement is the better one.
 TARGETS = {
     "jaxchair_vs_numpy": (">= 10x the NumPy baseline (float64, batch {batch})", 10, True),
+    "jaxchair_vs_numba": (">= 3x the numba kernel on all cores (float64, batch {batch})", 3, True),
     "jaxchair_vs_scipy": (
         ">= 1000x the scipy loop per scenario-step (float64, batch {batch})",
         1000,
@@ -23,6 +24,9 @@ TARGETS = {
 }
 
 Rows = list[dict[str, Any]]
+
+# The baselines timed at every batch size, each a `vs_<name>` column of the table.
+SAME_BATCH = ("numpy", "numba", "diffrax")
 
 
 def judge_target(name: str, measured: float | None, batch: int, **evidence: Any) -> dict:
@@ -56,33 +60,35 @@ def engine_rate(rows: Rows, batch: int) -> float | None:
 
 
 def rate_ratios(rows: Rows, batch: int) -> dict[str, Any]:
-    """Fill in the rows' `vs_numpy` (same dtype and batch) and `vs_scipy`; bench.json's
+    """Fill in each timed row's `vs_numpy`, `vs_numba`, `vs_diffrax` (that baseline's row of
+    the same dtype and batch; the peers have float64 rows only) and `vs_scipy`; bench.json's
     `ratios`: the engine's against each baseline, and float32's over float64's at `batch`."""
     by_key = _by_key(rows)
     scipy_rate = next((r["steps_per_s"] for r in rows if r["impl"] == "scipy"), None)
-    ratios: dict[str, Any] = {"jaxchair_vs_numpy": [], "jaxchair_vs_scipy": []}
+    ratios: dict[str, Any] = {f"jaxchair_vs_{base}": [] for base in (*SAME_BATCH, "scipy")}
     for r in rows:
-        if r["impl"] != "jaxchair" or r["steps_per_s"] is None:
+        if r["steps_per_s"] is None or r["impl"] == "scipy":
             continue
-        base = by_key.get(("numpy", r["dtype"], r["batch"]))
-        if base and base["steps_per_s"]:
-            r["vs_numpy"] = r["steps_per_s"] / base["steps_per_s"]
-            ratios["jaxchair_vs_numpy"].append(
-                {
-                    "dtype": r["dtype"],
-                    "batch": r["batch"],
-                    "ratio": r["vs_numpy"],
-                    "paired": paired_ratio(r, base),
-                }
-            )
+        for name in SAME_BATCH:
+            base = by_key.get((name, r["dtype"], r["batch"]))
+            if name == r["impl"] or not (base and base["steps_per_s"]):
+                continue
+            r[f"vs_{name}"] = r["steps_per_s"] / base["steps_per_s"]
+            if r["impl"] == "jaxchair":
+                ratios[f"jaxchair_vs_{name}"].append(
+                    {
+                        "dtype": r["dtype"],
+                        "batch": r["batch"],
+                        "ratio": r[f"vs_{name}"],
+                        "paired": paired_ratio(r, base),
+                    }
+                )
         if scipy_rate:
             r["vs_scipy"] = r["steps_per_s"] / scipy_rate
-            ratios["jaxchair_vs_scipy"].append(
-                {"dtype": r["dtype"], "batch": r["batch"], "ratio": r["vs_scipy"]}
-            )
-    for r in rows:
-        if r["impl"] == "numpy" and r["steps_per_s"] and scipy_rate:
-            r["vs_scipy"] = r["steps_per_s"] / scipy_rate
+            if r["impl"] == "jaxchair":
+                ratios["jaxchair_vs_scipy"].append(
+                    {"dtype": r["dtype"], "batch": r["batch"], "ratio": r["vs_scipy"]}
+                )
     f64, f32 = _engine_rows(by_key, batch)
     ratio = (
         f32["steps_per_s"] / f64["steps_per_s"]
@@ -106,6 +112,7 @@ def judge_targets(
     by_key = _by_key(rows)
     f64, f32 = _engine_rows(by_key, batch)
     np64 = by_key.get(("numpy", "float64", batch))
+    nb64 = by_key.get(("numba", "float64", batch))
     f32_vs_f64 = ratios["float32_vs_float64"]
     g, mem = sweeps["grid"], sweeps["memory"]
     targets = {
@@ -115,6 +122,13 @@ def judge_targets(
             batch,
             paired=paired_ratio(f64, np64) if f64 and np64 else None,
             spread={"jaxchair": repeat_spread(f64), "numpy": repeat_spread(np64)},
+        ),
+        "jaxchair_vs_numba": judge_target(
+            "jaxchair_vs_numba",
+            (f64 or {}).get("vs_numba"),
+            batch,
+            paired=paired_ratio(f64, nb64) if f64 and nb64 else None,
+            spread={"jaxchair": repeat_spread(f64), "numba": repeat_spread(nb64)},
         ),
         "jaxchair_vs_scipy": judge_target("jaxchair_vs_scipy", (f64 or {}).get("vs_scipy"), batch),
         "float32_vs_float64": judge_target(

@@ -1,4 +1,5 @@
-"""The timed runs: the scipy loop, then NumPy and the engine in interleaved rounds per batch.
+"""The timed runs: the scipy loop, then NumPy, the peers (numba, diffrax: float64 only) and
+the engine in interleaved rounds per batch.
 
 One repeat of each (implementation, dtype) in turn, then the next round: a slow spell on a
 shared machine then hits both sides of every ratio at a batch alike (engine against NumPy,
@@ -17,10 +18,11 @@ from typing import TYPE_CHECKING, Any
 import jax
 import numpy as np
 
-from jaxchair.bench._checks import SCIPY_TOL, WRONG, passed
+from jaxchair.bench._checks import PEER_CONFIG, SCIPY_TOL, WRONG, passed
 from jaxchair.bench._flops import engine_cost
 from jaxchair.bench._machine import peak_rss_mib
 from jaxchair.bench._numpy import simulate_numpy, solve_ivp_integrator
+from jaxchair.bench._peers import PEERS, SKIP_NOTE
 from jaxchair.bench._scenarios import (
     CONTROLLER,
     DT,
@@ -154,13 +156,17 @@ def time_batches(
     def prepare(impl: str, dtype: str, batch: int) -> Prepared:
         if impl == "numpy":
             return _prepare_numpy(points, dtype, batch, s.min_repeat_s, say)
+        if impl in PEERS:
+            return _prepare_peer(impl, points, batch, s.min_repeat_s, say)
         steps = steps_for_batch(batch, s.T)
         return _prepare_engine(runner, points, dtype, batch, steps, s.min_repeat_s, costs, say)
 
     for batch in s.batch_sizes:
         prepared: dict[tuple[str, str], Prepared] = {}
         for dtype in s.dtypes:
-            for impl in ("numpy", "jaxchair"):
+            # The peers run in float64 only.
+            peers = s.available_peers if dtype == "float64" else ()
+            for impl in ("numpy", *peers, "jaxchair"):
                 if not s.runs(impl):
                     continue
                 if passed(checks, impl, dtype):
@@ -204,28 +210,84 @@ def _prepare_numpy(
     run_np(3)
     traced_peak = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
-    calib = 5 if batch > 1024 else 50
-    t0 = time.perf_counter()
-    run_np(calib)
-    per_step = (time.perf_counter() - t0) / calib
-    steps = int(min(MAX_STEPS, max(10, math.ceil(min_repeat_s / per_step))))
+    steps = _calibrated_steps(run_np, 5 if batch > 1024 else 50, min_repeat_s)
 
     def finish(times: list[float]) -> dict[str, Any]:
-        timing = _timing_fields(batch, steps, 1, times)
-        say(f"numpy    {dtype} batch {batch:>6}: {timing['steps_per_s']:.3g} scenario-steps/s")
-        return _row(
-            "numpy",
-            dtype,
-            batch,
-            steps=steps,
-            calls_per_repeat=1,
-            repeats=len(times),
-            **timing,
-            tracemalloc_peak_mib=traced_peak,
-            peak_rss_mib=peak_rss_mib(),
+        return _stepped_row(
+            "numpy", dtype, batch, steps, times, say, tracemalloc_peak_mib=traced_peak
         )
 
     return lambda: run_np(steps), finish
+
+
+def _calibrated_steps(run: Callable[[int], Any], calib: int, min_repeat_s: float) -> int:
+    """The steps of one call of `run(steps)` that fill `min_repeat_s`, from a `calib`-step
+    call (at least 10, at most the 20 s horizon)."""
+    t0 = time.perf_counter()
+    run(calib)
+    per_step = (time.perf_counter() - t0) / calib
+    return int(min(MAX_STEPS, max(10, math.ceil(min_repeat_s / per_step))))
+
+
+def _stepped_row(
+    impl: str,
+    dtype: str,
+    batch: int,
+    steps: int,
+    times: list[float],
+    say: Callable[[str], None],
+    **fields: Any,
+) -> dict[str, Any]:
+    """The row of an implementation timed as one `steps`-step call per repeat."""
+    timing = _timing_fields(batch, steps, 1, times)
+    say(f"{impl:<8} {dtype} batch {batch:>6}: {timing['steps_per_s']:.3g} scenario-steps/s")
+    return _row(
+        impl,
+        dtype,
+        batch,
+        steps=steps,
+        calls_per_repeat=1,
+        repeats=len(times),
+        **timing,
+        peak_rss_mib=peak_rss_mib(),
+        **fields,
+    )
+
+
+def _prepare_peer(
+    name: str,
+    points: dict[str, np.ndarray],
+    batch: int,
+    min_repeat_s: float,
+    say: Callable[[str], None],
+) -> Prepared:
+    """A peer at `batch` (float64): its first call (compile, or numba's load from its disk
+    cache) timed apart, then as many steps as fill `min_repeat_s`, from a calibration run
+    (the horizon is a run-time argument of both peers)."""
+    th, dm = points["theta_b0"][:batch], points["delta_m_b"][:batch]
+    run, workers = PEERS[name].load_runner()(
+        th, dm, OMEGA_D, controller=CONTROLLER, config=PEER_CONFIG
+    )
+    t0 = time.perf_counter()
+    run(3)
+    compile_s = time.perf_counter() - t0
+    steps = _calibrated_steps(run, max(10, min(200, 200_000 // batch)), min_repeat_s)
+
+    def finish(times: list[float]) -> dict[str, Any]:
+        note = PEERS[name].describe
+        return _stepped_row(
+            name,
+            "float64",
+            batch,
+            steps,
+            times,
+            say,
+            compile_s=compile_s,
+            devices=workers,
+            note=note,
+        )
+
+    return lambda: run(steps), finish
 
 
 def _prepare_engine(
@@ -308,6 +370,8 @@ def _row(impl: str, dtype: str, batch: int | None, **fields: Any) -> dict[str, A
         "repeat_steps_per_s": None,
         "compile_s": None,
         "vs_numpy": None,
+        "vs_numba": None,
+        "vs_diffrax": None,
         "vs_scipy": None,
         "devices": None,
         "peak_rss_mib": None,
@@ -320,8 +384,8 @@ def _row(impl: str, dtype: str, batch: int | None, **fields: Any) -> dict[str, A
     return row
 
 
-def skipped_row(impl: str, note: str) -> dict[str, Any]:
-    """The row of an implementation that is not run (e.g. diffrax), with the reason."""
+def skipped_row(impl: str, note: str = SKIP_NOTE) -> dict[str, Any]:
+    """The row of an implementation that is not run (a peer not installed), with why."""
     return _row(impl, "float64", None, status="skipped", note=note)
 
 

@@ -1,4 +1,4 @@
-"""`jaxchair bench`: the sweep engine's throughput against NumPy and scipy baselines."""
+"""`jaxchair bench`: the sweep engine's throughput against NumPy, numba, diffrax and scipy."""
 
 from __future__ import annotations
 
@@ -14,12 +14,14 @@ from jaxchair.cli import _app, _options
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "bench",
-        help="throughput of the sweep engine vs NumPy and scipy baselines (table + JSON)",
+        help="throughput of the sweep engine vs NumPy, numba, diffrax and scipy (table + JSON)",
         description="Time jaxchair's sweep engine (PM + QSMC, metrics-only) against a vectorized "
-        "NumPy implementation and a per-scenario scipy solve_ivp loop, after checking all agree; "
+        "NumPy implementation, a hand-written numba kernel on all cores, diffrax (vmapped, "
+        "classical RK4) and a per-scenario scipy solve_ivp loop, after checking all agree "
+        "(numba and diffrax: pip install jaxchair[bench], else skipped); "
         "then sweep the 121 x 71 stability grid in float64 and float32, compile again from the "
         "persistent cache, and run a 10^6-scenario sweep in a fresh process, and judge every "
-        "issue-5 target (about 2 minutes on 2 cores).",
+        "target (about 3 minutes on 2 cores).",
     )
     p.add_argument("--quick", action="store_true", help="tiny batches and horizons (smoke run)")
     p.add_argument(

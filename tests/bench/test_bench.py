@@ -15,12 +15,14 @@ import jaxchair as jc
 from jaxchair.bench import format_table, run_bench
 from jaxchair.bench._checks import WRONG, compare_metrics
 from jaxchair.bench._numpy import pendulum_terms_numpy, simulate_numpy, solve_ivp_integrator
+from jaxchair.bench._peers import PEERS
 from jaxchair.bench._scenarios import CONTROLLER
 from jaxchair.bench._table import target_evidence
 from jaxchair.bench._targets import judge_target
 from jaxchair.bench._timing import _EngineRunner, paired_ratio, repeat_spread
 
 from ..helpers import random_states
+from . import _library
 
 # Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
 pytestmark = pytest.mark.slow
@@ -33,17 +35,7 @@ OMEGA_D = np.array([10.0, 10.0, 10.0, 20.0])
 
 
 def library_metrics(controller: str, dtype=jnp.float64) -> dict[str, np.ndarray]:
-    model = jc.get_model(jc.control.DEFAULT_MODEL[controller])
-    ctrl = jc.get_controller(controller)
-
-    def one(theta_b0, delta_m_b, omega_d):
-        s = jc.make_scenario(
-            model, theta_b0=theta_b0, omega_d=omega_d, delta_m_b=delta_m_b, dtype=dtype
-        )
-        return jc.simulate(model, ctrl, s, config=CONFIG, record=False).metrics
-
-    m = jax.jit(jax.vmap(one))(*(jnp.asarray(v, dtype) for v in (THETA_B0, DELTA_M_B, OMEGA_D)))
-    return {name: np.asarray(getattr(m, name)) for name in jc.sim.METRIC_NAMES}
+    return _library.library_metrics(controller, (THETA_B0, DELTA_M_B, OMEGA_D), CONFIG, dtype)
 
 
 @pytest.fixture(scope="module")
@@ -150,12 +142,14 @@ def test_run_bench_quick_is_json_and_all_agree():
     )
     assert WRONG not in text
     assert all(c["ok"] for c in result["checks"].values())
+    installed = [name for name, peer in PEERS.items() if peer.version() is not None]
     assert set(result["checks"]) == {
         "jaxchair/float64",
         "jaxchair/float32",
         "numpy/float64",
         "numpy/float32",
         "scipy/float64",
+        *(f"{name}/float64" for name in installed),
     }
     assert result["checks"]["jaxchair/float64"]["reference_falls"] == 1
     for impl in ("jaxchair", "numpy", "scipy"):
@@ -163,7 +157,15 @@ def test_run_bench_quick_is_json_and_all_agree():
         assert rows and all(r["status"] == "ok" and r["steps_per_s"] > 0 for r in rows), impl
     for r in _rows(result, "jaxchair"):
         assert r["vs_numpy"] > 0 and r["vs_scipy"] > 0 and r["compile_s"] > 0
-    assert _rows(result, "diffrax")[0]["status"] in ("skipped", "ok")
+    for name in PEERS:  # float64 only, timed in the engine's rounds, or skipped
+        rows = _rows(result, name)
+        if name in installed:
+            assert [r["dtype"] for r in rows] == ["float64"] and rows[0]["status"] == "ok"
+            engine = next(r for r in _rows(result, "jaxchair") if r["dtype"] == "float64")
+            assert engine[f"vs_{name}"] > 0
+            assert len(rows[0]["repeat_steps_per_s"]) == engine["repeats"]
+        else:
+            assert rows[0]["status"] == "skipped"
     assert result["flops"]["per_scenario_step"] > 100
     # Both dtypes' engine rows were timed in the same interleaved rounds.
     f64, f32 = (
@@ -185,6 +187,7 @@ def test_run_bench_quick_is_json_and_all_agree():
     table = format_table(result)
     assert "jaxchair" in table and "numpy" in table and "scen-steps/s" in table
     assert "paired by round" in table and "stability grid 11 x 7" in table
+    assert "vs numba" in table and "vs diffrax" in table
     assert "smoke run: judged at batch 4" in table
 
 
