@@ -42,8 +42,9 @@ def add_parser(sub: Any) -> None:
         "--samples",
         type=positive_int,
         metavar="N",
-        help=f"base sample count N, a power of 2 >= {MIN_SAMPLES}: N(D+2) runs per controller "
-        "for D ranges (default 256)",
+        # sweep's words (one meaning per flag): the design's N random base samples
+        help=f"number of random samples (default 256): the base sample count N of Saltelli's "
+        f"design, a power of 2 >= {MIN_SAMPLES}; N(D+2) runs per controller for D ranges",
     )
     _options.add_seed(p)
     p.add_argument(
