@@ -13,11 +13,11 @@ import json
 import os
 import sys
 from pathlib import Path
-
-import pytest
+from typing import Any
 
 import ipykernel  # noqa: F401 - the kernel must be importable here, or the test fails
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 # Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
@@ -43,11 +43,14 @@ def _kernel_spec(root: Path) -> Path:
     return root
 
 
-def _with_parameters(nb: nbformat.NotebookNode, source: str) -> nbformat.NotebookNode:
-    """Replace the source of the one cell tagged `parameters` (papermill style)."""
+def _with_parameters(
+    nb: nbformat.NotebookNode, source: str, names: tuple[str, ...] = ("N_THETA", "N_MASS")
+) -> nbformat.NotebookNode:
+    """Replace the source of the one cell tagged `parameters` (papermill style), which must
+    set `names`."""
     tagged = [c for c in nb.cells if "parameters" in c.get("metadata", {}).get("tags", [])]
     assert len(tagged) == 1, "the notebook needs exactly one cell tagged 'parameters'"
-    assert "N_THETA" in tagged[0].source and "N_MASS" in tagged[0].source
+    assert all(name in tagged[0].source for name in names)
     tagged[0].source = source
     return nb
 
@@ -69,29 +72,31 @@ def _text(outputs: list[nbformat.NotebookNode]) -> str:
     return "".join(parts)
 
 
-def test_stability_regions_notebook_runs(tmp_path, monkeypatch):
-    on_disk = STABILITY.read_bytes()
-    listing = sorted(p.name for p in STABILITY.parent.iterdir())
-    nb = _with_parameters(nbformat.reads(on_disk.decode("utf-8"), as_version=4), SMALL_GRID)
-    # A fresh notebook: drop any stored outputs, so everything checked below is from this run.
+def _execute_fresh(
+    nb: nbformat.NotebookNode, tmp_path: Path, monkeypatch: Any, path: Path
+) -> list[nbformat.NotebookNode]:
+    """Run `nb` from a fresh kernel in `path`, its stored outputs dropped first (so every
+    output checked is from this run); the outputs of its code cells, none an error."""
     for cell in nb.cells:
         if cell.cell_type == "code":
             cell.outputs, cell.execution_count = [], None
     monkeypatch.setenv("JUPYTER_PATH", str(_kernel_spec(tmp_path / "jupyter")))
-    workdir = tmp_path / "work"
-    workdir.mkdir()
-
     client = NotebookClient(
-        nb,
-        timeout=600,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(workdir)}},
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path)}}
     )
     client.execute()  # raises CellExecutionError on the first failing cell
-
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
-    everything = _text(outputs)
+    return outputs
+
+
+def test_stability_regions_notebook_runs(tmp_path, monkeypatch):
+    on_disk = STABILITY.read_bytes()
+    listing = sorted(p.name for p in STABILITY.parent.iterdir())
+    nb = _with_parameters(nbformat.reads(on_disk.decode("utf-8"), as_version=4), SMALL_GRID)
+    workdir = tmp_path / "work"
+    workdir.mkdir()
+    everything = _text(_execute_fresh(nb, tmp_path, monkeypatch, workdir))
     # The injected small grid was used (5 x 4 scenarios), not the full one.
     assert "20 scenarios per controller x 2 controllers, T = 1 s" in everything
     # The stability map is shown inline as a PNG.
@@ -119,20 +124,7 @@ SMALL_TUNE = (
 def test_gain_refinement_notebook_runs(tmp_path, monkeypatch):
     on_disk = GAIN_REFINEMENT.read_bytes()
     nb = _with_parameters(nbformat.reads(on_disk.decode("utf-8"), as_version=4), SMALL_TUNE)
-    for cell in nb.cells:
-        if cell.cell_type == "code":
-            cell.outputs, cell.execution_count = [], None
-    monkeypatch.setenv("JUPYTER_PATH", str(_kernel_spec(tmp_path / "jupyter")))
-    client = NotebookClient(
-        nb,
-        timeout=600,
-        kernel_name="python3",
-        resources={"metadata": {"path": str(GAIN_REFINEMENT.parent)}},
-    )
-    client.execute()
-    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
-    assert not [o for o in outputs if o.output_type == "error"]
-    everything = _text(outputs)
+    everything = _text(_execute_fresh(nb, tmp_path, monkeypatch, GAIN_REFINEMENT.parent))
     assert "2 steps x 4 scenarios x 500 RK4 steps, validation 4" in everything
     # The gradient check printed one row per gain, each with a small relative error.
     rows = [line.split() for line in _text(_outputs(nb, "finite diff.")).splitlines()]
@@ -146,3 +138,28 @@ def test_gain_refinement_notebook_runs(tmp_path, monkeypatch):
     assert len(maps) == 1
     # Executed in memory: the notebook on disk is untouched.
     assert GAIN_REFINEMENT.read_bytes() == on_disk
+
+
+SENSITIVITY = REPO / "notebooks" / "sensitivity.ipynb"
+SMALL_SENSITIVITY = "SAMPLES = 8\nT = 0.5"
+
+
+def test_sensitivity_notebook_runs(tmp_path, monkeypatch):
+    on_disk = SENSITIVITY.read_bytes()
+    nb = nbformat.reads(on_disk.decode("utf-8"), as_version=4)
+    nb = _with_parameters(nb, SMALL_SENSITIVITY, names=("SAMPLES", "T"))
+    workdir = tmp_path / "work"
+    workdir.mkdir()
+    everything = _text(_execute_fresh(nb, tmp_path, monkeypatch, workdir))
+    # The injected budget was used: 8 base samples of D + 2 runs, all three controllers.
+    d = 7 if "slope" in everything.split("inputs:")[1].splitlines()[0] else 6
+    assert f"{8 * (d + 2)} runs per controller x 3 controllers, T = 0.5 s" in everything
+    for controller in ("hsmc", "qsmc", "lqr_pm"):
+        assert f"{controller}: total index ST" in everything, controller
+    # One figure per controller, inline.
+    figures = [o for o in _outputs(nb, "plot_indices(") if "image/png" in o.get("data", {})]
+    assert len(figures) == 3
+    assert "delta_m_b ranks" in everything or "undefined" in everything
+    # In memory only: the notebook on disk is untouched, nothing written beside the kernel.
+    assert SENSITIVITY.read_bytes() == on_disk
+    assert not any(workdir.iterdir())
