@@ -44,6 +44,7 @@ class Peer:
         return getattr(module, "__version__", "unknown")
 
     def load_runner(self) -> Runner:
+        """The runner function (importing its module, and so the package)."""
         module, name = self.runner.rsplit(".", 1)
         return getattr(importlib.import_module(module), name)
 
