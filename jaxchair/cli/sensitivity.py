@@ -64,7 +64,7 @@ def add_parser(sub: Any) -> None:
     )
     _options.add_scenario_options(p, Grammar.VALUE)
     _options.add_plant_options(p, Grammar.VALUE)
-    _options.add_realism_options(p, Grammar.VALUE)
+    _options.add_realism_options(p, Grammar.VALUE, push=Grammar.VALUE)
     _options.add_gains_options(p, Grammar.VALUE)
     _options.add_config_options(p)
     p.add_argument(

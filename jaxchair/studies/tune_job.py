@@ -29,7 +29,7 @@ from jaxchair.io._store import (
 )
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._realism import Realism, realism_objects
+from jaxchair.sim._realism import Realism, check_push_timing, realism_objects
 from jaxchair.studies.tune import (
     RISKS,
     ScenarioBox,
@@ -139,6 +139,10 @@ class TuneJob:
         if self.popsize is not None:
             put("popsize", integer("TuneJob.popsize", self.popsize, low=2))
         put("motor_reaction", boolean("TuneJob.motor_reaction", self.motor_reaction))
+        if self.box.has_push:  # the shortest pulse the box can draw must last a step
+            ranges = self.box.ranges()
+            lows = {k: ranges[k][0] if k in ranges else v for k, v in self.box.realism.items()}
+            check_push_timing({**lows, "push_force": 1.0}, self.config.dt)
         heldout = sequence("TuneJob.heldout", self.heldout)
         if len(heldout) != 2:
             raise ValueError(f"TuneJob.heldout: expected two counts, got {self.heldout!r}")

@@ -310,3 +310,30 @@ def test_realism_options_reach_every_training_scenario():
     assert np.all(np.asarray(metrics.saturated_fraction) > 0)
     with pytest.raises(ValueError, match="unknown option"):
         tune_lib.ScenarioBox(realism={"noise_height": 1.0})
+
+
+def test_ramps_and_push_ranges_reach_every_training_scenario():
+    """A box over slope (plant only) and a push force range: each scenario draws its own,
+    the controller keeps the flat nominal model, and a bad range is refused."""
+    model = jc.conventional()
+    box = tune_lib.ScenarioBox(
+        theta_b0=0.0,
+        params={"slope": (-0.083, 0.083)},
+        realism={"push_force": (0.0, 300.0), "push_start": 0.1, "push_duration": 0.05},
+    )
+    assert box.has_push and box.central_realism["push_force"] == 150.0
+    inputs = tune_lib.sample_box(jax.random.PRNGKey(1), box, 6, jnp.float64)
+    scenarios = tune_lib.scenarios_from_inputs(
+        model, inputs, dtype=jnp.float64, realism=box.realism
+    )
+    np.testing.assert_array_equal(scenarios.plant.slope, inputs["slope"])
+    np.testing.assert_array_equal(scenarios.nominal.slope, 0.0)
+    np.testing.assert_array_equal(scenarios.push.force, inputs["push_force"])
+    np.testing.assert_array_equal(scenarios.push.start, 0.1)
+    assert len(set(np.asarray(inputs["push_force"]).tolist())) == 6
+    with pytest.raises(ValueError, match="only the push"):
+        tune_lib.ScenarioBox(realism={"tau_w_max": (10.0, 20.0)})
+    with pytest.raises(ValueError, match="duration"):
+        tune_lib.ScenarioBox(realism={"push_force": 10.0, "push_duration": (-1.0, 1.0)})
+    with pytest.raises(ValueError, match="slope"):
+        tune_lib.ScenarioBox(params={"slope": (-2.0, 0.1)})
