@@ -357,6 +357,29 @@ def add_folder_options(
     add_host_devices(parser)
 
 
+def add_controllers(parser: argparse.ArgumentParser) -> None:
+    """`--controllers NAMES`: the controllers a study runs (sweep, boundary, sensitivity)."""
+    parser.add_argument(
+        "--controllers", metavar="NAMES", help="comma-separated controllers (default hsmc,qsmc)"
+    )
+
+
+def add_chunking(parser: argparse.ArgumentParser) -> None:
+    """`--chunk-size N` and `--memory-budget-mb MB`: how the engine cuts a study's runs."""
+    parser.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        metavar="N",
+        help="scenarios per compiled call (default from the memory budget)",
+    )
+    parser.add_argument(
+        "--memory-budget-mb",
+        type=finite_float,
+        metavar="MB",
+        help="working-memory budget for a chunk (default 1024)",
+    )
+
+
 def add_host_devices(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--host-devices",

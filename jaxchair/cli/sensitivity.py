@@ -26,9 +26,7 @@ def add_parser(sub: Any) -> None:
         "first-order and total indices with bootstrap intervals (indices.json), the runs "
         "(sweep/sweep.nc) and a figure per controller.",
     )
-    p.add_argument(
-        "--controllers", metavar="NAMES", help="comma-separated controllers (default hsmc,qsmc)"
-    )
+    _options.add_controllers(p)
     p.add_argument(
         "--range",
         type=_range,
@@ -67,12 +65,7 @@ def add_parser(sub: Any) -> None:
     _options.add_realism_options(p, Grammar.VALUE, push=Grammar.VALUE)
     _options.add_gains_options(p, Grammar.VALUE)
     _options.add_config_options(p)
-    p.add_argument(
-        "--chunk-size",
-        type=positive_int,
-        metavar="N",
-        help="scenarios per compiled call (default from the memory budget)",
-    )
+    _options.add_chunking(p)
     _options.add_folder_options(p, DEFAULT_SENSITIVITY_DIR, resume=True)
     p.set_defaults(run=run)
 
@@ -119,8 +112,9 @@ def build_spec(args: argparse.Namespace) -> Any:
 
         gains = _options.load_gains_files(args.gains)
         settings["gains"] = {c: gains_to_dict(g) for c, g in gains.items()}
-    if args.chunk_size is not None:
-        settings["chunk_size"] = args.chunk_size
+    for name in ("chunk_size", "memory_budget_mb"):
+        if getattr(args, name) is not None:
+            settings[name] = getattr(args, name)
     options = {"condition": args.condition, "second_order": args.second_order}
     if args.outputs is not None:
         options["outputs"] = tuple(o.strip() for o in args.outputs.split(",") if o.strip())

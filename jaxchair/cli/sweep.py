@@ -59,9 +59,7 @@ def add_spec_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--spec", type=Path, metavar="FILE.toml", help="sweep spec file; flags below override it"
     )
-    p.add_argument(
-        "--controllers", metavar="NAMES", help="comma-separated controllers (default hsmc,qsmc)"
-    )
+    _options.add_controllers(p)
     _options.add_scenario_options(p, Grammar.AXIS)
     _options.add_plant_options(p, Grammar.AXIS)
     _options.add_realism_options(p, Grammar.AXIS)
@@ -86,18 +84,7 @@ def add_spec_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples", type=positive_int, metavar="N", help="number of random samples")
     _options.add_seed(p)
     _options.add_config_options(p)
-    p.add_argument(
-        "--chunk-size",
-        type=positive_int,
-        metavar="N",
-        help="scenarios per compiled call (default from the memory budget)",
-    )
-    p.add_argument(
-        "--memory-budget-mb",
-        type=finite_float,
-        metavar="MB",
-        help="working-memory budget for a chunk (default 1024)",
-    )
+    _options.add_chunking(p)
 
 
 def _random_axis(text: str) -> dict[str, Any]:

@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import jaxchair as jc
 
@@ -251,3 +253,18 @@ def test_angles_out_of_range_rejected(field, value):
     with pytest.raises(ValueError, match=names("PhysicalParams", field)):
         jc.PhysicalParams(**{field: value})
     jc.PhysicalParams(**{field: 1.5})  # just inside
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(["slope", "lean"]),
+    st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=4), st.booleans()),
+)
+def test_any_angle_value_is_taken_or_refused_naming_the_field(field, value):
+    try:
+        params = jc.PhysicalParams(**{field: value})
+    except ValueError as exc:
+        assert f"PhysicalParams.{field}" in str(exc)
+        return
+    assert isinstance(value, float) and abs(value) < np.pi / 2
+    assert getattr(params, field) == value
