@@ -75,9 +75,11 @@ nav:
       - Sweeps: sweeps.md
       - Tuning: tuning.md
       - Boundaries: boundaries.md
+      - Sensitivity: sensitivity.md
       - Command line: cli.md
   - Results:
       - Findings: findings.md
+      - Ramps, lean, pushes: world.md
       - Benchmarks: benchmarks.md
   - API reference:
       - Top level: api/jaxchair.md
