@@ -57,6 +57,7 @@ from jaxchair.sim import (
 )
 from jaxchair.studies.boundary import find_boundary
 from jaxchair.studies.reproduce import reproduce
+from jaxchair.studies.sensitivity import sensitivity
 from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec
 from jaxchair.studies.sweep import load_dataset, run_sweep, save_dataset
 from jaxchair.studies.tune import ScenarioBox, TuneObjective, TuneSettings, tune
@@ -105,6 +106,7 @@ __all__ = [
     "TuneObjective",
     "TuneSettings",
     "find_boundary",
+    "sensitivity",
     "load_dataset",
     "reproduce",
     "run_sweep",

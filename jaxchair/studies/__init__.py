@@ -8,7 +8,7 @@
 - `jaxchair.studies.tune`, `jaxchair.studies.tune_job`: gain refinement by gradients
   through the simulation, or CMA-ES.
 - `jaxchair.studies.sensitivity`: Sobol' indices over input ranges (SALib on the sweep
-  engine); the module is callable, `jc.studies.sensitivity(ranges, ...)`.
+  engine; `jc.sensitivity(ranges, ...)`).
 - `jaxchair.studies.reproduce`: the paper's Section 5 and its claims.
 - `jaxchair.studies.runner`: one scenario by names, as the command line runs it.
 """

@@ -39,10 +39,8 @@ import dataclasses
 import functools
 import json
 import resource
-import sys
 import textwrap
 import time
-import types
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -505,7 +503,7 @@ def sensitivity(
       `realism`, ...), e.g. `sensitivity({"delta_m_b": (-30, 40)}, samples=512,
       controllers=("hsmc",), config=SimConfig(T=10.0))`.
 
-    Example: `jc.studies.sensitivity({"delta_m_b": (-20, 20), "l": (0.25, 0.35)})`.
+    Example: `jc.sensitivity({"delta_m_b": (-20, 20), "l": (0.25, 0.35)})`.
     """
     spec = _spec(ranges, options)
     sweep = spec.sweep
@@ -671,17 +669,3 @@ def load_indices(out: str | Path) -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise FolderError(f"{str(Path(out) / INDICES_FILE)!r} is not a sensitivity result")
     return doc
-
-
-class _CallableModule(types.ModuleType):
-    """This module, callable: `jc.studies.sensitivity(ranges, ...)` is its `sensitivity`.
-
-    The public API names the analysis after its module, as `jaxchair sensitivity` names the
-    command; a function exported under the module's name would hide the module (and
-    `SensitivitySpec`, `analyze_output`, ...) behind it, a callable module hides nothing.
-    """
-
-    __call__ = staticmethod(sensitivity)
-
-
-sys.modules[__name__].__class__ = _CallableModule

@@ -58,7 +58,7 @@ def ishigami(spec: SweepSpec):
 def run_ishigami(**options):
     ranges = dict.fromkeys(ISHIGAMI_NAMES, (-math.pi, math.pi))
     options = {"controllers": ("hsmc",), "outputs": ("energy_w",), **options}
-    return jc.studies.sensitivity(ranges, evaluate=ishigami, **options)  # the callable module
+    return jc.sensitivity(ranges, evaluate=ishigami, **options)
 
 
 def test_ishigami_indices_are_the_analytic_ones():
