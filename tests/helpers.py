@@ -12,9 +12,12 @@ from jaxchair._pytree import as_dict
 PAIRS = [("conventional", "hsmc"), ("pendulum", "qsmc")]
 
 
-def random_params(rng: np.random.Generator, n: int | None = None) -> jc.PhysicalParams:
-    """Random physical parameters: positive masses/inertias/lengths, nonzero b and J_b,
-    a slope and a rider's lean (SPEC, "Beyond the paper") of up to ±1.2 rad.
+def random_params(
+    rng: np.random.Generator, n: int | None = None, world: bool = False
+) -> jc.PhysicalParams:
+    """Random physical parameters: positive masses/inertias/lengths, nonzero b and J_b;
+    with `world`, also a slope and a rider's lean (SPEC, "Beyond the paper") of up to
+    ±1.2 rad (flat otherwise: a lean moves the upright equilibrium the controllers assume).
 
     With `n`, every field is a 1-D batch of length `n` (for `jax.vmap`). No friction
     (`b_w = b_p = 0`, batched too): the paper's M, H, G are what these tests compare.
@@ -38,8 +41,8 @@ def random_params(rng: np.random.Generator, n: int | None = None) -> jc.Physical
         g=u(1.0, 20.0),
         b_w=jnp.zeros(shape, dtype=jnp.float64),
         b_p=jnp.zeros(shape, dtype=jnp.float64),
-        slope=u(-1.2, 1.2),
-        lean=u(-1.2, 1.2),
+        slope=u(-1.2, 1.2) if world else jnp.zeros(shape, dtype=jnp.float64),
+        lean=u(-1.2, 1.2) if world else jnp.zeros(shape, dtype=jnp.float64),
     )
 
 

@@ -44,7 +44,7 @@ def assert_close_per_sample(actual, expected, rtol=RTOL, name=""):
 
 def batch(model, seed):
     rng = np.random.default_rng(seed)
-    params = random_params(rng, N_SAMPLES)
+    params = random_params(rng, N_SAMPLES, world=True)
     q, dq = random_states(rng, model.n_dof, N_SAMPLES)
     tau = rng.normal(0.0, 50.0, size=(N_SAMPLES, model.n_inputs))
     return params, jnp.asarray(q), jnp.asarray(dq), jnp.asarray(tau)

@@ -32,7 +32,7 @@ def body_x_by_hand(name, q, p):
 def test_push_force_equals_its_generalized_forces_by_hand(name):
     model = jc.get_model(name)
     rng = np.random.default_rng(5)
-    params = random_params(rng, 16)
+    params = random_params(rng, 16, world=True)
     q, dq = random_states(rng, model.n_dof, 16)
     force = jnp.asarray(rng.normal(0.0, 80.0, 16))
     tau = jnp.asarray(rng.normal(0.0, 20.0, (16, model.n_inputs)))

@@ -526,16 +526,17 @@ def test_realism_refuses_bad_values_naming_the_option(values, message):
 def test_realism_objects_are_the_variants_and_the_sweeps():
     """One codec: the variant's objects are what the sweep's names give, lag included."""
     realistic = jc.studies.variants.VARIANTS["realistic"].realism
-    actuators, sensing = realistic.objects(index=7)
+    actuators, sensing, push = realistic.objects(index=7)
+    assert push is None
     assert (actuators.tau_w_max, actuators.tau_p_max, actuators.lag) == (60.0, 10.0, 0.01)
-    same_act, same_sensing = jc.sim.realism_objects(
+    same_act, same_sensing, _ = jc.sim.realism_objects(
         realistic.magnitudes, True, True, jc.sim.sensing_key(realistic.noise_seed, 7)
     )
     assert same_act == actuators
     assert jax.random.key_data(same_sensing.key).tolist() == (
         jax.random.key_data(sensing.key).tolist()
     )
-    assert jc.Realism().objects() == (None, None)  # the paper's chair compiles neither in
+    assert jc.Realism().objects() == (None, None, None)  # the paper's chair compiles none in
 
 
 def test_realism_refuses_an_array_naming_the_option():
