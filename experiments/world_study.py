@@ -60,14 +60,6 @@ QUICK = {"slopes": 5, "masses": 3, "lean_masses": 2, "pushes": 3, "leans": 5, "T
 PUSH_DURATIONS, PUSH_MASSES, PUSH_START, PUSH_T = (0.2, 0.6, 1.0), (-30.0, 40.0, 8), 1.0, 10.0
 
 
-def devices(controller: str) -> list[Any]:
-    """LQR on one host device: its batched Riccati solve has hung XLA:CPU with two host
-    devices on two cores (as in comparison_study.py); the others on all of them."""
-    import jax
-
-    return jax.devices()[:1] if controller.startswith("lqr") else jax.devices()
-
-
 def gain_sets(controller: str) -> tuple[dict[str, dict[str, float]], dict[str, str]]:
     """name -> gains of every gain set `controller` has, and the status of each file."""
     import jaxchair as jc
@@ -112,9 +104,7 @@ def ramp(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
 
     grid = [("slope", -0.1, 0.1, size["slopes"]), ("delta_m_b", -30.0, 40.0, size["masses"])]
     s = spec(controller, gains, condition, grid, {}, size["T"])
-    ds = squeeze(
-        jc.run_sweep(s, progress=False, devices=devices(controller)), ("slope", "delta_m_b")
-    )
+    ds = squeeze(jc.run_sweep(s, progress=False), ("slope", "delta_m_b"))
     balanced = np.asarray(ds["balanced"].transpose("slope", "delta_m_b")).astype(bool)
     # Balanced in pitch is not enough on a ramp: a chair rolling back down it is balanced.
     # It holds the ramp if it also still drives the commanded way at T, at least half as
@@ -206,7 +196,7 @@ def push(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
     ]
     s = spec(controller, gains, condition, grid, {}, min(PUSH_T, size["T"]))
     keep = ("push_force", "push_duration", "delta_m_b", "transition")
-    ds = squeeze(jc.find_boundary(s, "push_force", 5.0, devices=devices(controller)), keep)
+    ds = squeeze(jc.find_boundary(s, "push_force", 5.0), keep)
     out = {}
     for i, duration in enumerate(np.asarray(ds["push_duration"])):
         for j, mass in enumerate(np.asarray(ds["delta_m_b"])):
@@ -259,9 +249,7 @@ def lean(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
         ("delta_m_b", -30.0, 40.0, size["lean_masses"]),
     ]
     s = spec(controller, gains, condition, grid, {}, size["T"])
-    ds = squeeze(
-        jc.run_sweep(s, progress=False, devices=devices(controller)), ("lean", "delta_m_b")
-    )
+    ds = squeeze(jc.run_sweep(s, progress=False), ("lean", "delta_m_b"))
     leans = np.asarray(ds["lean"])
     config = jc.SimConfig()
     out = {}

@@ -72,7 +72,9 @@ class _EngineRunner:
         try:
             dtype = np.float64 if engine.spec.precision == "float64" else np.float32
             batch = {
-                k: jax.device_put(np.asarray(points[k], dtype=dtype), engine.sharding)
+                k: jax.device_put(
+                    np.asarray(points[k], dtype=dtype), engine.sharding_of(CONTROLLER)
+                )
                 for k in engine.spec.axes
             }
         except AttributeError:

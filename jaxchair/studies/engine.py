@@ -179,37 +179,50 @@ class Engine:
         self.spec = spec
         self.chunk_size = chunk_size
         self.devices = devices if chunk_size % len(devices) == 0 else devices[:1]
-        self.mesh = jax.sharding.Mesh(np.array(self.devices), ("scenario",))
-        self.sharding = jax.sharding.NamedSharding(
-            self.mesh, jax.sharding.PartitionSpec("scenario")
-        )
         self._fns: dict[str, Any] = {}
         self.compile_seconds: dict[str, float] = {}
+
+    def devices_of(self, controller: str) -> list[Any]:
+        """The devices `controller`'s chunks are sharded over: all of `devices`, except on
+        several CPU host devices for a controller whose `prepare` step (LQR's Riccati
+        solve) is batched, because the sweep varies what it depends on (a gain or ω_d).
+        Batched, its solves are LAPACK calls that have deadlocked XLA:CPU with two host
+        devices on two cores (a 375-scenario LQR sweep with gain axes never returned); one
+        device runs them. With fixed gains and ω_d the solve is one, and nothing changes."""
+        several_cpus = len(self.devices) > 1 and self.devices[0].platform == "cpu"
+        ctrl = get_controller(controller)
+        batched = any(a in self.spec.axes for a in (*ctrl.gain_names, "omega_d"))
+        if several_cpus and ctrl.prepare is not None and batched:
+            return self.devices[:1]
+        return self.devices
+
+    def sharding_of(self, controller: str) -> Any:
+        mesh = jax.sharding.Mesh(np.array(self.devices_of(controller)), ("scenario",))
+        return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("scenario"))
 
     def compile(self, controller: str):
         """The compiled batch of `controller` (compiled on first call; timed separately)."""
         if controller not in self._fns:
+            devices, sharding = self.devices_of(controller), self.sharding_of(controller)
             fn = jax.jit(
                 blocked(
                     batch_metrics_fn(self.spec, controller),
                     self.chunk_size,
-                    len(self.devices),
+                    len(devices),
                     # Cache-sized blocks are for CPUs; a GPU wants the whole chunk at once.
                     scan_block(_dtype(self.spec))
-                    if self.devices[0].platform == "cpu"
+                    if devices[0].platform == "cpu"
                     else self.chunk_size,
                 ),
-                out_shardings=self.sharding,
+                out_shardings=sharding,
             )
             example = {
-                k: jax.ShapeDtypeStruct(
-                    (self.chunk_size,), _dtype(self.spec), sharding=self.sharding
-                )
+                k: jax.ShapeDtypeStruct((self.chunk_size,), _dtype(self.spec), sharding=sharding)
                 for k in self.spec.axes
             }
             if self.spec.has_noise:
                 example[INDEX] = jax.ShapeDtypeStruct(
-                    (self.chunk_size,), jnp.int32, sharding=self.sharding
+                    (self.chunk_size,), jnp.int32, sharding=sharding
                 )
             start = time.perf_counter()
             self._fns[controller] = fn.lower(example).compile()
@@ -224,13 +237,14 @@ class Engine:
         n = len(next(iter(points.values())))
         pad = self.chunk_size - n
         dtype = _dtype(self.spec)
+        sharding = self.sharding_of(controller)
         points = dict(points)
         if self.spec.has_noise:
             points[INDEX] = np.arange(start, start + n)
 
         def put(k: str, v: np.ndarray) -> Any:
             v = np.asarray(v, dtype=np.int32 if k == INDEX else dtype)
-            return jax.device_put(np.pad(v, (0, pad), mode="edge"), self.sharding)
+            return jax.device_put(np.pad(v, (0, pad), mode="edge"), sharding)
 
         batch = {k: put(k, v) for k, v in points.items()}
         metrics = self.compile(controller)(batch)

@@ -486,3 +486,29 @@ def test_blocked_chunks_equal_one_batch_bit_for_bit(n, n_devices, blocks):
         np.testing.assert_array_equal(
             np.asarray(getattr(split, name)), np.asarray(getattr(plain, name)), err_msg=name
         )
+
+
+def test_batched_riccati_solves_run_on_one_cpu_device():
+    """LQR's prepare is batched only when its gains or ω_d are swept; then (and only then)
+    the engine keeps it on one of several CPU host devices (the batched LAPACK solves have
+    deadlocked XLA:CPU with two). Other controllers, and CPU-free layouts, keep them all."""
+    from types import SimpleNamespace
+
+    from jaxchair.studies.engine import Engine
+
+    cpus = [SimpleNamespace(platform="cpu"), SimpleNamespace(platform="cpu")]
+    gpus = [SimpleNamespace(platform="gpu"), SimpleNamespace(platform="gpu")]
+
+    def spec(*axes, controllers=("lqr_cm", "hsmc")):
+        return jc.SweepSpec(controllers=controllers, grid=tuple(jc.GridAxis(*a) for a in axes))
+
+    swept_gain = spec(
+        ("theta_b0", 0.0, 0.1, 2), ("q_theta_b", 1.0, 2.0, 2), controllers=("lqr_cm",)
+    )
+    assert len(Engine(swept_gain, 4, cpus).devices_of("lqr_cm")) == 1
+    assert len(Engine(swept_gain, 4, gpus).devices_of("lqr_cm")) == 2
+    swept_speed = spec(("omega_d", 5.0, 10.0, 2))
+    assert len(Engine(swept_speed, 4, cpus).devices_of("lqr_cm")) == 1
+    assert len(Engine(swept_speed, 4, cpus).devices_of("hsmc")) == 2
+    scenarios_only = spec(("theta_b0", 0.0, 0.1, 2), ("delta_m_b", 0.0, 10.0, 2))
+    assert len(Engine(scenarios_only, 4, cpus).devices_of("lqr_cm")) == 2
