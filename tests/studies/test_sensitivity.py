@@ -9,11 +9,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -26,7 +23,7 @@ from jaxchair.sim._metrics import METRIC_NAMES
 from jaxchair.studies import sensitivity as sens
 from jaxchair.studies.spec import MAX_POINT_VALUES, SweepSpec
 from jaxchair.studies.sweep import sample_points, to_dataset
-from tests.studies.test_sweep import env_with
+from tests.studies.test_sweep import env_with, kill_mid_run
 
 # -- Ishigami: known indices, no simulation -----------------------------------------------
 
@@ -350,19 +347,7 @@ def test_resume_after_kill_gives_identical_indices(tmp_path):
         "--quiet",
     ]
     killed = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "jaxchair", *args, "--out", str(killed)],
-        env=env_with(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    chunks = killed / "sweep" / "chunks"
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and len(list(chunks.glob("*.npz"))) < 3:
-        time.sleep(0.002)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    done = len(list(chunks.glob("*.npz")))
+    done = kill_mid_run([*args, "--out", str(killed)], killed / "sweep" / "chunks")
     assert 3 <= done < 64, f"the kill must land mid-run ({done} of 64 chunks)"
     assert not (killed / "indices.json").exists()
 

@@ -41,6 +41,23 @@ def env_with(**extra: str) -> dict[str, str]:
     return env
 
 
+def kill_mid_run(argv: list[str], chunks: Path, at_least: int = 3) -> int:
+    """Start `jaxchair *argv` in a subprocess, SIGKILL it once `chunks` holds `at_least`
+    finished chunk files (or after 240 s), and return how many it had finished."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxchair", *argv],
+        env=env_with(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and len(list(chunks.glob("*.npz"))) < at_least:
+        time.sleep(0.002)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    return len(list(chunks.glob("*.npz")))
+
+
 def cli(*argv: str, **env: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "jaxchair", *argv],
@@ -379,19 +396,7 @@ def test_resume_after_kill_equals_uninterrupted(tmp_path):
     ]
     args = ["sweep", *grid, "--chunk-size", "2", "--quiet"]
     killed = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "jaxchair", *args, "--out", str(killed)],
-        env=env_with(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    chunks = killed / "chunks"
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and len(list(chunks.glob("*.npz"))) < 3:
-        time.sleep(0.002)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    done = len(list(chunks.glob("*.npz")))
+    done = kill_mid_run([*args, "--out", str(killed)], killed / "chunks")
     assert 3 <= done < 150, f"the kill must land mid-run ({done} of 150 chunks)"
     assert not (killed / "sweep.nc").exists()
     resumed = cli(*args, "--out", str(killed), "--resume")
