@@ -2366,6 +2366,88 @@ def build_cases() -> list[Case]:
     def rng(id, desc, argv, expect="refuse", **kw):
         cli(id, "ranges", desc, argv, expect, **kw)
 
+    # The world beyond the paper: slope, lean, pushes.
+    SWEEP_W = ["sweep", "--controllers", "hsmc", "--T", "0.02", "--quiet", "--out", "o"]
+    for value in ("1.5707963267948966", "-1.6", "inf", "nan", "1e308"):
+        rng(
+            f"range-sim-slope-{value}",
+            f"simulate --plant slope={value}",
+            [*SIM, "--plant", f"slope={value}"],
+        )
+        rng(
+            f"range-sim-param-lean-{value}",
+            f"simulate --param lean={value}",
+            [*SIM, "--param", f"lean={value}"],
+        )
+    rng(
+        "range-sim-slope-1.5",
+        "simulate --plant slope=1.5 (a steep but valid angle)",
+        [*SIM, "--plant", "slope=1.5"],
+        "accept",
+    )
+    for text in (
+        "100",
+        "100:1",
+        "100:1:2:3",
+        "100:-1:0.2",
+        "100:1:-0.2",
+        "100:1:1e-9",
+        "nan:1:0.2",
+        "inf:1:0.2",
+        "100:inf:0.2",
+        "1e400:1:0.2",
+        "::",
+        "100:1:0.2,",
+    ):
+        rng(f"range-sim-push-{text}", f"simulate --push {text}", [*SIM, "--push", text])
+    rng(
+        "range-sim-push-two",
+        "simulate with two pulses",
+        [*SIM, "--push", "100:0:0.01", "--push", "-50:0.005:0.01"],
+        "accept",
+    )
+    rng(
+        "range-sweep-slope-axis-wide",
+        "sweep --plant slope=-2:2:3",
+        [*SWEEP_W, "--plant", "slope=-2:2:3"],
+    )
+    rng(
+        "range-sweep-push-duration-short",
+        "sweep --push-force 0:100:2 --push-duration 1e-5",
+        [*SWEEP_W, "--push-force", "0:100:2", "--push-duration", "1e-5"],
+    )
+    rng(
+        "range-sweep-push-start-negative",
+        "sweep --push-start -1:0:2",
+        [*SWEEP_W, "--push-force", "50", "--push-duration", "0.01", "--push-start", "-1:0:2"],
+    )
+    rng(
+        "range-sweep-lean-random-wide",
+        "sweep --random lean=uniform:-2:2",
+        [*SWEEP_W, "--random", "lean=uniform:-2:2", "--samples", "4"],
+    )
+    rng(
+        "range-tune-push-short",
+        "tune --push-force 0:100 --push-duration 0:0.1",
+        [
+            "tune",
+            "--controller",
+            "hsmc",
+            "--push-force",
+            "0:100",
+            "--push-duration",
+            "0:0.1",
+            "--steps",
+            "1",
+            "--out",
+            "o",
+        ],
+    )
+    rng(
+        "range-tune-slope-box-wide",
+        "tune --plant slope=-2:0.1",
+        ["tune", "--controller", "hsmc", "--plant", "slope=-2:0.1", "--steps", "1", "--out", "o"],
+    )
     rng("range-sim-T-1e300", "simulate --T 1e300", ["simulate", "--T", "1e300"])
     rng("range-sim-dt-1e-300", "simulate --dt 1e-300", [*SIM, "--dt", "1e-300"])
     rng(
