@@ -31,6 +31,7 @@ from jaxchair.cli._types import (
     seed,
     value_type,
 )
+from jaxchair.sim._realism import PUSH_NAMES  # imported at start-up by REALISM_FLAGS anyway
 
 # -- scenario inputs ------------------------------------------------------------------
 
@@ -192,14 +193,7 @@ def _realism_flags() -> dict[str, tuple[str, str]]:
     }
 
 
-def _push_names() -> tuple[str, ...]:
-    from jaxchair.sim._realism import PUSH_NAMES
-
-    return PUSH_NAMES
-
-
 REALISM_FLAGS = _realism_flags()
-PUSH_FLAGS = _push_names()
 
 
 def add_realism_options(
@@ -216,9 +210,9 @@ def add_realism_options(
     (repeatable: several pulses)."""
     pulses = grammar is Grammar.VALUE and push is None
     for name, (flag, what) in REALISM_FLAGS.items():
-        if name in PUSH_FLAGS and pulses:
+        if name in PUSH_NAMES and pulses:
             continue
-        kind = (push or grammar) if name in PUSH_FLAGS else grammar
+        kind = (push or grammar) if name in PUSH_NAMES else grammar
         parser.add_argument(
             flag,
             type=value_type(kind, realism_check(name)),
@@ -261,7 +255,7 @@ def realism_values(args: argparse.Namespace) -> dict[str, Any]:
     if pulses:
         columns = tuple(zip(*pulses, strict=True))
         one = len(pulses) == 1
-        values.update({k: c[0] if one else c for k, c in zip(PUSH_FLAGS, columns, strict=True)})
+        values.update({k: c[0] if one else c for k, c in zip(PUSH_NAMES, columns, strict=True)})
     return values
 
 

@@ -58,8 +58,7 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
     dtype = _dtype(spec)
     fixed = spec.scenario_values
     plant_deltas = spec.realism.plant_deltas or None
-    has_actuators, has_noise = spec.has_actuators, spec.has_noise
-    has_push = spec.realism.has_push or "push_force" in spec.axes
+    has_actuators, has_noise, has_push = spec.has_actuators, spec.has_noise, spec.has_push
 
     def one(point: dict[str, Any]):
         values = {**fixed, **point}
@@ -180,6 +179,7 @@ class Engine:
         self.chunk_size = chunk_size
         self.devices = devices if chunk_size % len(devices) == 0 else devices[:1]
         self._fns: dict[str, Any] = {}
+        self._shardings: dict[str, Any] = {}
         self.compile_seconds: dict[str, float] = {}
 
     def devices_of(self, controller: str) -> list[Any]:
@@ -197,8 +197,13 @@ class Engine:
         return self.devices
 
     def sharding_of(self, controller: str) -> Any:
-        mesh = jax.sharding.Mesh(np.array(self.devices_of(controller)), ("scenario",))
-        return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("scenario"))
+        """The scenario-axis sharding over `devices_of(controller)`, made once."""
+        if controller not in self._shardings:
+            mesh = jax.sharding.Mesh(np.array(self.devices_of(controller)), ("scenario",))
+            self._shardings[controller] = jax.sharding.NamedSharding(
+                mesh, jax.sharding.PartitionSpec("scenario")
+            )
+        return self._shardings[controller]
 
     def compile(self, controller: str):
         """The compiled batch of `controller` (compiled on first call; timed separately)."""

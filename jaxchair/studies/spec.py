@@ -190,6 +190,11 @@ class SweepSpec:
         return self.realism.has_noise or any(n in self.axes for n in NOISE_NAMES)
 
     @property
+    def has_push(self) -> bool:
+        """Whether the rollout pushes the chair (a push force is swept, or set nonzero)."""
+        return self.realism.has_push or "push_force" in self.axes
+
+    @property
     def scenario_values(self) -> dict[str, float]:
         """Every scenario's values of the inputs that are not swept: SPEC's defaults, then
         `fixed`, then the realism magnitudes."""
