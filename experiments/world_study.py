@@ -77,7 +77,7 @@ def gain_sets(controller: str) -> tuple[dict[str, dict[str, float]], dict[str, s
     return sets, status
 
 
-def spec(controller: str, gains: dict, condition: str, grid: list, fixed: dict, T: float) -> Any:
+def spec(controller: str, gains: dict, condition: str, grid: list, T: float) -> Any:
     """One controller's sweep; gains are count-1 axes so that gain sets share a compile."""
     import jaxchair as jc
 
@@ -86,7 +86,7 @@ def spec(controller: str, gains: dict, condition: str, grid: list, fixed: dict, 
     return jc.SweepSpec(
         controllers=(controller,),
         grid=tuple(axes),
-        fixed={"theta_b0": 0.0, "omega_d": OMEGA_D, **fixed},
+        fixed={"theta_b0": 0.0, "omega_d": OMEGA_D},
         config=jc.SimConfig(T=T),
         realism=jc.Realism(**CONDITIONS[condition], push_start=PUSH_START),
     )
@@ -103,7 +103,7 @@ def ramp(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
     import jaxchair as jc
 
     grid = [("slope", -0.1, 0.1, size["slopes"]), ("delta_m_b", -30.0, 40.0, size["masses"])]
-    s = spec(controller, gains, condition, grid, {}, size["T"])
+    s = spec(controller, gains, condition, grid, size["T"])
     ds = squeeze(jc.run_sweep(s, progress=False), ("slope", "delta_m_b"))
     balanced = np.asarray(ds["balanced"].transpose("slope", "delta_m_b")).astype(bool)
     # Balanced in pitch is not enough on a ramp: a chair rolling back down it is balanced.
@@ -159,19 +159,19 @@ def climb_cost(
     import jaxchair as jc
     from jaxchair.studies.runner import run_scenario
 
-    ctrl = jc.get_controller(controller)
+    run_gains = jc.get_controller(controller).make_gains(**gains)
+    actuators = jc.Actuators(**CONDITIONS[condition]) if CONDITIONS[condition] else None
     out = {}
     for i, slope in enumerate(slopes):
         for j, mass in enumerate(masses):
             if slope <= 0 or not balanced[i, j] or mass not in (0.0, 20.0, 40.0):
                 continue
-            actuators = jc.Actuators(**CONDITIONS[condition]) if CONDITIONS[condition] else None
             run = run_scenario(
                 controller=controller,
                 theta_b0=0.0,
                 omega_d=OMEGA_D,
                 delta_m_b=float(mass),
-                gains=ctrl.make_gains(**gains),
+                gains=run_gains,
                 plant_deltas={"slope": float(slope)},
                 config=jc.SimConfig(T=size["T"]),
                 actuators=actuators,
@@ -194,7 +194,7 @@ def push(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
         ("push_duration", min(PUSH_DURATIONS), max(PUSH_DURATIONS), len(PUSH_DURATIONS)),
         ("delta_m_b", *PUSH_MASSES),
     ]
-    s = spec(controller, gains, condition, grid, {}, min(PUSH_T, size["T"]))
+    s = spec(controller, gains, condition, grid, min(PUSH_T, size["T"]))
     keep = ("push_force", "push_duration", "delta_m_b", "transition")
     ds = squeeze(jc.find_boundary(s, "push_force", 5.0), keep)
     out = {}
@@ -248,7 +248,7 @@ def lean(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
         ("lean", -0.3, 0.3, size["leans"]),
         ("delta_m_b", -30.0, 40.0, size["lean_masses"]),
     ]
-    s = spec(controller, gains, condition, grid, {}, size["T"])
+    s = spec(controller, gains, condition, grid, size["T"])
     ds = squeeze(jc.run_sweep(s, progress=False), ("lean", "delta_m_b"))
     leans = np.asarray(ds["lean"])
     config = jc.SimConfig()
