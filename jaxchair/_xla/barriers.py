@@ -2,10 +2,30 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import contextlib
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import jax
+
+_SHARED: list[Any] = []  # the predicates of the `shared_predicate` contexts being traced
+
+
+@contextlib.contextmanager
+def shared_predicate(pred: Any) -> Iterator[None]:
+    """Trace every `fusion_barrier` inside with `pred` in place of its own predicate.
+
+    For batched runs whose lanes each keep their own clock (early exit: the step counter,
+    and so the time the barriers read, differs from lane to lane): their predicates are
+    then batched, and a batched conditional is a select that XLA fuses through. `pred`,
+    e.g. a scan's own counter `i >= 0`, keeps the conditionals, and the bits, of runs
+    that share one clock. Only tracing reads it; nothing is kept.
+    """
+    _SHARED.append(pred)
+    try:
+        yield
+    finally:
+        _SHARED.pop()
 
 
 def fusion_barrier(pred: Any, fn: Callable[..., Any], *args: Any) -> Any:
@@ -19,6 +39,8 @@ def fusion_barrier(pred: Any, fn: Callable[..., Any], *args: Any) -> Any:
     """
     if pred is None:
         return fn(*args)
+    if _SHARED:
+        pred = _SHARED[-1]
     shapes = jax.eval_shape(fn, *args)  # the never-taken branch only needs fn's output shapes
 
     def never(*_: Any) -> Any:

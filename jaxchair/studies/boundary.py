@@ -466,7 +466,7 @@ def _bisect(
     engine = lines.engine_for(max(n_brackets, 1))
     steps = bisection_steps(float(np.max(np.diff(axis.values()))), tol) if n_brackets else 0
     if steps:
-        engine.compile(controller)  # compiled once; timed apart from the bisection
+        engine.prepare(controller)  # compiled once; timed apart from the bisection
     bar = tqdm(total=steps, desc=f"bisect {controller}", unit="step", disable=not progress)
 
     def evaluate(line: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -521,6 +521,7 @@ def _to_dataset(
         }
     )
     ds.attrs.pop("wall_seconds_last_session", None)
+    ds.attrs.pop("lane_steps_last_session", None)  # the coarse grid's only
     return ds
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 import jax
@@ -20,11 +20,12 @@ from jaxchair.control import DEFAULT_MODEL, get_controller
 from jaxchair.io._files import gains_to_dict
 from jaxchair.physics._params import PARAM_NAMES, TABLE_2
 from jaxchair.physics._registry import get_model
-from jaxchair.sim._loop import make_scenario, simulate
+from jaxchair.sim._loop import cast_floats, closed_loop, make_scenario, simulate
 from jaxchair.sim._metrics import (
     METRIC_NAMES,
 )
 from jaxchair.sim._realism import realism_objects, sensing_key
+from jaxchair.studies._lanes import LaneQueue, lane_fns, run_lanes, segment_steps
 from jaxchair.studies.spec import SweepSpec
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario;
@@ -42,25 +43,25 @@ def _dtype(spec: SweepSpec) -> Any:
     return jnp.float64 if spec.precision == "float64" else jnp.float32
 
 
-def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[str, Any]], Any]:
-    """`points -> Metrics` for one controller: the vmapped metrics-only rollout (not jitted).
+def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Callable[[dict], tuple]]:
+    """`(simulator, point -> (scenario, gains))` of one lane of `controller_name`'s batch.
 
-    `points` maps each swept input name to an array of scenarios (and, where the spec has
-    noise, `scenario_index` to each scenario's flat index, which sets its noise key);
-    everything else comes from the spec (fixed values, nominal parameters, gains, config,
-    which realism options are compiled in).
+    `point` maps each swept input name to one scenario's value (and, where the spec has
+    noise, `scenario_index` to its flat index, which sets its noise key); everything else
+    comes from the spec (fixed values, nominal parameters, gains, config, which realism
+    options are compiled in). The gains come cast to the run's dtype, as `simulate` casts
+    them.
     """
     controller = get_controller(controller_name)
     model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.realism.motor_reaction)
     nominal = TABLE_2.replace(**spec.params)
     base_gains = {**gains_to_dict(controller.default_gains), **spec.gains.get(controller_name, {})}
-    config = spec.config
     dtype = _dtype(spec)
     fixed = spec.scenario_values
     plant_deltas = spec.realism.plant_deltas or None
     has_actuators, has_noise, has_push = spec.has_actuators, spec.has_noise, spec.has_push
 
-    def one(point: dict[str, Any]):
+    def scenario_of(point: dict[str, Any]) -> tuple[Any, Any]:
         values = {**fixed, **point}
         key = sensing_key(spec.realism.noise_seed, point[INDEX]) if has_noise else None
         actuators, sensing, push = realism_objects(
@@ -89,7 +90,23 @@ def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[st
         gains = controller.gains_type(
             **{**base_gains, **{k: values[k] for k in controller.gain_names if k in values}}
         )
-        return simulate(model, controller, scenario, gains, config=config, record=False).metrics
+        return scenario, cast_floats(gains, dtype)
+
+    return closed_loop(model, controller, spec.config), scenario_of
+
+
+def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[str, Any]], Any]:
+    """`points -> Metrics` for one controller: the vmapped full-horizon metrics-only rollout
+    (not jitted), `simulate` itself on every lane (`lane_run` says what `points` holds)."""
+    controller = get_controller(controller_name)
+    model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.realism.motor_reaction)
+    _, scenario_of = lane_run(spec, controller_name)
+
+    def one(point: dict[str, Any]):
+        scenario, gains = scenario_of(point)
+        return simulate(
+            model, controller, scenario, gains, config=spec.config, record=False
+        ).metrics
 
     return jax.vmap(one)
 
@@ -145,42 +162,96 @@ def scan_block(dtype: Any) -> int:
     return max(1, SCAN_BLOCK_BYTES // jnp.dtype(dtype).itemsize)
 
 
-def blocked(fn: Callable[[dict[str, Any]], Any], n: int, n_devices: int, block: int) -> Callable:
-    """`fn` (vmapped over 1-D input columns of length `n`, sharded over `n_devices`) as a
-    loop over blocks of `block` scenarios per device; `fn` itself if there is at most one
-    block per device or the blocks do not divide the chunk."""
+def blocked(fn: Callable[[Any], Any], n: int, n_devices: int, block: int) -> Callable:
+    """`fn` (vmapped over a pytree whose leaves have a leading axis of length `n`, sharded
+    over `n_devices`) as a loop over blocks of `block` scenarios per device; `fn` itself if
+    there is at most one block per device or the blocks do not divide the chunk."""
     per_device = n // n_devices
     if n % n_devices or per_device <= block or per_device % block:
         return fn
     k = per_device // block
 
-    def run(points: dict[str, Any]) -> Any:
-        # (n,) -> (k, devices * block): the looped axis is not the sharded one, and each
-        # device's slice of a row is one of its blocks. Rows are flat, not (devices, block)
-        # under a second vmap: the same compiled program, traced in 0.29-0.40 s instead of
-        # 0.49-0.63 s at batch 16384 (most of what a compile from the cache pays).
-        split = {
-            a: v.reshape(n_devices, k, block).swapaxes(0, 1).reshape(k, n_devices * block)
-            for a, v in points.items()
-        }
+    def run(tree: Any) -> Any:
+        # (n, ...) -> (k, devices * block, ...): the looped axis is not the sharded one, and
+        # each device's slice of a row is one of its blocks. Rows are flat, not (devices,
+        # block) under a second vmap: the same compiled program, traced in 0.29-0.40 s
+        # instead of 0.49-0.63 s at batch 16384 (most of what a compile from the cache pays).
+        split = jax.tree_util.tree_map(
+            lambda v: (
+                v.reshape(n_devices, k, block, *v.shape[1:])
+                .swapaxes(0, 1)
+                .reshape(k, n_devices * block, *v.shape[1:])
+            ),
+            tree,
+        )
         out = jax.lax.map(fn, split)
         return jax.tree_util.tree_map(
-            lambda v: v.reshape(k, n_devices, block).swapaxes(0, 1).reshape(n), out
+            lambda v: (
+                v.reshape(k, n_devices, block, *v.shape[2:]).swapaxes(0, 1).reshape(n, *v.shape[2:])
+            ),
+            out,
         )
 
     return run
 
 
-class Engine:
-    """One compiled, sharded batch function per controller, built on first use."""
+LANE_BLOCKS = 2
+"""Cache-sized blocks per device that early exit keeps busy on a CPU (`Engine.lanes_of`):
+few lanes, so the last scenarios of a sweep leave few lanes idle, but enough that a segment
+call is long against its host round trip (docs/sweeps.md, "Early exit")."""
 
-    def __init__(self, spec: SweepSpec, chunk_size: int, devices: list[Any]) -> None:
+
+class Engine:
+    """One compiled, sharded batch function per controller, built on first use.
+
+    With `spec.stop_at` "fall" or "overrun" (early exit), `run` and `stream` retire decided
+    scenarios and refill their lanes (`jaxchair.studies._lanes`); with "horizon", and
+    always through `compile`, every scenario of a chunk runs to T in one call.
+    """
+
+    def __init__(
+        self,
+        spec: SweepSpec,
+        chunk_size: int,
+        devices: list[Any],
+        *,
+        lanes: int | None = None,
+        segment: int | None = None,
+    ) -> None:
+        """Arguments: the sweep `spec`, scenarios per compiled chunk, the devices, and for
+        early exit the lanes (default `lanes_of`; a multiple of the devices) and steps per
+        segment (default `segment_steps(n_steps)`)."""
         self.spec = spec
         self.chunk_size = chunk_size
         self.devices = devices if chunk_size % len(devices) == 0 else devices[:1]
+        self._lanes, self._segment = lanes, segment
         self._fns: dict[str, Any] = {}
+        self._lane_fns: dict[str, Any] = {}
         self._shardings: dict[str, Any] = {}
         self.compile_seconds: dict[str, float] = {}
+        self.lane_steps = 0
+        """Steps the lanes have integrated (early exit), idle and retired lanes' included:
+        against `n_steps` per scenario, what early exit saved."""
+
+    @property
+    def early_exit(self) -> bool:
+        return self.spec.stop_at != "horizon"
+
+    @property
+    def segment(self) -> int:
+        """Steps per segment of early exit."""
+        return self._segment or segment_steps(self.spec.config.n_steps)
+
+    def lanes_of(self, controller: str) -> int:
+        """Lanes early exit keeps busy: on CPUs `LANE_BLOCKS` cache-sized blocks per device
+        (at most a chunk); on other devices a chunk, which they need to be full."""
+        devices = self.devices_of(controller)
+        if self._lanes is not None:
+            return self._lanes
+        if devices[0].platform != "cpu":
+            return self.chunk_size
+        n = len(devices) * LANE_BLOCKS * scan_block(_dtype(self.spec))
+        return min(n, -(-self.chunk_size // len(devices)) * len(devices))
 
     def devices_of(self, controller: str) -> list[Any]:
         """The devices `controller`'s chunks are sharded over: all of `devices`, except on
@@ -214,10 +285,7 @@ class Engine:
                     batch_metrics_fn(self.spec, controller),
                     self.chunk_size,
                     len(devices),
-                    # Cache-sized blocks are for CPUs; a GPU wants the whole chunk at once.
-                    scan_block(_dtype(self.spec))
-                    if devices[0].platform == "cpu"
-                    else self.chunk_size,
+                    self._block(controller, self.chunk_size),
                 ),
                 out_shardings=sharding,
             )
@@ -234,12 +302,107 @@ class Engine:
             self.compile_seconds[controller] = time.perf_counter() - start
         return self._fns[controller]
 
+    def prepare(self, controller: str) -> None:
+        """Compile what `run` and `stream` will call for `controller` (so a caller can time
+        the compile apart from the compute)."""
+        if self.early_exit:
+            self.compile_lanes(controller)
+        else:
+            self.compile(controller)
+
+    def _block(self, controller: str, n: int) -> int:
+        # Cache-sized blocks are for CPUs; a GPU wants the whole chunk at once.
+        cpu = self.devices_of(controller)[0].platform == "cpu"
+        return scan_block(_dtype(self.spec)) if cpu else n
+
+    def compile_lanes(self, controller: str) -> tuple[Any, Any, Any]:
+        """The compiled `(start, advance, refill)` of early exit over `lanes_of(controller)`
+        lanes (compiled on first call; timed in `compile_seconds`)."""
+        if controller not in self._lane_fns:
+            n, sharding = self.lanes_of(controller), self.sharding_of(controller)
+            n_devices = len(self.devices_of(controller))
+            simulator, scenario_of = lane_run(self.spec, controller)
+            fns = lane_fns(
+                simulator, scenario_of, self.spec.config, self.spec.stop_at, self.segment
+            )
+            advance = blocked(
+                lambda args: jax.vmap(fns.advance)(*args), n, n_devices, self._block(controller, n)
+            )
+
+            def shaped(tree: Any) -> Any:
+                return jax.tree_util.tree_map(
+                    lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), tree
+                )
+
+            points = shaped(self._example(n))
+            carry = shaped(jax.eval_shape(jax.vmap(fns.start), points))
+            take = jax.ShapeDtypeStruct((n,), jnp.bool_, sharding=sharding)
+            start = time.perf_counter()
+            self._lane_fns[controller] = (
+                jax.jit(jax.vmap(fns.start), out_shardings=sharding).lower(points).compile(),
+                jax.jit(lambda c, p: advance((c, p)), out_shardings=sharding)
+                .lower(carry, points)
+                .compile(),
+                jax.jit(jax.vmap(fns.refill), out_shardings=sharding)
+                .lower(carry, points, points, take)
+                .compile(),
+            )
+            self.compile_seconds[controller] = time.perf_counter() - start
+        return self._lane_fns[controller]
+
+    def _example(self, n: int) -> dict[str, Any]:
+        example = {k: jax.ShapeDtypeStruct((n,), _dtype(self.spec)) for k in self.spec.axes}
+        if self.spec.has_noise:
+            example[INDEX] = jax.ShapeDtypeStruct((n,), jnp.int32)
+        return example
+
+    def stream(
+        self, controller: str, jobs: Iterable[tuple[Any, dict[str, np.ndarray], int]]
+    ) -> Iterator[tuple[Any, dict[str, np.ndarray], float]]:
+        """Every job's metrics, as `(key, metrics, seconds)` in the order jobs finish.
+
+        `jobs` are `(key, points, start)`: columns of at least one scenario's inputs and
+        the flat index of the first (noise keys). With early exit their scenarios share
+        the lanes, so one job's last scenarios run beside the next job's first; `seconds`
+        is the compute time since the previous job finished. Without, job by job.
+        """
+        if not self.early_exit:
+            for key, points, start in jobs:
+                t0 = time.perf_counter()
+                metrics = self.run(controller, points, start)
+                yield key, metrics, time.perf_counter() - t0
+            return
+        fns = self.compile_lanes(controller)
+        sharding = self.sharding_of(controller)
+        dtype = _dtype(self.spec)
+
+        def put(v: np.ndarray) -> Any:
+            kind = {"b": np.bool_, "i": np.int32}.get(v.dtype.kind, dtype)
+            return jax.device_put(np.asarray(v, dtype=kind), sharding)
+
+        queue = LaneQueue(jobs, INDEX if self.spec.has_noise else None)
+        t0 = time.perf_counter()
+        lanes = self.lanes_of(controller)
+        for key, metrics, segments in run_lanes(fns, lanes, queue, put):
+            self.lane_steps += segments * lanes * self.segment
+            now = time.perf_counter()
+            yield key, metrics, now - t0
+            t0 = now
+
     def run(
         self, controller: str, points: dict[str, np.ndarray], start: int = 0
     ) -> dict[str, np.ndarray]:
-        """Metrics of a chunk of `n <= chunk_size` scenarios (padded, then trimmed); `start`
-        is the flat index of its first scenario (noise keys)."""
+        """Metrics of `n` scenarios; `start` is the flat index of the first (noise keys).
+
+        With early exit, any `n` (through the lanes); without, `n <= chunk_size` in one call
+        of the compiled chunk (padded, then trimmed).
+        """
         n = len(next(iter(points.values())))
+        if self.early_exit:
+            if n == 0:
+                return {name: np.zeros(0) for name in METRIC_NAMES}
+            ((_, metrics, _),) = self.stream(controller, [(None, points, start)])
+            return metrics
         pad = self.chunk_size - n
         dtype = _dtype(self.spec)
         sharding = self.sharding_of(controller)

@@ -62,6 +62,8 @@ MAX_POINT_VALUES = 2**19
 spec, points included, is stored as JSON in `run.json` (read back up to 16 MiB) and in the
 dataset's attributes, at about 20 bytes a value."""
 PRECISIONS = ("float64", "float32")
+STOP_AT = ("fall", "overrun", "horizon")
+"""When the engine retires a scenario (`SweepSpec.stop_at`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,6 +141,12 @@ class SweepSpec:
       a std is swept or set nonzero.
     - `precision`: `"float64"` (default) or `"float32"`.
     - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
+    - `stop_at`: when the engine stops simulating a scenario, its verdict decided:
+      `"fall"` (default) once it fell or diverged, with every metric what the full
+      horizon gives (nothing changes after a fall); `"overrun"` also once the pendulum
+      left its range, its verdict then not balanced and its other numbers (peaks,
+      energies, whether it fell) those up to the overrun; `"horizon"`
+      never, every scenario run to T (the engine before early exit, for comparison).
     """
 
     controllers: tuple[str, ...] = ("hsmc", "qsmc")
@@ -155,6 +163,7 @@ class SweepSpec:
     precision: str = "float64"
     chunk_size: int | None = None
     memory_budget_mb: float = 1024.0
+    stop_at: str = "fall"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "controllers", tuple(self.controllers))
@@ -211,6 +220,8 @@ class SweepSpec:
         d["points"] = {name: list(values) for name, values in self.points.items()}
         if not self.points:  # a grid or random spec's document (and fingerprint) as before
             del d["points"]
+        if self.stop_at == "fall":  # the same numbers as the full horizon: the same document
+            del d["stop_at"]
         return d
 
     def to_json(self) -> str:
@@ -314,6 +325,7 @@ def _normalise(spec: SweepSpec) -> None:
         },
     )
     put("precision", string("sweep spec: precision", spec.precision, PRECISIONS))
+    put("stop_at", string("sweep spec: stop_at", spec.stop_at, STOP_AT))
     if spec.chunk_size is not None:
         put("chunk_size", integer("sweep spec: chunk_size", spec.chunk_size, low=1))
 

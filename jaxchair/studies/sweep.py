@@ -13,7 +13,7 @@ import contextlib
 import json
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -371,18 +371,25 @@ class _Chunks(NamedTuple):
         except ChunkRejected as exc:
             return None, f"chunk {path.relative_to(self.out_path)} {exc.reason}; recomputing it"
 
-    def compute(self, controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
-        """Chunk `i` of `controller`, timed, and saved when the sweep has a folder."""
-        lo, hi = self.bounds(i)
-        t0 = time.perf_counter()
-        metrics = self.engine.run(
-            controller, {k: v[lo:hi] for k, v in self.points.items()}, start=lo
-        )
-        seconds = time.perf_counter() - t0
+    def jobs(self, controller: str, indices: list[int]) -> Iterator[tuple[Any, dict, int]]:
+        """The engine's jobs (`Engine.stream`) of chunks `indices` of `controller`."""
+        for i in indices:
+            lo, hi = self.bounds(i)
+            yield (controller, i), {k: v[lo:hi] for k, v in self.points.items()}, lo
+
+    def save(
+        self, controller: str, i: int, metrics: dict[str, np.ndarray], seconds: float
+    ) -> tuple[dict[str, np.ndarray], float]:
+        """Chunk `i`'s computed metrics, saved when the sweep has a folder."""
         if self.out_path is not None:
             path = _chunk_path(self.out_path, controller, i)
             _save_chunk(path, metrics, seconds, self.identity(controller, i))
         return metrics, seconds
+
+    def compute(self, controller: str, i: int) -> tuple[dict[str, np.ndarray], float]:
+        """Chunk `i` of `controller`, timed, and saved when the sweep has a folder."""
+        ((_, metrics, seconds),) = self.engine.stream(controller, self.jobs(controller, [i]))
+        return self.save(controller, i, metrics, seconds)
 
 
 _Held = dict[tuple[str, int], tuple[dict[str, np.ndarray], float]]
@@ -467,10 +474,16 @@ def _compute_chunks(
     )
     try:
         for controller in dict.fromkeys(c for c, _ in todo):
-            chunks.engine.compile(controller)  # compile time is reported apart from compute time
-        for controller, i in todo:
-            results[(controller, i)] = chunks.compute(controller, i)
-            bar.update(size(i))
+            chunks.engine.prepare(controller)  # compile time is reported apart from compute
+        for controller in dict.fromkeys(c for c, _ in todo):
+            # One controller's chunks share the engine's lanes (early exit): a chunk is
+            # saved as soon as its last scenario is done, in the order chunks finish.
+            mine = [i for c, i in todo if c == controller]
+            for (_, i), metrics, seconds in chunks.engine.stream(
+                controller, chunks.jobs(controller, mine)
+            ):
+                results[(controller, i)] = chunks.save(controller, i, metrics, seconds)
+                bar.update(size(i))
     finally:
         bar.close()
 
@@ -515,6 +528,10 @@ def _run_attrs(
         "compute_seconds": compute_seconds,
         "wall_seconds_last_session": time.perf_counter() - started,
         "compile_seconds": float(sum(engine.compile_seconds.values())),
+        "stop_at": engine.spec.stop_at,
+        # Steps integrated this session, lanes idle at a segment's end included (early
+        # exit); the full horizon is n_steps per scenario and controller.
+        "lane_steps_last_session": int(engine.lane_steps),
         "chunk_size": chunk_size,
         "devices": f"{len(engine.devices)} x {engine.devices[0].platform}"
         + (f" per process, {process_count} processes" if process_count > 1 else ""),

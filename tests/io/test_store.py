@@ -46,7 +46,14 @@ OTHER = dataclasses.replace(SPEC, config=jc.SimConfig(T=0.06))  # another sweep,
 ARGV = ["sweep", "--theta-b0=-0.3:0.3:6", "--omega-d", "10", "--T", "0.05", "--dt", "0.001"]
 ARGV += ["--chunk-size", "2", "--quiet"]
 CHUNK = "chunks/qsmc-000001.npz"
-TIMING = ("compute_seconds", "wall_seconds_last_session", "created", "compile_seconds", "history")
+TIMING = (
+    "compute_seconds",
+    "wall_seconds_last_session",
+    "created",
+    "compile_seconds",
+    "history",
+    "lane_steps_last_session",
+)
 TUNE = ["tune", "--T", "0.05", "--steps", "1", "--batch", "2", "--validation", "2"]
 TUNE += ["--heldout", "none", "--baseline", "none", "--quiet"]
 BOUNDARY = ["boundary", "--controllers", "hsmc", "--theta-b0=0.0:0.4:2", "--delta-m-b=-30:40:4"]
