@@ -187,9 +187,7 @@ class Desired:
 def desired_at(reference: Reference, t: Any) -> Desired:
     """Evaluate the reference of Section 5 at time `t`."""
     t = jnp.asarray(t)
-    # A constant zero, not zeros_like(t): under vmap with a clock per lane (early exit) t is
-    # batched, and a batched zero compiles to other bits than the shared clock's.
-    zero = jnp.zeros(jnp.shape(t), t.dtype) if jnp.ndim(t) else jnp.zeros((), t.dtype)
+    zero = jnp.zeros_like(t)
     omega = jnp.asarray(reference.omega_d, dtype=t.dtype)
     return Desired(
         theta_b=zero,
