@@ -85,10 +85,13 @@ CONFIG_FLAGS = {
 
 
 def add_config_options(
-    parser: argparse.ArgumentParser, names: Sequence[str] = (*CONFIG_FLAGS, "precision")
+    parser: argparse.ArgumentParser,
+    names: Sequence[str] = (*CONFIG_FLAGS, "precision"),
+    auto_precision: bool = False,
 ) -> None:
     """`--T`, `--dt`, `--control-every`, `--delay-periods`, `--theta-fall`,
-    `--theta-p-max` (as in `SimConfig`) and `--precision`; `names`: those the command has.
+    `--theta-p-max` (as in `SimConfig`) and `--precision` (with `auto_precision`, also
+    "auto": a study's); `names`: those the command has.
     Always one value: a range is refused, naming the flag."""
     from jaxchair.sim._config import SimConfig
 
@@ -97,8 +100,14 @@ def add_config_options(
         if name == "precision":
             parser.add_argument(
                 "--precision",
-                choices=["float64", "float32"],
-                help="floating precision (default float64)",
+                choices=["float64", "float32", *(["auto"] if auto_precision else [])],
+                help="floating precision (default float64)"
+                + (
+                    "; auto: float32, then float64 for the scenarios near a verdict's "
+                    "threshold or, on a grid, unlike a neighbour"
+                    if auto_precision
+                    else ""
+                ),
             )
             continue
         flag, check, what = CONFIG_FLAGS[name]
@@ -359,7 +368,8 @@ def add_controllers(parser: argparse.ArgumentParser) -> None:
 
 
 def add_chunking(parser: argparse.ArgumentParser) -> None:
-    """`--chunk-size N` and `--memory-budget-mb MB`: how the engine cuts a study's runs."""
+    """`--chunk-size N`, `--memory-budget-mb MB` and `--stop-at WHEN`: how the engine cuts
+    a study's runs, and when it retires a scenario."""
     parser.add_argument(
         "--chunk-size",
         type=positive_int,
@@ -371,6 +381,12 @@ def add_chunking(parser: argparse.ArgumentParser) -> None:
         type=finite_float,
         metavar="MB",
         help="working-memory budget for a chunk (default 1024)",
+    )
+    parser.add_argument(
+        "--stop-at",
+        choices=["fall", "overrun", "horizon"],
+        help="stop simulating a scenario once it fell (default), also once the pendulum "
+        "overran (its numbers then up to the overrun), or never (every scenario to T)",
     )
 
 

@@ -64,7 +64,7 @@ def add_parser(sub: Any) -> None:
     _options.add_plant_options(p, Grammar.VALUE)
     _options.add_realism_options(p, Grammar.VALUE, push=Grammar.VALUE)
     _options.add_gains_options(p, Grammar.VALUE)
-    _options.add_config_options(p)
+    _options.add_config_options(p, auto_precision=True)
     _options.add_chunking(p)
     _options.add_folder_options(p, DEFAULT_SENSITIVITY_DIR, resume=True)
     p.set_defaults(run=run)
@@ -112,7 +112,7 @@ def build_spec(args: argparse.Namespace) -> Any:
 
         gains = _options.load_gains_files(args.gains)
         settings["gains"] = {c: gains_to_dict(g) for c, g in gains.items()}
-    for name in ("chunk_size", "memory_budget_mb"):
+    for name in ("chunk_size", "memory_budget_mb", "stop_at"):
         if getattr(args, name) is not None:
             settings[name] = getattr(args, name)
     options = {"condition": args.condition, "second_order": args.second_order}

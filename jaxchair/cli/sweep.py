@@ -83,7 +83,7 @@ def add_spec_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--samples", type=positive_int, metavar="N", help="number of random samples")
     _options.add_seed(p)
-    _options.add_config_options(p)
+    _options.add_config_options(p, auto_precision=True)
     _options.add_chunking(p)
 
 
@@ -101,6 +101,7 @@ SPEC_SETTINGS = (
     "seed",
     "chunk_size",
     "memory_budget_mb",
+    "stop_at",
 )
 
 

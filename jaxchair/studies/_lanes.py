@@ -117,7 +117,8 @@ class LaneQueue:
     - `jobs`: `(key, points, start)` triples: a job's columns of scenario inputs (at least
       one scenario) and the flat index of its first scenario (its noise keys). Read one
       at a time, as lanes need them, so a long sweep's jobs need not all be in memory.
-    - `index`: the input name that carries each scenario's flat index, or None.
+    - `index`: the input name that carries each scenario's flat index, or None; a job's
+      points may hold it (scenarios picked from a sweep), else it counts from `start`.
     """
 
     def __init__(self, jobs: Iterable[tuple[Any, dict[str, np.ndarray], int]], index: str | None):
@@ -149,7 +150,7 @@ class LaneQueue:
             local.append(np.arange(lo, hi))
             for name, v in job.points.items():
                 columns.setdefault(name, []).append(np.asarray(v)[lo:hi])
-            if self._index is not None:
+            if self._index is not None and self._index not in job.points:
                 columns.setdefault(self._index, []).append(np.arange(lo, hi) + job.start)
             m -= hi - lo
             if hi == job.n:

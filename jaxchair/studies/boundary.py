@@ -336,6 +336,11 @@ def check_boundary(spec: SweepSpec, search: str, tol: Any) -> tuple[GridAxis, fl
     search axis and `tol` as a float."""
     axis = _search_axis(spec, search)
     tol = _check_tol(tol)
+    if spec.precision == "auto":
+        raise ValueError(
+            "boundary: precision auto is for sweeps (it confirms a map's verdicts); "
+            "bisect in float64 or float32"
+        )
     span = axis.stop - axis.start
     if tol < MIN_RELATIVE_TOL * span:
         raise ValueError(

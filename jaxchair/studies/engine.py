@@ -40,6 +40,7 @@ INDEX = "scenario_index"
 
 
 def _dtype(spec: SweepSpec) -> Any:
+    """The dtype the engine computes `spec` in ("auto" computes in float32 first)."""
     return jnp.float64 if spec.precision == "float64" else jnp.float32
 
 
@@ -392,10 +393,11 @@ class Engine:
     def run(
         self, controller: str, points: dict[str, np.ndarray], start: int = 0
     ) -> dict[str, np.ndarray]:
-        """Metrics of `n` scenarios; `start` is the flat index of the first (noise keys).
+        """Metrics of `n` scenarios; `start` is the flat index of the first (noise keys),
+        unless `points` holds each one's own (`INDEX`, where the spec has noise).
 
-        With early exit, any `n` (through the lanes); without, `n <= chunk_size` in one call
-        of the compiled chunk (padded, then trimmed).
+        With early exit, through the lanes; without, in calls of the compiled chunk (the
+        last one padded, then trimmed).
         """
         n = len(next(iter(points.values())))
         if self.early_exit:
@@ -403,11 +405,21 @@ class Engine:
                 return {name: np.zeros(0) for name in METRIC_NAMES}
             ((_, metrics, _),) = self.stream(controller, [(None, points, start)])
             return metrics
+        if n > self.chunk_size:
+            parts = [
+                self.run(
+                    controller,
+                    {k: v[lo : lo + self.chunk_size] for k, v in points.items()},
+                    start + lo,
+                )
+                for lo in range(0, n, self.chunk_size)
+            ]
+            return {name: np.concatenate([p[name] for p in parts]) for name in METRIC_NAMES}
         pad = self.chunk_size - n
         dtype = _dtype(self.spec)
         sharding = self.sharding_of(controller)
         points = dict(points)
-        if self.spec.has_noise:
+        if self.spec.has_noise and INDEX not in points:
             points[INDEX] = np.arange(start, start + n)
 
         def put(k: str, v: np.ndarray) -> Any:

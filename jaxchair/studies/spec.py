@@ -61,7 +61,7 @@ MAX_POINT_VALUES = 2**19
 """The most values an explicit design (`SweepSpec.points`) may hold, over all its inputs: the
 spec, points included, is stored as JSON in `run.json` (read back up to 16 MiB) and in the
 dataset's attributes, at about 20 bytes a value."""
-PRECISIONS = ("float64", "float32")
+PRECISIONS = ("float64", "float32", "auto")
 STOP_AT = ("fall", "overrun", "horizon")
 """When the engine retires a scenario (`SweepSpec.stop_at`)."""
 
@@ -139,7 +139,10 @@ class SweepSpec:
       i's noise key is `sensing_key(realism.noise_seed, i)`, i the flat scenario index.
       Actuators are compiled in only if a limit or the lag is swept or set, noise only if
       a std is swept or set nonzero.
-    - `precision`: `"float64"` (default) or `"float32"`.
+    - `precision`: `"float64"` (default), `"float32"`, or `"auto"`: float32, then float64
+      for the scenarios whose float32 verdict is near a threshold or, on a grid, differs
+      from a neighbour's (`jaxchair.studies._precision`); the dataset's
+      `confirmed_float64` says which.
     - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
     - `stop_at`: when the engine stops simulating a scenario, its verdict decided:
       `"fall"` (default) once it fell or diverged, with every metric what the full

@@ -10,6 +10,7 @@ axis (or `sample`), a `controller` dimension and every SPEC metric as a variable
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -56,9 +57,18 @@ from jaxchair.sim._metrics import (
     METRIC_UNITS,
 )
 from jaxchair.sim._realism import check_realism
-from jaxchair.studies.engine import Engine, _dtype, check_sweep_memory, default_chunk_size
+from jaxchair.studies._precision import confirm
+from jaxchair.studies.engine import (
+    INDEX,
+    Engine,
+    _dtype,
+    check_sweep_memory,
+    default_chunk_size,
+)
 from jaxchair.studies.spec import LONG_NAMES, UNITS, SweepSpec
 
+CONFIRMED = "confirmed_float64"
+"""The variable of a `precision = "auto"` dataset: which scenarios were re-run in float64."""
 RUN_FILE = "run.json"
 DATASET_FILE = "sweep.nc"
 SweepFolderError = FolderError
@@ -424,10 +434,32 @@ def _run(
         barrier("jaxchair-sweep-computed")
     metrics, total_chunk_seconds = _assemble(chunks, jobs, results)
     attrs = _run_attrs(engine, chunk_size, total_chunk_seconds, started, process_count)
-    ds = to_dataset(spec, points, metrics, attrs=attrs)
+    confirmed = None
+    if spec.precision == "auto":
+        confirmed, attrs["float64_seconds"] = _confirm_in_float64(spec, points, metrics, engine)
+    ds = to_dataset(spec, points, metrics, attrs=attrs, confirmed=confirmed)
     if out_path is not None and process_index == 0:
         save_dataset(ds, out_path / DATASET_FILE)
     return ds
+
+
+def _confirm_in_float64(
+    spec: SweepSpec, points: dict[str, np.ndarray], metrics: dict, engine: Engine
+) -> tuple[dict[str, np.ndarray], float]:
+    """`precision = "auto"`: the float32 `metrics` with their untrusted scenarios re-run
+    in float64 (in place); which were, by controller, and the seconds it took."""
+    t0 = time.perf_counter()
+    engine64 = Engine(
+        dataclasses.replace(spec, precision="float64"), engine.chunk_size, engine.devices
+    )
+
+    def run(controller: str, chosen: dict[str, np.ndarray], index: np.ndarray) -> dict:
+        if spec.has_noise:  # each keeps its own noise key
+            chosen = {**chosen, INDEX: index}
+        return engine64.run(controller, chosen)
+
+    confirmed = confirm(spec, points, metrics, run)
+    return confirmed, time.perf_counter() - t0
 
 
 def _stored_chunks(chunks: _Chunks, mine: list[tuple[str, int]]) -> tuple[_Held, list]:
@@ -543,9 +575,11 @@ def to_dataset(
     points: dict[str, np.ndarray],
     metrics: dict[str, dict[str, np.ndarray]],
     attrs: dict[str, Any],
+    confirmed: dict[str, np.ndarray] | None = None,
 ) -> Any:
     """Label the flat per-controller metrics: grid axes as dimensions, or a `sample` dimension
-    (random and explicit designs) with the inputs as its coordinates."""
+    (random and explicit designs) with the inputs as its coordinates; `confirmed` (precision
+    "auto"): which scenarios were re-run in float64, by controller."""
     import xarray as xr
 
     from jaxchair import __version__
@@ -579,6 +613,16 @@ def to_dataset(
         )
         for name in METRIC_NAMES
     }
+    if confirmed is not None:
+        data_vars[CONFIRMED] = (
+            dims,
+            np.stack([confirmed[c].reshape(shape) for c in spec.controllers]),
+            flag_attrs(
+                "confirmed in float64: the float32 verdict was near a threshold or, on a "
+                "grid, differed from a neighbour's, and these numbers are float64's",
+                "float32 float64",
+            ),
+        )
     ds = xr.Dataset(data_vars, coords=coords)
     created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     ds.attrs.update(
