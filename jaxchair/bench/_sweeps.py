@@ -4,6 +4,8 @@ float32 changes their science (`measure_sweeps` runs those the settings ask for)
 - `grid_agreement`: the stability grid of `experiments/stability_grid.toml` (121 × 71,
   T = 20 s, both controllers) swept in float64 and in float32: how many `balanced`
   verdicts differ, and each precision's compute seconds.
+- `time_to_map`: the same grid per controller, wall time to the map with early exit off
+  and on, in float32 and with `precision = "auto"`, against numba computing every step.
 - `cached_compile_seconds`: the engine's compile again after `jax.clear_caches()`, so
   that only JAX's persistent compilation cache can spare the work (what a second CLI call
   sees).
@@ -42,7 +44,12 @@ def measure_sweeps(s: BenchSettings, engine_ok: bool, say: Callable[[str], None]
     """bench.json's `sweeps` for the settings `s`: the cached compile of the largest batch's
     engine, then the `grid` and the `memory_sweep` unless None; each None if not run, and
     none is run unless the engine runs and passed its check (`engine_ok`)."""
-    sweeps: dict[str, Any] = {"cached_compile_s": None, "grid": None, "memory": None}
+    sweeps: dict[str, Any] = {
+        "cached_compile_s": None,
+        "grid": None,
+        "time_to_map": None,
+        "memory": None,
+    }
     if not engine_ok:
         return sweeps
     big = s.largest_batch
@@ -54,6 +61,8 @@ def measure_sweeps(s: BenchSettings, engine_ok: bool, say: Callable[[str], None]
         say(f"stability grid {counts[0]} x {counts[1]}, T = {T} s, float64 and float32 ...")
         sweeps["grid"] = g = grid_agreement(counts, T)
         say(f"  {g['differ']} of {g['scenarios']} balanced verdicts differ")
+        say("time to the map, early exit off and on, float32, auto, numba ...")
+        sweeps["time_to_map"] = time_to_map(counts, T)
     if s.memory_sweep is not None:
         say(f"{s.memory_sweep[0]}-scenario sweep in a fresh process ...")
         sweeps["memory"] = sweep_peak_rss(*s.memory_sweep)
@@ -111,6 +120,97 @@ def grid_agreement(counts: tuple[int, int] = (121, 71), T: float = 20.0) -> dict
         "compute_s": compute,
         "compile_s": compile_s,
         "float32_vs_float64_speed": compute["float64"] / compute["float32"],
+    }
+
+
+MAP_MODES = (
+    ("float64", "horizon"),
+    ("float64", "fall"),
+    ("float32", "fall"),
+    ("auto", "fall"),
+)
+"""The time-to-map rows: (precision, stop_at); early exit off, then on, then float32 and
+float32 with float64 confirmation."""
+
+
+def time_to_map(counts: tuple[int, int] = (121, 71), T: float = 20.0) -> dict[str, Any]:
+    """Wall seconds (compile included) to the stability map, per controller and mode
+    (`MAP_MODES`), against numba computing every step of the same scenarios in float64.
+
+    Returns, by controller, rows of `precision`, `stop_at`, `wall_s`, `compile_s`,
+    `lane_steps` (steps integrated, against `full_steps`), `confirmed` (auto's float64
+    re-runs) and `verdicts_differ` (of the four verdicts, against the float64 full-horizon
+    map); numba's row where it is installed, else a `skipped` note.
+    """
+    from jaxchair.bench._peers import PEERS
+    from jaxchair.studies.sweep import run_sweep
+
+    out: dict[str, Any] = {"grid": list(counts), "T": T, "controllers": {}}
+    verdicts = ("fell", "diverged", "balanced", "pendulum_overrun")
+    for controller in GRID_CONTROLLERS:
+        rows, reference = [], None
+        for precision, stop_at in MAP_MODES:
+            spec = dataclasses.replace(
+                grid_spec(counts, T, precision), controllers=(controller,), stop_at=stop_at
+            )
+            started = time.perf_counter()
+            ds = run_sweep(spec, progress=False)
+            wall = time.perf_counter() - started
+            got = {v: np.asarray(ds[v].values) for v in verdicts}
+            reference = reference or got
+            rows.append(
+                {
+                    "impl": "jaxchair",
+                    "precision": precision,
+                    "stop_at": stop_at,
+                    "wall_s": wall,
+                    "compile_s": float(ds.attrs["compile_seconds"]),
+                    "lane_steps": int(ds.attrs["lane_steps_last_session"])
+                    + int(ds.attrs.get("float64_lane_steps_last_session", 0)),
+                    "full_steps": spec.n_points * spec.config.n_steps,
+                    "confirmed": int(ds["confirmed_float64"].values.sum())
+                    if "confirmed_float64" in ds
+                    else 0,
+                    "verdicts_differ": int(sum((got[v] != reference[v]).sum() for v in verdicts)),
+                }
+            )
+        rows.append(_numba_map(controller, counts, T, reference, PEERS))
+        out["controllers"][controller] = rows
+    return out
+
+
+def _numba_map(
+    controller: str, counts: tuple[int, int], T: float, reference: dict, peers: Any
+) -> dict[str, Any]:
+    """numba's time-to-map row (every step, float64), or a skipped note."""
+    from jaxchair.bench._peers import SKIP_NOTE
+    from jaxchair.sim import SimConfig
+
+    if peers["numba"].version() is None:
+        return {"impl": "numba", "status": SKIP_NOTE}
+    numba_runner = peers["numba"].load_runner()
+
+    spec = grid_spec(counts, T, "float64")
+    theta = np.repeat(spec.grid[0].values(), counts[1])
+    mass = np.tile(spec.grid[1].values(), counts[0])
+    started = time.perf_counter()
+    run, threads = numba_runner(
+        theta, mass, GRID_OMEGA_D, controller=controller, config=SimConfig(T=T)
+    )
+    metrics = run(spec.config.n_steps)
+    wall = time.perf_counter() - started
+    shape = reference["fell"].shape
+    differ = sum(
+        int((np.asarray(metrics[v]).reshape(shape) != reference[v]).sum()) for v in reference
+    )
+    return {
+        "impl": "numba",
+        "precision": "float64",
+        "stop_at": "horizon",
+        "wall_s": wall,
+        "threads": threads,
+        "full_steps": spec.n_points * spec.config.n_steps,
+        "verdicts_differ": differ,
     }
 
 

@@ -130,6 +130,8 @@ def _sweeps(sw: dict[str, Any]) -> list[str]:
             f"{g['compute_s']['float64']:.1f} s float64, {g['compute_s']['float32']:.1f} s "
             f"float32 ({g['float32_vs_float64_speed']:.2f}x)",
         ]
+    if sw.get("time_to_map"):
+        lines += _time_to_map(sw["time_to_map"])
     if sw.get("memory"):
         m = sw["memory"]
         lines.append(
@@ -137,6 +139,33 @@ def _sweeps(sw: dict[str, Any]) -> list[str]:
             f"{m['chunk_size']}) in a fresh process: peak RSS {m['peak_rss_mib']:.0f} MiB, "
             f"{m['wall_s']:.1f} s, of which compile {m['cold_compile_s']:.2f} s (cold)"
         )
+    return lines
+
+
+def _time_to_map(t: dict[str, Any]) -> list[str]:
+    """The time-to-map rows: per controller, each mode's wall (compile included), steps
+    integrated, float64 confirmations and verdicts unlike the float64 full-horizon map."""
+    lines = [
+        "",
+        f"time to the {t['grid'][0]} x {t['grid'][1]} map, T = {t['T']:g} s (wall, compile "
+        "included; verdicts against float64 with every step):",
+        "",
+        "| controller | impl | precision | stop at | wall s | compile s | steps run | "
+        "float64 re-runs | verdicts differ |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for controller, rows in t["controllers"].items():
+        for r in rows:
+            if "status" in r:
+                lines.append(f"| {controller} | {r['impl']} | skipped ({r['status']}) |||||||")
+                continue
+            steps = r.get("lane_steps") or r["full_steps"]
+            lines.append(
+                f"| {controller} | {r['impl']} | {r['precision']} | {r['stop_at']} | "
+                f"{r['wall_s']:.2f} | {_fmt(r.get('compile_s'), '.2f', 1)} | "
+                f"{steps / r['full_steps']:.0%} | {r.get('confirmed', 0)} | "
+                f"{r['verdicts_differ']} |"
+            )
     return lines
 
 

@@ -21,6 +21,12 @@ TARGETS = {
     "cached_compile_s": ("<= 1 s (a compile again, from the persistent cache)", 1, False),
     "float32_verdicts": (">= 99.5 % same balanced verdict in float32, stability grid", 0.995, True),
     "sweep_peak_rss_gib": ("<= 2 GiB peak RSS of a 10^6-scenario sweep", 2, False),
+    "qsmc_map_vs_numba": (
+        ">= 4x numba (every step) to the QSMC stability map, wall, identical verdicts",
+        4,
+        True,
+    ),
+    "auto_verdicts": ("0 verdicts unlike float64 with precision auto, stability grid", 0, False),
 }
 
 Rows = list[dict[str, Any]]
@@ -150,8 +156,34 @@ def judge_targets(
             "sweep_peak_rss_gib", mem and mem["peak_rss_mib"] / 1024, batch
         ),
     }
+    targets.update(_map_targets(sweeps.get("time_to_map"), batch))
     if g:
         targets["float32_verdicts"]["target"] += f" {g['grid'][0]} x {g['grid'][1]}"
     if mem and mem["samples"] != 1_000_000:
         targets["sweep_peak_rss_gib"]["target"] += f" (here {mem['samples']} scenarios)"
     return targets
+
+
+def _map_targets(t: dict[str, Any] | None, batch: int) -> dict[str, dict[str, Any]]:
+    """The time-to-map targets: QSMC's default map (early exit, float64) against numba's
+    (None where numba is skipped or a verdict differs), and auto's differing verdicts."""
+    ratio = auto = None
+    if t:
+        rows = t["controllers"].get("qsmc", [])
+        mine = next(
+            (r for r in rows if r.get("stop_at") == "fall" and r.get("precision") == "float64"),
+            None,
+        )
+        numba = next((r for r in rows if r["impl"] == "numba" and "wall_s" in r), None)
+        if mine and numba and mine["verdicts_differ"] == 0 and numba["verdicts_differ"] == 0:
+            ratio = numba["wall_s"] / mine["wall_s"]
+        auto = sum(
+            r["verdicts_differ"]
+            for rows in t["controllers"].values()
+            for r in rows
+            if r.get("precision") == "auto"
+        )
+    return {
+        "qsmc_map_vs_numba": judge_target("qsmc_map_vs_numba", ratio, batch),
+        "auto_verdicts": judge_target("auto_verdicts", auto, batch),
+    }

@@ -74,9 +74,14 @@ def confirm(
     `run(controller, points)` computes float64 metrics of the given scenarios, whose
     `points` carry each one's flat index (its noise key)."""
     confirmed = {}
+    n_steps = spec.config.n_steps
     for controller, values in metrics.items():
         flags = untrusted(spec, values)
+        # Longest first (float32's fall time, else the horizon): the re-run's last lanes
+        # then hold short runs, not a few full horizons with every other lane idle.
+        steps = np.where(values["fell"], np.nan_to_num(values["t_fall"]) / spec.config.dt, n_steps)
         index = np.flatnonzero(flags)
+        index = index[np.argsort(-steps[index], kind="stable")]
         for name, v in values.items():
             if v.dtype.kind == "f":
                 values[name] = v.astype(np.float64)

@@ -318,7 +318,8 @@ class Engine:
 
     def compile_lanes(self, controller: str) -> tuple[Any, Any, Any]:
         """The compiled `(start, advance, refill)` of early exit over `lanes_of(controller)`
-        lanes (compiled on first call; timed in `compile_seconds`)."""
+        lanes (compiled on first call; timed in `compile_seconds`); `start` is `refill`
+        of every lane."""
         if controller not in self._lane_fns:
             n, sharding = self.lanes_of(controller), self.sharding_of(controller)
             n_devices = len(self.devices_of(controller))
@@ -339,15 +340,27 @@ class Engine:
             carry = shaped(jax.eval_shape(jax.vmap(fns.start), points))
             take = jax.ShapeDtypeStruct((n,), jnp.bool_, sharding=sharding)
             start = time.perf_counter()
-            self._lane_fns[controller] = (
-                jax.jit(jax.vmap(fns.start), out_shardings=sharding).lower(points).compile(),
+            advance_fn = (
                 jax.jit(lambda c, p: advance((c, p)), out_shardings=sharding)
                 .lower(carry, points)
-                .compile(),
+                .compile()
+            )
+            refill_fn = (
                 jax.jit(jax.vmap(fns.refill), out_shardings=sharding)
                 .lower(carry, points, points, take)
-                .compile(),
+                .compile()
             )
+
+            def first(device_points: dict[str, Any]) -> Any:
+                # Every lane refilled from nothing: one compiled program starts every
+                # scenario, the first lanes' as the later ones'.
+                blank = jax.tree_util.tree_map(
+                    lambda s: jax.device_put(np.zeros(s.shape, s.dtype), sharding), carry
+                )
+                every = jax.device_put(np.ones(n, bool), sharding)
+                return refill_fn(blank, device_points, device_points, every)[0]
+
+            self._lane_fns[controller] = (first, advance_fn, refill_fn)
             self.compile_seconds[controller] = time.perf_counter() - start
         return self._lane_fns[controller]
 

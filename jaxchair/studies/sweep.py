@@ -436,7 +436,9 @@ def _run(
     attrs = _run_attrs(engine, chunk_size, total_chunk_seconds, started, process_count)
     confirmed = None
     if spec.precision == "auto":
-        confirmed, attrs["float64_seconds"] = _confirm_in_float64(spec, points, metrics, engine)
+        confirmed, attrs["float64_seconds"], attrs["float64_lane_steps_last_session"] = (
+            _confirm_in_float64(spec, points, metrics, engine)
+        )
     ds = to_dataset(spec, points, metrics, attrs=attrs, confirmed=confirmed)
     if out_path is not None and process_index == 0:
         save_dataset(ds, out_path / DATASET_FILE)
@@ -445,9 +447,10 @@ def _run(
 
 def _confirm_in_float64(
     spec: SweepSpec, points: dict[str, np.ndarray], metrics: dict, engine: Engine
-) -> tuple[dict[str, np.ndarray], float]:
+) -> tuple[dict[str, np.ndarray], float, int]:
     """`precision = "auto"`: the float32 `metrics` with their untrusted scenarios re-run
-    in float64 (in place); which were, by controller, and the seconds it took."""
+    in float64 (in place); which were, by controller, the seconds it took and the steps
+    its lanes integrated."""
     t0 = time.perf_counter()
     engine64 = Engine(
         dataclasses.replace(spec, precision="float64"), engine.chunk_size, engine.devices
@@ -459,7 +462,7 @@ def _confirm_in_float64(
         return engine64.run(controller, chosen)
 
     confirmed = confirm(spec, points, metrics, run)
-    return confirmed, time.perf_counter() - t0
+    return confirmed, time.perf_counter() - t0, engine64.lane_steps
 
 
 def _stored_chunks(chunks: _Chunks, mine: list[tuple[str, int]]) -> tuple[_Held, list]:

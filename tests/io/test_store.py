@@ -53,6 +53,8 @@ TIMING = (
     "compile_seconds",
     "history",
     "lane_steps_last_session",
+    "float64_seconds",
+    "float64_lane_steps_last_session",
 )
 TUNE = ["tune", "--T", "0.05", "--steps", "1", "--batch", "2", "--validation", "2"]
 TUNE += ["--heldout", "none", "--baseline", "none", "--quiet"]
