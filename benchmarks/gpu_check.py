@@ -8,8 +8,8 @@ Prints, for PM + QSMC (metrics only, the engine `jaxchair sweep` uses):
 - the engine's throughput in scenario-steps/s at batch 2^14 ... 2^20 (one compiled chunk
   each), float64 and float32, with the compile time and the peak device memory;
 - time-to-map: the 121 × 71 stability grid (θ_b0 × Δm_b, T = 20 s) per controller, wall
-  time from spec to dataset, compile included (the engine runs the full horizon: early
-  exit is not built yet);
+  time from spec to dataset, compile included, with early exit off (`stop_at="horizon"`)
+  and on (the default), and the steps the lanes integrated;
 - the device and whether any CPU-only setting applied (scan blocks are CPU-only; the
   wide-vector and host-device flags only concern XLA:CPU).
 
@@ -43,6 +43,7 @@ def throughput(precision: str, n: int, steps: int) -> dict[str, Any]:
         config=jc.SimConfig(T=steps * 1e-3),
         precision=precision,
         chunk_size=n,
+        stop_at="horizon",  # every step computed: a throughput
     )
     devices = jax.devices()
     engine = Engine(spec, n, devices)
@@ -65,7 +66,7 @@ def throughput(precision: str, n: int, steps: int) -> dict[str, Any]:
     }
 
 
-def time_to_map(controller: str, grid: tuple[int, int], T: float) -> dict[str, Any]:
+def time_to_map(controller: str, grid: tuple[int, int], T: float, stop_at: str) -> dict[str, Any]:
     import jaxchair as jc
 
     spec = jc.SweepSpec(
@@ -76,6 +77,7 @@ def time_to_map(controller: str, grid: tuple[int, int], T: float) -> dict[str, A
         ),
         fixed={"omega_d": 10.0},
         config=jc.SimConfig(T=T),
+        stop_at=stop_at,
     )
     start = time.perf_counter()
     ds = jc.run_sweep(spec, progress=False)
@@ -83,7 +85,12 @@ def time_to_map(controller: str, grid: tuple[int, int], T: float) -> dict[str, A
         "controller": controller,
         "grid": list(grid),
         "T": T,
+        "stop_at": stop_at,
         "wall_s": time.perf_counter() - start,
+        "steps_fraction": (
+            int(ds.attrs["lane_steps_last_session"]) or spec.n_points * spec.config.n_steps
+        )
+        / (spec.n_points * spec.config.n_steps),
         "balanced_fraction": float(ds["balanced"].mean()),
     }
 
@@ -123,13 +130,15 @@ def main(argv: list[str] | None = None) -> int:
             )
     grid, T = ((5, 4), 0.5) if args.quick else ((121, 71), 20.0)
     for controller in ("hsmc", "qsmc"):
-        row = time_to_map(controller, grid, T)
-        report["time_to_map"].append(row)
-        print(
-            f"time-to-map {controller} {grid[0]}x{grid[1]}, T = {T:g} s: {row['wall_s']:.1f} s "
-            f"(compile included; balanced {100 * row['balanced_fraction']:.1f} %)",
-            flush=True,
-        )
+        for stop_at in ("horizon", "fall"):
+            row = time_to_map(controller, grid, T, stop_at)
+            report["time_to_map"].append(row)
+            print(
+                f"time-to-map {controller} {grid[0]}x{grid[1]}, T = {T:g} s, stop at {stop_at}: "
+                f"{row['wall_s']:.1f} s (compile included; {100 * row['steps_fraction']:.0f} % "
+                f"of the steps; balanced {100 * row['balanced_fraction']:.1f} %)",
+                flush=True,
+            )
     args.out.write_text(json.dumps(report, indent=1), encoding="utf-8")
     print(f"wrote {args.out}", flush=True)
     return 0

@@ -29,4 +29,11 @@ def test_gpu_check_quick_run_reports_throughput_and_time_to_map(tmp_path):
     assert all(r["scenario_steps_per_s"] > 0 for r in rows)
     # On a CPU the cache-sized scan blocks apply; on a GPU they must not (None there).
     assert all(r["scan_block"] == 512 for r in rows)
-    assert [r["controller"] for r in report["time_to_map"]] == ["hsmc", "qsmc"]
+    maps = report["time_to_map"]
+    assert [(r["controller"], r["stop_at"]) for r in maps] == [
+        ("hsmc", "horizon"),
+        ("hsmc", "fall"),
+        ("qsmc", "horizon"),
+        ("qsmc", "fall"),
+    ]
+    assert all(0 < r["steps_fraction"] <= 1.5 for r in maps)
