@@ -228,7 +228,7 @@ def cached_compile_seconds(spec: Any, controller: str) -> float | None:
     for _ in range(2):  # the first fills the cache should this run's compiles have skipped it
         jax.clear_caches()
         engine = Engine(spec, chunk_size=spec.chunk_size, devices=jax.local_devices())
-        engine.compile(controller)
+        engine.prepare(controller)  # the program a sweep of `spec` runs (early exit's)
         seconds = float(engine.compile_seconds[controller])
     return seconds
 

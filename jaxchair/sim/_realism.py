@@ -147,7 +147,8 @@ class Sensing:
     n ~ N(0, I) drawn from `fold_in(key, k)`: reproducible from the key, independent from
     instant to instant and from scenario to scenario (each has its own key). The draw has
     six entries in the order above whatever the model, so two models share the noise on
-    the states they share. A zero σ leaves its state exactly as it is.
+    the states they share, and is drawn in float64 (where JAX has it) and rounded, so a
+    float32 run reads the float64 run's noise. A zero σ leaves its state exactly as it is.
     """
 
     noise_theta_b: Any = 0.0
@@ -403,7 +404,10 @@ def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairSta
         return state
     n = state.q.shape[-1]
     dtype = state.q.dtype
-    z = jax.random.normal(jax.random.fold_in(sensing.key, step), (6,), dtype=dtype)
+    # Drawn at the widest float JAX has, then rounded: a float32 run sees the float64
+    # run's noise (to rounding), so the two differ by precision, not by realisation.
+    wide = jnp.result_type(float)
+    z = jax.random.normal(jax.random.fold_in(sensing.key, step), (6,), dtype=wide).astype(dtype)
     stds = [jnp.asarray(getattr(sensing, name), dtype) for name in NOISE_NAMES]
 
     def noisy(x: Array, std: list[Array], draw: Array) -> Array:

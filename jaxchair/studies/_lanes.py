@@ -82,6 +82,8 @@ def lane_fns(
                 new, _ = simulator.step(c, scenario, gains)
             if n_steps % steps:  # a lane may reach T inside a segment: it stays there
                 new = _select(c.step < n_steps, new, c)
+            if stop_at == "overrun":  # held where it overran, as a fall is: its numbers so far
+                new = _select(c.metrics.max_abs_theta_p <= config.theta_p_max, new, c)
             return new, None
 
         carry, _ = jax.lax.scan(body, carry, jnp.arange(steps))
@@ -157,7 +159,12 @@ class LaneQueue:
                 self._open.pop(0)
         if not owners:
             return np.zeros(0, int), np.zeros(0, int), {}
-        flat = {k: np.concatenate(v) for k, v in columns.items()}
+        # Host columns in one dtype each (inputs float64, the index int64) whatever a job
+        # gave, so a later job's values are never cast to an earlier one's kind.
+        flat = {
+            k: np.concatenate(v).astype(np.int64 if k == self._index else np.float64)
+            for k, v in columns.items()
+        }
         return np.concatenate(owners), np.concatenate(local), flat
 
     def record(self, owner: np.ndarray, where: np.ndarray, values: dict) -> list[_Job]:
@@ -185,12 +192,13 @@ def run_lanes(
     fns: tuple[Callable, Callable, Callable],
     lanes: int,
     queue: LaneQueue,
-    put: Callable[[np.ndarray], Any],
+    put: Callable[[str | None, np.ndarray], Any],
 ) -> Iterator[tuple[Any, dict[str, np.ndarray], int]]:
     """Run every scenario of `queue` on `lanes` lanes with the compiled `(start, advance,
     refill)`; yield `(key, metrics, segments)` for each job once all its scenarios are
     retired (in the order they finish), `segments` the segments run since the last yield.
-    `put(column)` places a host column of `lanes` values on the devices (its dtype kept)."""
+    `put(name, column)` places the host column of input `name` (None: the refill mask) on
+    the devices, in the dtype the compiled calls take."""
     start, advance, refill = fns
     owner, where, points = queue.take(lanes)
     if not len(owner):
@@ -200,7 +208,7 @@ def run_lanes(
     host = {k: np.pad(v, (0, pad), mode="edge") for k, v in points.items()}
     owner = np.pad(owner, (0, pad), constant_values=IDLE)
     where = np.pad(where, (0, pad))
-    device_points = {k: put(v) for k, v in host.items()}
+    device_points = {k: put(k, v) for k, v in host.items()}
     carry = start(device_points)
     segments = 0
     while (owner != IDLE).any():
@@ -225,5 +233,5 @@ def run_lanes(
             host[k] = host[k].copy()
             host[k][filled] = v
         carry, device_points = refill(
-            carry, device_points, {k: put(v) for k, v in host.items()}, put(take)
+            carry, device_points, {k: put(k, v) for k, v in host.items()}, put(None, take)
         )

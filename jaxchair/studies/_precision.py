@@ -69,25 +69,30 @@ def confirm(
     run: Any,
 ) -> dict[str, np.ndarray]:
     """Re-run in float64 the untrusted scenarios of each controller's float32 `metrics`
-    (replaced in place, every metric then float64); which were confirmed, by controller.
+    (replaced in place, every metric then float64), then those whose grid neighbour's
+    verdict the re-run changed, until none is left; which were re-run, by controller.
 
     `run(controller, points)` computes float64 metrics of the given scenarios, whose
     `points` carry each one's flat index (its noise key)."""
     confirmed = {}
     n_steps = spec.config.n_steps
     for controller, values in metrics.items():
-        flags = untrusted(spec, values)
         # Longest first (float32's fall time, else the horizon): the re-run's last lanes
         # then hold short runs, not a few full horizons with every other lane idle.
         steps = np.where(values["fell"], np.nan_to_num(values["t_fall"]) / spec.config.dt, n_steps)
-        index = np.flatnonzero(flags)
-        index = index[np.argsort(-steps[index], kind="stable")]
         for name, v in values.items():
             if v.dtype.kind == "f":
                 values[name] = v.astype(np.float64)
-        if index.size:
+        done = np.zeros(len(steps), bool)
+        flags = untrusted(spec, values)
+        while (flags & ~done).any():
+            index = np.flatnonzero(flags & ~done)
+            index = index[np.argsort(-steps[index], kind="stable")]
             again = run(controller, {k: v[index] for k, v in points.items()}, index)
             for name, v in again.items():
                 values[name][index] = v
-        confirmed[controller] = flags
+            done[index] = True
+            # A verdict float64 changed may now differ from a trusted neighbour's.
+            flags = done | (_neighbours_disagree(spec, values) if spec.grid else done)
+        confirmed[controller] = done
     return confirmed

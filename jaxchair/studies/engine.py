@@ -21,9 +21,7 @@ from jaxchair.io._files import gains_to_dict
 from jaxchair.physics._params import PARAM_NAMES, TABLE_2
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._loop import cast_floats, closed_loop, make_scenario, simulate
-from jaxchair.sim._metrics import (
-    METRIC_NAMES,
-)
+from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS, METRIC_NAMES
 from jaxchair.sim._realism import realism_objects, sensing_key
 from jaxchair.studies._lanes import LaneQueue, lane_fns, run_lanes, segment_steps
 from jaxchair.studies.spec import SweepSpec
@@ -231,8 +229,8 @@ class Engine:
         self._shardings: dict[str, Any] = {}
         self.compile_seconds: dict[str, float] = {}
         self.lane_steps = 0
-        """Steps the lanes have integrated (early exit), idle and retired lanes' included:
-        against `n_steps` per scenario, what early exit saved."""
+        """Steps integrated, idle lanes' and a chunk's padding included: against `n_steps`
+        per scenario, what early exit saved."""
 
     @property
     def early_exit(self) -> bool:
@@ -248,6 +246,11 @@ class Engine:
         (at most a chunk); on other devices a chunk, which they need to be full."""
         devices = self.devices_of(controller)
         if self._lanes is not None:
+            if self._lanes < 1 or self._lanes % len(devices):
+                raise ValueError(
+                    f"engine: lanes must be a positive multiple of the {len(devices)} "
+                    f"devices {controller!r} runs on, got {self._lanes}"
+                )
             return self._lanes
         if devices[0].platform != "cpu":
             return self.chunk_size
@@ -390,8 +393,8 @@ class Engine:
         sharding = self.sharding_of(controller)
         dtype = _dtype(self.spec)
 
-        def put(v: np.ndarray) -> Any:
-            kind = {"b": np.bool_, "i": np.int32}.get(v.dtype.kind, dtype)
+        def put(name: str | None, v: np.ndarray) -> Any:
+            kind = np.bool_ if name is None else np.int32 if name == INDEX else dtype
             return jax.device_put(np.asarray(v, dtype=kind), sharding)
 
         queue = LaneQueue(jobs, INDEX if self.spec.has_noise else None)
@@ -399,9 +402,8 @@ class Engine:
         lanes = self.lanes_of(controller)
         for key, metrics, segments in run_lanes(fns, lanes, queue, put):
             self.lane_steps += segments * lanes * self.segment
-            now = time.perf_counter()
-            yield key, metrics, now - t0
-            t0 = now
+            yield key, metrics, time.perf_counter() - t0
+            t0 = time.perf_counter()  # the caller's work on the job (saving it) not counted
 
     def run(
         self, controller: str, points: dict[str, np.ndarray], start: int = 0
@@ -413,9 +415,13 @@ class Engine:
         last one padded, then trimmed).
         """
         n = len(next(iter(points.values())))
+        dtype = _dtype(self.spec)
         if self.early_exit:
             if n == 0:
-                return {name: np.zeros(0) for name in METRIC_NAMES}
+                return {
+                    m: np.zeros(0, bool if m in METRIC_FLAG_MEANINGS else dtype)
+                    for m in METRIC_NAMES
+                }
             ((_, metrics, _),) = self.stream(controller, [(None, points, start)])
             return metrics
         if n > self.chunk_size:
@@ -429,7 +435,6 @@ class Engine:
             ]
             return {name: np.concatenate([p[name] for p in parts]) for name in METRIC_NAMES}
         pad = self.chunk_size - n
-        dtype = _dtype(self.spec)
         sharding = self.sharding_of(controller)
         points = dict(points)
         if self.spec.has_noise and INDEX not in points:
@@ -441,4 +446,5 @@ class Engine:
 
         batch = {k: put(k, v) for k, v in points.items()}
         metrics = self.compile(controller)(batch)
+        self.lane_steps += self.chunk_size * self.spec.config.n_steps
         return {name: np.asarray(getattr(metrics, name))[:n] for name in METRIC_NAMES}

@@ -302,6 +302,8 @@ def run_sweep(
     devices = list(devices) if devices is not None else jax.local_devices()
     chunk_size = default_chunk_size(spec, len(devices))
     check_sweep_memory(spec, chunk_size)
+    if spec.precision == "auto":
+        _check_auto(spec, chunk_size, process_count)
     if progress:  # the size of the job, before any of it is done (a mistyped size shows)
         steps = spec.config.n_steps
         work = spec.n_points * len(spec.controllers) * steps
@@ -421,7 +423,8 @@ def _run(
 ) -> Any:
     """`run_sweep` once its folder is ready (and locked): compute, assemble, save."""
     n_chunks = -(-spec.n_points // chunk_size)
-    # Controllers interleaved, so progress and ETA reflect the mix of fast and slow ones.
+    # Controllers interleaved across processes, so each gets a mix of fast and slow ones;
+    # a process computes its own chunks controller by controller (`_compute_chunks`).
     jobs = [(c, i) for i in range(n_chunks) for c in spec.controllers]
     mine = jobs[process_index::process_count]
     chunks = _Chunks.of(spec, points, chunk_size, engine, out_path)
@@ -443,6 +446,21 @@ def _run(
     if out_path is not None and process_index == 0:
         save_dataset(ds, out_path / DATASET_FILE)
     return ds
+
+
+def _check_auto(spec: SweepSpec, chunk_size: int, process_count: int) -> None:
+    """Refuse a `precision = "auto"` sweep that cannot confirm in float64 here."""
+    if not jax.config.jax_enable_x64:
+        raise ValueError(
+            "sweep spec: precision auto confirms in float64, which needs "
+            'jax.config.update("jax_enable_x64", True) (the command line sets it)'
+        )
+    if process_count > 1:
+        raise ValueError(
+            "sweep spec: precision auto confirms on one process; run a multi-process "
+            "sweep in float64 or float32"
+        )
+    check_sweep_memory(dataclasses.replace(spec, precision="float64"), chunk_size)
 
 
 def _confirm_in_float64(

@@ -182,8 +182,24 @@ def test_run_bench_quick_is_json_and_all_agree():
     assert grid["agree_fraction"] == 1 - grid["differ"] / grid["scenarios"]
     assert memory["samples"] == 2000 and memory["peak_rss_mib"] > 50
     assert memory["cold_compile_s"] > 0 and memory["balanced"] > 0
-    for name in ("first_compile_s", "float32_verdicts", "sweep_peak_rss_gib"):
+    for name in ("first_compile_s", "float32_verdicts", "sweep_peak_rss_gib", "auto_verdicts"):
         assert result["targets"][name]["measured"] is not None, name
+    # Time to the map: every mode of both controllers, early exit and auto verdict-equal
+    # to the full horizon in float64; numba's row where it is installed.
+    maps = result["sweeps"]["time_to_map"]["controllers"]
+    for controller, rows in maps.items():
+        modes = [(r["precision"], r["stop_at"]) for r in rows if r["impl"] == "jaxchair"]
+        assert modes == [
+            ("float64", "horizon"),
+            ("float64", "fall"),
+            ("float32", "fall"),
+            ("auto", "fall"),
+        ]
+        for r in rows:
+            if r["impl"] == "jaxchair" and r["precision"] != "float32":
+                assert r["verdicts_differ"] == 0 and r["wall_s"] > 0, (controller, r)
+        assert rows[-1]["impl"] == "numba"
+    assert "time to the 11 x 7 map" in format_table(result)
     table = format_table(result)
     assert "jaxchair" in table and "numpy" in table and "scen-steps/s" in table
     assert "paired by round" in table and "stability grid 11 x 7" in table

@@ -102,6 +102,9 @@ def test_overrun_stops_with_its_numbers_up_to_the_overrun():
     assert _equal(calm, {m: v[~over] for m, v in full.items()}) == []
     for name in ("energy_w", "energy_p", "peak_abs_tau_w", "max_abs_theta_p"):
         assert np.all(stopped[name][over] <= full[name][over])
+    # Held at the overrun: the numbers do not depend on where segments end.
+    other = Engine(spec, spec.n_points, jax.devices()[:1], lanes=4, segment=300)
+    assert _equal(other.run("qsmc", points), stopped) == []
 
 
 def test_jobs_in_any_order_give_the_same_chunks():
@@ -163,3 +166,29 @@ def test_segment_steps_divides_the_horizon_where_it_can():
     assert segment_steps(300) == 300
     assert 20011 % segment_steps(20011) != 0  # a prime: lanes past T are held still
     assert segment_steps(1500, 1000) == 750
+
+
+def test_inputs_of_any_numeric_kind_are_cast_by_name():
+    """Integer axis values and a float or unsigned scenario index (read back from a
+    dataset, say) are cast to what the compiled lanes take, as the full-horizon path does."""
+    spec = _spec("qsmc", REALISM)
+    engine = Engine(spec, 8, jax.devices()[:1], lanes=4, segment=100)
+    as_float = engine.run(
+        "qsmc",
+        {
+            "theta_b0": np.array([0.0, 1.0]) * 0,
+            "delta_m_b": np.array([0.0, 10.0]),
+            "scenario_index": np.array([3.0, 5.0]),
+        },
+    )
+    as_int = engine.run(
+        "qsmc",
+        {
+            "theta_b0": np.array([0, 0]),
+            "delta_m_b": np.array([0, 10]),
+            "scenario_index": np.array([3, 5], np.uint32),
+        },
+    )
+    assert _equal(as_float, as_int) == []
+    with pytest.raises(ValueError, match="lanes must be a positive multiple"):
+        Engine(spec, 8, jax.devices()[:1], lanes=0).lanes_of("qsmc")

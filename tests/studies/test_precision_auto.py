@@ -28,7 +28,9 @@ def _compare(auto, full) -> None:
 
 def test_auto_on_a_small_grid_with_noise(tmp_path):
     spec = dataclasses.replace(
-        grid_spec((15, 5), 3.0, "auto"), realism=Realism(noise_theta_b=0.002, tau_w_max=80.0)
+        grid_spec((15, 5), 3.0, "auto"),
+        controllers=("qsmc",),
+        realism=Realism(noise_theta_b=0.002, tau_w_max=80.0),
     )
     auto = run_sweep(spec, out=tmp_path / "auto")
     full = run_sweep(dataclasses.replace(spec, precision="float64"))
@@ -73,3 +75,26 @@ def test_auto_is_verdict_equal_to_float64_on_the_stability_grid():
     """The issue's 121 x 71 grid at T = 20 s, both controllers (docs/sweeps.md)."""
     spec = grid_spec((121, 71), 20.0, "auto")
     _compare(run_sweep(spec), run_sweep(dataclasses.replace(spec, precision="float64")))
+
+
+def test_float32_and_float64_runs_draw_the_same_noise():
+    """The noise is drawn at float64 and rounded, so auto's two passes of a noisy scenario
+    differ by precision, not by realisation."""
+    import jax.numpy as jnp
+
+    from jaxchair.physics._model import ChairState
+    from jaxchair.sim._realism import Sensing, measure
+
+    sensing = Sensing(noise_theta_b=0.01, noise_dtheta_w=0.1, key=7)
+    reads = []
+    for dtype in (jnp.float64, jnp.float32):
+        state = ChairState(q=jnp.zeros(3, dtype), dq=jnp.zeros(3, dtype))
+        reads.append(np.asarray(measure(state, sensing, jnp.int32(11)).q, np.float64))
+    assert reads[0][0] != 0
+    np.testing.assert_allclose(reads[1], reads[0], rtol=1e-6)
+
+
+def test_auto_refuses_several_processes(tmp_path):
+    spec = grid_spec((3, 2), 0.1, "auto")
+    with pytest.raises(ValueError, match="confirms on one process"):
+        run_sweep(spec, out=tmp_path / "s", process_count=2, process_index=0)
