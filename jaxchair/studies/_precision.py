@@ -23,7 +23,9 @@ pitch of upright runs by at most 0.32 % of the fall angle, but HSMC has near-mis
 pitch peaks 2.2 % below it (docs/sweeps.md, "Mixed precision"). A fall's largest pitch is
 the fall angle itself, so every float32 fall is checked."""
 
-VERDICTS = ("fell", "balanced", "pendulum_overrun", "diverged")
+
+GRID_VERDICTS = ("fell", "balanced", "pendulum_overrun")
+"""The verdicts a grid neighbour is compared in (a divergence is a fall)."""
 
 
 def _near(value: np.ndarray, threshold: float) -> np.ndarray:
@@ -49,7 +51,7 @@ def untrusted(spec: SweepSpec, metrics: dict[str, np.ndarray]) -> np.ndarray:
 def _neighbours_disagree(spec: SweepSpec, metrics: dict[str, np.ndarray]) -> np.ndarray:
     """Grid scenarios with a neighbour (one step along any axis) of another verdict."""
     shape = tuple(a.count for a in spec.grid)
-    verdict = sum(metrics[v].astype(np.int8) << i for i, v in enumerate(VERDICTS[:3]))
+    verdict = sum(metrics[v].astype(np.int8) << i for i, v in enumerate(GRID_VERDICTS))
     verdict = verdict.reshape(shape)
     out = np.zeros(shape, bool)
     for axis in range(len(shape)):
@@ -93,6 +95,6 @@ def confirm(
                 values[name][index] = v
             done[index] = True
             # A verdict float64 changed may now differ from a trusted neighbour's.
-            flags = done | (_neighbours_disagree(spec, values) if spec.grid else done)
+            flags = _neighbours_disagree(spec, values) if spec.grid else done
         confirmed[controller] = done
     return confirmed

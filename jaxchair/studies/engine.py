@@ -42,8 +42,9 @@ def _dtype(spec: SweepSpec) -> Any:
     return jnp.float64 if spec.precision == "float64" else jnp.float32
 
 
-def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Callable[[dict], tuple]]:
-    """`(simulator, point -> (scenario, gains))` of one lane of `controller_name`'s batch.
+def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Any, Callable[[dict], tuple]]:
+    """`(model, controller, point -> (scenario, gains))` of one lane of `controller_name`'s
+    batch.
 
     `point` maps each swept input name to one scenario's value (and, where the spec has
     noise, `scenario_index` to its flat index, which sets its noise key); everything else
@@ -91,15 +92,13 @@ def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Callable[[dict
         )
         return scenario, cast_floats(gains, dtype)
 
-    return closed_loop(model, controller, spec.config), scenario_of
+    return model, controller, scenario_of
 
 
 def batch_metrics_fn(spec: SweepSpec, controller_name: str) -> Callable[[dict[str, Any]], Any]:
     """`points -> Metrics` for one controller: the vmapped full-horizon metrics-only rollout
     (not jitted), `simulate` itself on every lane (`lane_run` says what `points` holds)."""
-    controller = get_controller(controller_name)
-    model = get_model(DEFAULT_MODEL[controller_name], motor_reaction=spec.realism.motor_reaction)
-    _, scenario_of = lane_run(spec, controller_name)
+    model, controller, scenario_of = lane_run(spec, controller_name)
 
     def one(point: dict[str, Any]):
         scenario, gains = scenario_of(point)
@@ -192,6 +191,13 @@ def blocked(fn: Callable[[Any], Any], n: int, n_devices: int, block: int) -> Cal
         )
 
     return run
+
+
+def _shaped(tree: Any, sharding: Any) -> Any:
+    """`tree`'s shapes and dtypes, placed with `sharding` (what `jit(...).lower` takes)."""
+    return jax.tree_util.tree_map(
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), tree
+    )
 
 
 LANE_BLOCKS = 2
@@ -293,16 +299,10 @@ class Engine:
                 ),
                 out_shardings=sharding,
             )
-            example = {
-                k: jax.ShapeDtypeStruct((self.chunk_size,), _dtype(self.spec), sharding=sharding)
-                for k in self.spec.axes
-            }
-            if self.spec.has_noise:
-                example[INDEX] = jax.ShapeDtypeStruct(
-                    (self.chunk_size,), jnp.int32, sharding=sharding
-                )
             start = time.perf_counter()
-            self._fns[controller] = fn.lower(example).compile()
+            self._fns[controller] = fn.lower(
+                _shaped(self._example(self.chunk_size), sharding)
+            ).compile()
             self.compile_seconds[controller] = time.perf_counter() - start
         return self._fns[controller]
 
@@ -326,7 +326,8 @@ class Engine:
         if controller not in self._lane_fns:
             n, sharding = self.lanes_of(controller), self.sharding_of(controller)
             n_devices = len(self.devices_of(controller))
-            simulator, scenario_of = lane_run(self.spec, controller)
+            model, ctrl, scenario_of = lane_run(self.spec, controller)
+            simulator = closed_loop(model, ctrl, self.spec.config)
             fns = lane_fns(
                 simulator, scenario_of, self.spec.config, self.spec.stop_at, self.segment
             )
@@ -334,13 +335,8 @@ class Engine:
                 lambda args: jax.vmap(fns.advance)(*args), n, n_devices, self._block(controller, n)
             )
 
-            def shaped(tree: Any) -> Any:
-                return jax.tree_util.tree_map(
-                    lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding), tree
-                )
-
-            points = shaped(self._example(n))
-            carry = shaped(jax.eval_shape(jax.vmap(fns.start), points))
+            points = _shaped(self._example(n), sharding)
+            carry = _shaped(jax.eval_shape(jax.vmap(fns.start), points), sharding)
             take = jax.ShapeDtypeStruct((n,), jnp.bool_, sharding=sharding)
             start = time.perf_counter()
             advance_fn = (
@@ -368,10 +364,17 @@ class Engine:
         return self._lane_fns[controller]
 
     def _example(self, n: int) -> dict[str, Any]:
+        """The shapes of a batch of `n` scenarios' inputs (`put` casts to these dtypes)."""
         example = {k: jax.ShapeDtypeStruct((n,), _dtype(self.spec)) for k in self.spec.axes}
         if self.spec.has_noise:
             example[INDEX] = jax.ShapeDtypeStruct((n,), jnp.int32)
         return example
+
+    def _put(self, name: str | None, v: np.ndarray, sharding: Any) -> Any:
+        """Input column `name` (None: a refill mask) on the devices, in the dtype the
+        compiled calls take (`_example`): the index int32, a mask bool, inputs the spec's."""
+        kind = np.bool_ if name is None else np.int32 if name == INDEX else _dtype(self.spec)
+        return jax.device_put(np.asarray(v, dtype=kind), sharding)
 
     def stream(
         self, controller: str, jobs: Iterable[tuple[Any, dict[str, np.ndarray], int]]
@@ -391,15 +394,13 @@ class Engine:
             return
         fns = self.compile_lanes(controller)
         sharding = self.sharding_of(controller)
-        dtype = _dtype(self.spec)
-
-        def put(name: str | None, v: np.ndarray) -> Any:
-            kind = np.bool_ if name is None else np.int32 if name == INDEX else dtype
-            return jax.device_put(np.asarray(v, dtype=kind), sharding)
-
         queue = LaneQueue(jobs, INDEX if self.spec.has_noise else None)
         t0 = time.perf_counter()
         lanes = self.lanes_of(controller)
+
+        def put(name: str | None, v: np.ndarray) -> Any:
+            return self._put(name, v, sharding)
+
         for key, metrics, segments in run_lanes(fns, lanes, queue, put):
             self.lane_steps += segments * lanes * self.segment
             yield key, metrics, time.perf_counter() - t0
@@ -439,12 +440,10 @@ class Engine:
         points = dict(points)
         if self.spec.has_noise and INDEX not in points:
             points[INDEX] = np.arange(start, start + n)
-
-        def put(k: str, v: np.ndarray) -> Any:
-            v = np.asarray(v, dtype=np.int32 if k == INDEX else dtype)
-            return jax.device_put(np.pad(v, (0, pad), mode="edge"), sharding)
-
-        batch = {k: put(k, v) for k, v in points.items()}
+        batch = {
+            k: self._put(k, np.pad(np.asarray(v), (0, pad), mode="edge"), sharding)
+            for k, v in points.items()
+        }
         metrics = self.compile(controller)(batch)
         self.lane_steps += self.chunk_size * self.spec.config.n_steps
         return {name: np.asarray(getattr(metrics, name))[:n] for name in METRIC_NAMES}
