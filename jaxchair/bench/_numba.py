@@ -19,8 +19,9 @@ from typing import Any
 import numpy as np
 
 from jaxchair.bench._numpy import PAIRINGS, controller_gains, model_coeffs
+from jaxchair.bench._numpy_metrics import with_verdicts
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import METRIC_NAMES
+from jaxchair.sim._metrics import ACCUMULATED_NAMES
 
 _BOOLEANS = ("fell", "diverged", "balanced", "pendulum_overrun")
 # Each controller's gains in the kernel's order (`_numba_kernels.C1` .. `G6`).
@@ -70,7 +71,7 @@ def numba_runner(
     g = controller_gains(controller, None, f64)
     gain_vec = np.array([float(g[name]) for name in _GAIN_ORDER[controller]])
     cfg = np.array([float(getattr(config, name)) for name in kernels.CONFIG])
-    assert kernels.N_OUTPUTS == len(METRIC_NAMES)
+    assert kernels.N_OUTPUTS == len(ACCUMULATED_NAMES)
 
     def run(n_steps: int) -> dict[str, np.ndarray]:
         out = np.empty((kernels.N_OUTPUTS, n))
@@ -86,10 +87,11 @@ def numba_runner(
             config.control_every,
             out,
         )
-        return {
+        accumulated = {
             name: out[j].astype(bool) if name in _BOOLEANS else out[j]
-            for j, name in enumerate(METRIC_NAMES)
+            for j, name in enumerate(ACCUMULATED_NAMES)
         }
+        return with_verdicts(accumulated, omega_d, config)
 
     import numba  # loaded with the kernels
 

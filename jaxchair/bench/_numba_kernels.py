@@ -29,7 +29,8 @@ C1, C2, G3, G4, G5, G6 = range(6)
 # The config vector (`SimConfig`'s floats).
 CONFIG = ("dt", "theta_fall", "theta_p_max", "balance_theta_b", "balance_dtheta_b")
 DT, THETA_FALL, THETA_P_MAX, BAL_B, BAL_DB = range(len(CONFIG))
-# The output has one row per metric, in `jaxchair.sim.METRIC_NAMES` order (booleans 0 / 1);
+# The output has one row per accumulated metric, in `jaxchair.sim._metrics.ACCUMULATED_NAMES`
+# order (booleans 0 / 1; the judged ones are added by `with_verdicts`);
 # a row out of place fails the bench's agreement check, which then refuses the kernel.
 N_OUTPUTS = 21
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import METRIC_NAMES
+from jaxchair.sim._metrics import ACCUMULATED_NAMES, METRIC_NAMES, verdict_margins
 
 State = list[np.ndarray]  # [q_0, .., q_{n-1}, dq_0, .., dq_{n-1}], each of shape (n_scenarios,)
 Accumulator = dict[str, np.ndarray]  # running sums and extrema, as `MetricsAccumulator`
@@ -138,5 +138,29 @@ def metrics_finalize(
         "min_abs_det": np.where(np.isinf(acc["min_abs_det"]), np.nan, acc["min_abs_det"]),
         "saturated_fraction": np.zeros_like(acc["energy_w"]),  # no torque limits here
     }
-    assert tuple(out) == METRIC_NAMES
-    return {k: np.asarray(v) for k, v in out.items()}
+    assert tuple(out) == ACCUMULATED_NAMES
+    return with_verdicts(out, omega_d, config)
+
+
+def with_verdicts(
+    out: dict[str, Any], omega_d: np.ndarray, config: SimConfig
+) -> dict[str, np.ndarray]:
+    """The accumulated metrics `out` with SPEC's judged ones (`tracking`, the margins)
+    added by the library's definitions, in `METRIC_NAMES` order; the peers have no torque
+    limits and no invalid inputs."""
+    judged = verdict_margins(
+        out["fell"],
+        out["diverged"],
+        out["max_abs_theta_b"],
+        out["max_abs_theta_p"],
+        out["final_theta_b"],
+        out["final_dtheta_b"],
+        out["final_speed_error"],
+        omega_d,
+        np.zeros_like(out["energy_w"]),
+        config,
+        xp=np,
+    )
+    judged["invalid_input"] = np.zeros_like(out["fell"])
+    full = {**out, **{k: v for k, v in judged.items() if k not in out}}
+    return {k: np.asarray(full[k]) for k in METRIC_NAMES}

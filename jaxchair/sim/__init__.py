@@ -21,7 +21,15 @@ from jaxchair.sim._loop import (
     make_scenario,
     simulate,
 )
-from jaxchair.sim._metrics import METRIC_NAMES, Metrics, metrics_to_python
+from jaxchair.sim._metrics import (
+    METRIC_NAMES,
+    TRACKING_ABS,
+    TRACKING_REL,
+    Metrics,
+    metrics_to_python,
+    verdict_margins,
+    void_invalid,
+)
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
@@ -45,6 +53,8 @@ __all__ = [
     "PAPER_CASES",
     "PUSH_NAMES",
     "REALISM_FIELDS",
+    "TRACKING_ABS",
+    "TRACKING_REL",
     "Actuators",
     "Metrics",
     "Push",
@@ -66,4 +76,6 @@ __all__ = [
     "rk4_step",
     "sensing_key",
     "simulate",
+    "verdict_margins",
+    "void_invalid",
 ]

@@ -277,14 +277,19 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
         )
 
-    def actuate(actuator: Stage | None, carry: SimCarry, torques: Array, tick: Tick):
+    def actuate(
+        actuator: Stage | None, carry: SimCarry, torques: Array, tick: Tick, scenario: Scenario
+    ):
         """The actuator path: what drives the plant over the step, the torque sampled at
-        its start, whether a limit was exceeded at a control instant, the path's state."""
+        its start, at a control instant whether a limit was exceeded and by how much, the
+        path's state."""
         if actuator is None:
             return torques, torques, None, None
         out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
+        limits = scenario.actuators.limits(torques.shape[-1], torques.dtype)
+        ratio = jnp.max(jnp.abs(torques) / limits)  # 0 where the limits are inf
         # Counted at control instants only (a held command is not a new sample).
-        saturated = (carry.step % every == 0, out.exceeded)
+        saturated = (carry.step % every == 0, out.exceeded, ratio)
         return out.stages, out.stages[0], saturated, actuator_state
 
     def step(carry: SimCarry, scenario: Scenario, gains: Any) -> tuple[SimCarry, dict]:
@@ -303,7 +308,9 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         # it, which differs with and without actuators: "off" actuators (inf limits, zero
         # lag) then reproduce the paper's loop bit for bit, not only to rounding.
         torques = jax.lax.optimization_barrier(torques)
-        drive, sampled, saturated, actuator_state = actuate(actuator, carry, torques, tick)
+        drive, sampled, saturated, actuator_state = actuate(
+            actuator, carry, torques, tick, scenario
+        )
         pushes = None
         if scenario.push is not None:  # at RK4's stage instants: a known function of time
             pushes = tuple(push_at(scenario.push, s) for s in (t, t + dt / 2, t + dt))
