@@ -1,4 +1,5 @@
-"""`jaxchair boundary`: where `balanced` changes along one axis, by bisection per line."""
+"""`jaxchair boundary`: where `balanced` (or `tracking`) changes along one axis, by
+bisection per line."""
 
 from __future__ import annotations
 
@@ -29,6 +30,13 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--tol", type=finite_float, required=True, metavar="VALUE", help="bisection tolerance"
+    )
+    p.add_argument(
+        "--verdict",
+        choices=("balanced", "tracking"),
+        default="balanced",
+        help="what the boundary separates: balanced (default), or tracking (balanced and "
+        "at the commanded speed)",
     )
     _options.add_folder_options(p, DEFAULT_BOUNDARY_DIR)
     p.set_defaults(run=run)
@@ -68,7 +76,9 @@ def _compute(args: argparse.Namespace, spec: Any) -> Any:
     start = time.perf_counter()
     with FolderLock(args.out, "jaxchair boundary"):
         clean(args.out, boundary_inventory(), results=False)  # a killed run's temp files
-        ds = find_boundary(spec, search=args.search, tol=args.tol, progress=not args.quiet)
+        ds = find_boundary(
+            spec, search=args.search, tol=args.tol, verdict=args.verdict, progress=not args.quiet
+        )
         save_dataset(ds, args.out / "boundary.nc")
         lines = [d for d in spec.axes if d != args.search]
         if len(lines) == 1:

@@ -35,7 +35,22 @@ from jaxchair.studies.spec import LONG_NAMES, UNITS, GridAxis, SweepSpec
 from jaxchair.studies.sweep import run_sweep
 
 INDICATOR = "balanced"
+"""The verdict a boundary separates by default."""
+VERDICTS = ("balanced", "tracking")
+"""The verdicts a boundary can separate (SPEC: `tracking` is balanced and at speed)."""
 TRANSITION_DIM = "transition"
+
+
+def check_verdict(verdict: Any) -> str:
+    """`verdict` if a boundary can separate it, else a `ValueError` naming the choices."""
+    if verdict not in VERDICTS:
+        raise ValueError(f"boundary: verdict {verdict!r} is not one of {', '.join(VERDICTS)}")
+    return verdict
+
+
+def _verdict_of(ds: Any) -> str:
+    """The verdict a boundary dataset separates (`balanced` for files before the choice)."""
+    return ds.attrs.get("verdict", INDICATOR)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -180,16 +195,19 @@ def locate_transitions(
     )
 
 
-def sweep_transitions(ds: Any, search: str, controller: str) -> Transitions:
-    """The transitions of `balanced` a grid sweep shows along `search`, without bisection:
+def sweep_transitions(
+    ds: Any, search: str, controller: str, verdict: str = INDICATOR
+) -> Transitions:
+    """The transitions of a verdict a grid sweep shows along `search`, without bisection:
     each bracket is two neighbouring grid points (`boundary` their midpoint).
 
     Arguments:
     - `ds`: a grid sweep dataset (`run_sweep`, or `find_boundary`'s coarse part).
     - `search`: the grid axis the lines run along; the other grid axes give the lines.
     - `controller`: which controller's outcomes.
+    - `verdict`: `"balanced"` (default) or `"tracking"`.
     """
-    inside = ds[INDICATOR].sel(controller=controller)
+    inside = ds[check_verdict(verdict)].sel(controller=controller)
     if search not in inside.dims:
         raise ValueError(
             f"boundary: {search!r} is not a grid axis of the dataset; axes: "
@@ -264,10 +282,10 @@ def compare_to_sweep(ds: Any, sweep: Any, controller: str) -> dict[str, Any]:
 def _compare(ds: Any, sweep: Any, controller: str) -> _Comparison:
     """Check that the sweep covers the boundary's lines, then set each line's transitions
     and `balanced` at each sweep point beside the sweep's."""
-    search = ds.attrs["search_axis"]
-    grid = sweep_transitions(sweep, search, controller)
+    search, verdict = ds.attrs["search_axis"], _verdict_of(ds)
+    grid = sweep_transitions(sweep, search, controller, verdict)
     sub = ds.sel(controller=controller)
-    inside = sweep[INDICATOR].sel(controller=controller)
+    inside = sweep[verdict].sel(controller=controller)
     line_names = [d for d in inside.dims if d != search]
     if sorted(line_names) != sorted(d for d in sub["boundary"].dims if d != TRANSITION_DIM):
         raise ValueError(f"boundary: the sweep's line axes {line_names} differ from the boundary's")
@@ -290,7 +308,7 @@ def _compare(ds: Any, sweep: Any, controller: str) -> _Comparison:
     diff = np.where(
         same[:, None], np.abs(0.5 * (lower + upper)[:, :k] - grid.boundary[:, :k]), np.nan
     )
-    start = sub[INDICATOR].sel({search: first}).transpose(*line_names).values.reshape(n_lines)
+    start = sub[verdict].sel({search: first}).transpose(*line_names).values.reshape(n_lines)
     flips = (lower[:, :, None] < values[None, None, :]).sum(axis=1)  # NaN compares False
     implied = start[:, None] ^ (flips % 2 == 1)
     in_bracket = np.any((lower[:, :, None] <= values) & (values <= upper[:, :, None]), axis=1)
@@ -320,7 +338,7 @@ def _disagreements(
         for i, t in zip(*np.nonzero(c.diff > resolution), strict=True)
     ]
     wrong = [
-        {**where(i), c.search: float(c.values[j]), INDICATOR: bool(c.observed[i, j])}
+        {**where(i), c.search: float(c.values[j]), "inside": bool(c.observed[i, j])}
         for i, j in zip(*np.nonzero(c.checked & (c.implied != c.observed)), strict=True)
     ]
     return wide, wrong
@@ -414,10 +432,11 @@ def find_boundary(
     search: str,
     tol: float,
     *,
+    verdict: str = INDICATOR,
     progress: bool = False,
     devices: list[Any] | None = None,
 ) -> Any:
-    """The boundary of the balanced region along one axis of a grid, by bisection.
+    """The boundary of the region where a verdict holds along one axis, by bisection.
 
     Arguments:
     - `spec`: a grid `SweepSpec`; its grid is the coarse scan, and every other setting
@@ -427,42 +446,52 @@ def find_boundary(
     - `search`: the grid axis to search along (e.g. `"delta_m_b"`); the other grid axes
       give the lines (every combination of their values).
     - `tol`: largest final bracket width, in the search axis's units (> 0).
+    - `verdict`: what the boundary separates: `"balanced"` (default, the paper's question)
+      or `"tracking"` (balanced and at the commanded speed, SPEC).
     - `progress`: progress bars on stderr.
     - `devices`: JAX devices to shard each batch over; default the local devices.
 
     Returns the coarse sweep's `xarray.Dataset` (every SPEC metric over the spec's grid,
     as `run_sweep(spec)` gives it, so `plot_stability_map` draws it) with, over
     `(controller, *line axes, transition)`: `boundary` (bracket midpoint, within `tol / 2`
-    of a crossing of `balanced`, NaN-padded), `boundary_lower`, `boundary_upper` (the
-    final bracket, both simulated) and `balanced_below` (`balanced` at `boundary_lower`);
+    of a crossing of the verdict, NaN-padded), `boundary_lower`, `boundary_upper` (the
+    final bracket, both simulated) and `{verdict}_below` (the verdict at `boundary_lower`,
+    e.g. `balanced_below`);
     over `(controller, *line axes)`: `n_transitions` and `may_have_missed`. Attributes:
-    `search_axis`, `tol`, `bisection_iterations`, `n_simulations` (coarse + bisection, all
+    `search_axis`, `verdict`, `tol`, `bisection_iterations`, `n_simulations` (coarse + bisection, all
     controllers), `n_simulations_coarse`, `n_simulations_bisection`,
     `grid_equivalent_simulations` (a grid of spacing `tol` along the same lines) and
     timings. Transitions narrower than the coarse spacing can be missed (module docstring).
     """
     axis, tol = check_boundary(spec, search, tol)
+    verdict = check_verdict(verdict)
     started = time.perf_counter()
     coarse = run_sweep(spec, progress=progress, devices=devices)
     lines = _Lines.of(spec, search, devices)
-    results = {c: _bisect(lines, axis, tol, coarse, c, progress) for c in spec.controllers}
+    results = {c: _bisect(lines, axis, tol, coarse, c, progress, verdict) for c in spec.controllers}
     compile_seconds = (s for e in lines.engines.values() for s in e.compile_seconds.values())
     timings = {
         "bisection_compute_seconds": lines.seconds[0],
         "bisection_compile_seconds": float(sum(compile_seconds)),
         "wall_seconds": time.perf_counter() - started,
     }
-    return _to_dataset(lines, axis, tol, coarse, results, timings)
+    return _to_dataset(lines, axis, tol, coarse, results, timings, verdict)
 
 
 def _bisect(
-    lines: _Lines, axis: GridAxis, tol: float, coarse: Any, controller: str, progress: bool
+    lines: _Lines,
+    axis: GridAxis,
+    tol: float,
+    coarse: Any,
+    controller: str,
+    progress: bool,
+    verdict: str,
 ) -> Transitions:
     """One controller's transitions: the coarse sweep's brackets, bisected in batches."""
     from tqdm import tqdm
 
     inside = (
-        coarse[INDICATOR]
+        coarse[verdict]
         .sel(controller=controller)
         .transpose(*lines.names, lines.search)
         .values.reshape(lines.n_lines, axis.count)
@@ -481,7 +510,7 @@ def _bisect(
         out = []
         for lo in range(0, s.size, engine.chunk_size):
             chunk = {k: v[lo : lo + engine.chunk_size] for k, v in points.items()}
-            out.append(engine.run(controller, chunk)[INDICATOR])
+            out.append(engine.run(controller, chunk)[verdict])
         lines.seconds[0] += time.perf_counter() - t0
         bar.update(1)
         return np.concatenate(out)
@@ -501,10 +530,11 @@ def _to_dataset(
     coarse: Any,
     results: dict[str, Transitions],
     timings: dict[str, float],
+    verdict: str,
 ) -> Any:
     """The coarse sweep's dataset with the transitions and the search's attributes added."""
     k = max(r.lower.shape[1] for r in results.values())
-    ds = coarse.assign(**_transition_variables(lines, results, k))
+    ds = coarse.assign(**_transition_variables(lines, results, k, verdict))
     ds = ds.assign_coords(
         {
             TRANSITION_DIM: (
@@ -514,8 +544,9 @@ def _to_dataset(
             )
         }
     )
-    _describe_transitions(ds, axis)
+    _describe_transitions(ds, axis, verdict)
     ds.attrs.update(_search_attrs(lines, axis, tol, coarse, results))
+    ds.attrs["verdict"] = verdict
     ds.attrs.update(
         {
             "compute_seconds": float(coarse.attrs["compute_seconds"])
@@ -531,10 +562,10 @@ def _to_dataset(
 
 
 def _transition_variables(
-    lines: _Lines, results: dict[str, Transitions], k: int
+    lines: _Lines, results: dict[str, Transitions], k: int, verdict: str
 ) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
     """The new variables: each controller's transitions padded to `k` slots, on the line
-    axes (`boundary*`, `balanced_below`), and the per-line counts and flags."""
+    axes (`boundary*`, `{verdict}_below`), and the per-line counts and flags."""
     controllers, line_names, line_shape = list(lines.spec.controllers), lines.names, lines.shape
 
     def stack(field: str, fill: Any) -> np.ndarray:
@@ -555,24 +586,24 @@ def _transition_variables(
         "boundary": (dims, 0.5 * (lower + upper)),
         "boundary_lower": (dims, lower),
         "boundary_upper": (dims, upper),
-        "balanced_below": (dims, stack("below", False)),
+        f"{verdict}_below": (dims, stack("below", False)),
         "n_transitions": (line_dims, per_line("count").astype(np.int64)),
         "may_have_missed": (line_dims, per_line("may_have_missed")),
     }
 
 
-def _describe_transitions(ds: Any, axis: GridAxis) -> None:
+def _describe_transitions(ds: Any, axis: GridAxis, verdict: str) -> None:
     """The new variables' CF attributes: units and long names, or a flag's meanings."""
     units = UNITS.get(axis.name, "1")
     name = LONG_NAMES.get(axis.name, axis.name)
     ds["boundary"].attrs.update(
         units=units,
-        long_name=f"{name} where `balanced` changes (bracket midpoint, within tol/2)",
+        long_name=f"{name} where `{verdict}` changes (bracket midpoint, within tol/2)",
     )
     ds["boundary_lower"].attrs.update(units=units, long_name="final bracket, lower end")
     ds["boundary_upper"].attrs.update(units=units, long_name="final bracket, upper end")
-    ds["balanced_below"].attrs.update(
-        flag_attrs("`balanced` at boundary_lower", "not_balanced balanced")
+    ds[f"{verdict}_below"].attrs.update(
+        flag_attrs(f"`{verdict}` at boundary_lower", f"not_{verdict} {verdict}")
     )
     ds["n_transitions"].attrs.update(units="1", long_name="transitions found along the line")
     ds["may_have_missed"].attrs.update(
