@@ -18,7 +18,7 @@ import numpy as np
 from jaxchair._pytree import as_dict
 from jaxchair._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
 from jaxchair.control import Controller
-from jaxchair.io._store import atomic_path
+from jaxchair.io._store import TargetError, atomic_path, target_kind
 
 
 def to_jsonable(value: Any) -> Any:
@@ -276,6 +276,85 @@ def load_trajectory_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
         return {k: data[k] for k in data.files}
 
 
+NAME_ROOM = 17
+"""Bytes a temporary name adds to a file's own (`.NAME.PID.tmp.npz`, `temp_path`)."""
+FOLDER_ROOM = 64
+"""Bytes of the longest path jaxchair writes inside an output folder (a held-out chunk's
+temporary name, `heldout/baseline/chunks/.lqr_cm-000000.npz.PID.tmp.npz`, is 58)."""
+
+
+def _limits(path: str) -> tuple[int, int]:
+    """NAME_MAX and PATH_MAX of the file system holding `path`'s nearest existing ancestor
+    (255 and 4096, Linux's, where it does not say)."""
+    probe = os.path.dirname(path)
+    while True:
+        try:
+            name_max = os.pathconf(probe, "PC_NAME_MAX")
+            path_max = os.pathconf(probe, "PC_PATH_MAX")
+            return (name_max if name_max > 0 else 255), (path_max if path_max > 0 else 4096)
+        except (OSError, ValueError):
+            parent = os.path.dirname(probe)
+            if parent == probe:
+                return 255, 4096
+            probe = parent
+
+
+def _short(name: str, limit: int = 40) -> str:
+    return repr(name if len(name) <= limit else name[:limit] + "…")
+
+
+def check_path_name(path: str | os.PathLike, what: str, *, folder: bool) -> None:
+    """Refuse a path no file can be written at, whatever the permissions: not UTF-8 text,
+    a NUL byte, a name longer than the file system's NAME_MAX or a path longer than its
+    PATH_MAX, counting the room jaxchair's own names need (`NAME_ROOM`, `FOLDER_ROOM`).
+
+    Arguments:
+    - `path`, `what`, `folder`: as `check_writable`.
+
+    The kernel would refuse these only at the first write, after the compute (and a
+    `--resume` would fail the same way every time). UTF-8 because jaxchair writes paths
+    into its results (NetCDF attributes, JSON) and prints them; a name that is not, given
+    by its raw bytes, cannot be stored there.
+    """
+    text = os.fspath(path)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if "\0" in text:
+        raise ValueError(f"{what} {text!r} contains a NUL character")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise ValueError(
+            f"{what} {text!r} is not valid UTF-8 (jaxchair stores and prints the paths it "
+            "writes as UTF-8 text); rename it"
+        ) from None
+    absolute = os.path.abspath(text)
+    name_max, path_max = _limits(absolute)
+    parts = [p for p in absolute.split("/") if p]
+    for i, part in enumerate(parts):
+        size = len(part.encode("utf-8"))
+        limit = name_max - NAME_ROOM if (i == len(parts) - 1 and not folder) else name_max
+        if size > limit:
+            raise ValueError(
+                f"{what}: the name {_short(part)} is {size} bytes long; this file system "
+                f"takes at most {limit} bytes per name"
+                + (
+                    ""
+                    if limit == name_max
+                    else f" here (NAME_MAX {name_max}, less room "
+                    "for the temporary name the file is written under)"
+                )
+            )
+    size = len(absolute.encode("utf-8"))
+    room = FOLDER_ROOM if folder else NAME_ROOM
+    if size + room >= path_max:
+        raise ValueError(
+            f"{what} {_short(text)}: its absolute path is {size} bytes long; this file "
+            f"system takes paths of up to {path_max - 1} bytes, and jaxchair needs "
+            f"{room} more for the names it writes {'inside' if folder else 'beside'} it"
+        )
+
+
 def check_writable(path: str | os.PathLike, what: str, *, folder: bool) -> None:
     """Refuse, before any compute, an output path that cannot be written.
 
@@ -284,16 +363,35 @@ def check_writable(path: str | os.PathLike, what: str, *, folder: bool) -> None:
     - `what`: how the user named it, for the message (e.g. `"--out"`).
     - `folder`: whether `path` is a folder (else a file).
 
-    Creates nothing: the nearest existing ancestor must be a folder in which a file can
-    really be created (a temporary one, removed at once), which also catches read-only
-    mounts and pseudo file systems like `/proc` that permission bits do not show.
+    Creates nothing. The name must be one a file system takes (`check_path_name`); a file
+    must be one `atomic_path` writes (`target_kind`: not a link, a folder or a block
+    device; a stream such as `/dev/null` or a FIFO is written in place and needs only
+    write permission); and otherwise the nearest existing ancestor must be a folder in
+    which a file can really be created (a temporary one, removed at once), which also
+    catches read-only mounts and pseudo file systems like `/proc` that permission bits do
+    not show.
     """
+    check_path_name(path, what, folder=folder)
     path = Path(path)
+    try:
+        _check_writable(path, what, folder)
+    except TargetError as exc:
+        raise ValueError(f"{what} {exc}") from None
+    except OSError as exc:  # e.g. a parent folder that cannot be searched
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(f"{what} {str(path)!r} cannot be examined ({reason})") from None
+
+
+def _check_writable(path: Path, what: str, folder: bool) -> None:
     if path.exists():
         if folder and not path.is_dir():
             raise ValueError(f"{what} {str(path)!r} exists and is not a folder")
         if not folder and path.is_dir():
             raise ValueError(f"{what} {str(path)!r} is a folder, expected a file")
+    if not folder and target_kind(path) == "stream":
+        if not os.access(path, os.W_OK):
+            raise ValueError(f"{what} {str(path)!r} cannot be written (Permission denied)")
+        return
     probe = path if folder and path.is_dir() else path.parent
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent

@@ -25,9 +25,12 @@ import fcntl
 import hashlib
 import json
 import os
+import shutil
 import socket
+import stat
 import struct
 import sys
+import tempfile
 import time
 import zipfile
 from collections.abc import Iterator, Mapping
@@ -93,16 +96,99 @@ def temp_path(path: Path, suffix: str = "") -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.tmp{suffix}")
 
 
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
-    """A temporary path to write `path`'s content to, renamed onto `path` when the block
-    succeeds and removed when it raises, so `path` is complete or absent and no stray
-    temporary file stays behind. `suffix` ends the temporary name (`np.savez` wants `.npz`).
+class TargetError(InputError):
+    """An output path jaxchair will not write: a symbolic link (it would write outside the
+    folder the user named), a folder, or a special file other than a stream (a block
+    device, a socket). Bad input, so reported in one line with exit code 2."""
+
+
+_STREAM_ALIASES = ("/dev/stdout", "/dev/stderr", "/dev/fd/", "/proc/self/fd/")
+"""Links the kernel keeps to a process's own descriptors: writing to one writes where the
+user pointed the descriptor (`--json /dev/stdout > out.json`), never into a folder."""
+
+
+def target_kind(path: str | os.PathLike) -> str:
+    """How `atomic_path` writes `path`: `"replace"` (absent or a regular file: a temporary
+    file renamed onto it) or `"stream"` (a character device such as `/dev/null`, a FIFO,
+    or one of the process's descriptor aliases such as `/dev/stdout`: written in place).
+
+    `TargetError` for anything else: a symbolic link (to a file, a folder, or nowhere), a
+    folder, a block device or a socket.
     """
     path = Path(path)
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return "replace"
+    except OSError as exc:
+        raise TargetError(f"{str(path)!r} cannot be examined ({exc.strerror or exc})") from None
+    if stat.S_ISLNK(mode):
+        try:
+            final = os.stat(path).st_mode
+        except OSError:
+            final = None
+        if final is not None and (
+            stat.S_ISCHR(final)
+            or stat.S_ISFIFO(final)
+            or os.path.abspath(path).startswith(_STREAM_ALIASES)
+        ):
+            return "stream"
+        raise TargetError(
+            f"{str(path)!r} is a symbolic link: jaxchair does not write through links "
+            "(name the file it points to, or remove the link)"
+        )
+    if stat.S_ISREG(mode):
+        return "replace"
+    if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
+        return "stream"
+    if stat.S_ISDIR(mode):
+        raise TargetError(f"{str(path)!r} is a folder, expected a file")
+    raise TargetError(
+        f"{str(path)!r} is not a regular file, FIFO or character device "
+        "(jaxchair does not write block devices or sockets)"
+    )
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+    """A temporary path to write `path`'s content to, then put in place when the block
+    succeeds; removed when it raises, so no stray temporary file stays behind.
+
+    Arguments:
+    - `path`: the file to write (`target_kind` says how, or refuses it before the block).
+    - `suffix`: ends the temporary name (chunk files end in `.npz` either way).
+
+    - A regular file, or none yet: the content is renamed onto `path`, so `path` is
+      complete or absent. A rename replaces a directory entry, so this never writes
+      through a link; links are refused all the same, since replacing one silently would
+      surprise whoever made it.
+    - A stream (`/dev/null`, a FIFO, `/dev/stdout`): renaming onto it would replace the
+      device or FIFO with a regular file (as root, `/dev/null` itself). Its content is
+      copied in once complete instead, from a temporary file in the system's temporary
+      folder (the stream's own folder, `/dev`, is not ours to write). Writers that need a
+      seekable file (NetCDF, zip) work the same as for a regular file.
+    """
+    path = Path(path)
+    if target_kind(path) == "stream":
+        with tempfile.TemporaryDirectory(prefix="jaxchair-stream-") as folder:
+            tmp = Path(folder) / f"content{suffix}"
+            yield tmp
+            # Appended, not truncated and never created: a FIFO or device takes it as is,
+            # and `/dev/stdout` redirected to a file keeps what was printed before.
+            with (
+                open(tmp, "rb") as src,
+                os.fdopen(os.open(path, os.O_WRONLY | os.O_APPEND), "wb") as dst,
+            ):
+                shutil.copyfileobj(src, dst)
+        return
     tmp = temp_path(path, suffix)
     try:
+        # A leftover of a killed run (or anything else under our temporary name, a link
+        # included) goes first: writers open the name with O_CREAT, which follows links.
+        tmp.unlink(missing_ok=True)
         yield tmp
+        if target_kind(path) != "replace":  # changed under us while the content was made
+            raise TargetError(f"{str(path)!r} changed into a link or special file meanwhile")
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
@@ -261,6 +347,42 @@ def _busy(folder: Path, fd: int) -> FolderError:
     )
 
 
+def _unopenable(folder: Path, exc: OSError) -> FolderError:
+    """Why `folder`'s lock file cannot be opened for writing (`exc`): held by a live run
+    (named), or stale, naming whoever left it and how to clear it."""
+    import shlex
+
+    path = folder / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        fd = None
+    why = exc.strerror or str(exc)
+    if fd is None:
+        if os.path.lexists(path):
+            return FolderError(
+                f"cannot lock output folder {str(folder)!r}: its lock file {LOCK_FILE} cannot "
+                f"be opened ({why}); if no jaxchair run uses the folder, remove it "
+                f"(rm {shlex.quote(str(path))})"
+            )
+        return FolderError(f"cannot lock output folder {str(folder)!r} ({why})")
+    try:
+        try:  # flock ignores the open mode: a live holder's lock shows on a read-only file
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _busy(folder, fd)
+        except OSError:
+            pass
+        holder = _holder(fd)
+    finally:
+        os.close(fd)
+    return FolderError(
+        f"cannot lock output folder {str(folder)!r}: its lock file {LOCK_FILE} is stale "
+        f"(left by {holder}; no run holds it now) and cannot be opened for writing ({why}); "
+        f"if no jaxchair run uses the folder, remove it (rm {shlex.quote(str(path))})"
+    )
+
+
 class FolderLock:
     """An exclusive, non-blocking `flock` on `FOLDER/.jaxchair.lock`, held for one run.
 
@@ -283,9 +405,7 @@ class FolderLock:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             except OSError as exc:
-                raise FolderError(
-                    f"cannot lock output folder {str(self.folder)!r} ({exc.strerror or exc})"
-                ) from None
+                raise _unopenable(self.folder, exc) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -341,8 +461,10 @@ def probe_lock(folder: Path) -> None:
     nothing. For an early refusal only: the run itself takes the lock with `FolderLock`."""
     try:
         fd = os.open(folder / LOCK_FILE, os.O_RDWR)
-    except OSError:  # no lock file (or not ours to open): nobody to name
+    except FileNotFoundError:  # no lock file: nobody to name
         return
+    except OSError as exc:  # one this run could not take: refused now, not after compute
+        raise _unopenable(folder, exc) from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -641,3 +763,15 @@ def tune_inventory() -> Inventory:
 def boundary_inventory() -> Inventory:
     """A `jaxchair boundary` folder: `boundary.nc` and `boundary_map.png`."""
     return Inventory("boundary", frozenset({"boundary.nc", "boundary_map.png"}))
+
+
+PLOT_RECORD = "plot.json"
+"""What `jaxchair plot` wrote in a folder that is not a sweep's: each file's checksums."""
+
+
+def plot_inventory() -> Inventory:
+    """A `jaxchair plot --out` folder that is not the sweep's own: the pictures and summary
+    `write_sweep_figures` writes, and `plot.json`, the record of what plot wrote there."""
+    from jaxchair.plotting import SWEEP_FIGURE_FILES
+
+    return Inventory("plot", frozenset({*SWEEP_FIGURE_FILES, PLOT_RECORD}))
