@@ -53,7 +53,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--condition",
         choices=CONDITIONS,
-        help="indices of each output among balanced runs only (default all runs)",
+        help="indices of each output among balanced (or tracking) runs only (default all runs)",
     )
     p.add_argument(
         "--second-order",

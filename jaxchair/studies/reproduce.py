@@ -184,6 +184,7 @@ def _claims_table(claims: list[Claim]) -> list[str]:
 def _metrics_table(runs: dict[str, RunResult]) -> list[str]:
     keys = [
         "balanced",
+        "tracking",
         "fell",
         "t_fall",
         "max_abs_theta_b",

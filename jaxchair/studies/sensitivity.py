@@ -70,10 +70,10 @@ from jaxchair.io._store import (
     sweep_inventory,
 )
 from jaxchair.sim._metrics import METRIC_NAMES
-from jaxchair.studies.spec import LONG_NAMES, UNITS, SweepSpec, known_inputs
+from jaxchair.studies.spec import LONG_NAMES, MAX_POINT_VALUES, UNITS, SweepSpec, known_inputs
 
 DEFAULT_OUTPUTS = ("balanced", "max_abs_theta_b", "energy_w", "peak_abs_power_w")
-CONDITIONS = ("balanced",)
+CONDITIONS = ("balanced", "tracking")
 MIN_SAMPLES = 8
 """The smallest base sample N: the bootstrap resamples N blocks, and below 8 its intervals
 (and Sobol' balance) mean little."""
@@ -124,7 +124,8 @@ class SensitivitySpec:
       `MIN_SAMPLES`: N(D + 2) runs per controller, N(2D + 2) with `second_order`.
     - `seed`: the scrambling seed of the Sobol' sequence (and, plus one, of the bootstrap).
     - `outputs`: metric names (`METRIC_NAMES`); booleans count as 0/1.
-    - `condition`: None, or `"balanced"`: indices among balanced runs only.
+    - `condition`: None, `"balanced"`: indices among balanced runs only, or `"tracking"`:
+      among runs that also hold the commanded speed (SPEC).
     - `second_order`: also the second-order indices S2 (doubles the runs).
     - `num_resamples`, `conf_level`: the bootstrap of the confidence intervals.
     - `settings`: every other `SweepSpec` field (`controllers`, `fixed`, `params`, `gains`,
@@ -157,6 +158,7 @@ class SensitivitySpec:
             string("sensitivity: condition", self.condition, CONDITIONS)
         put(self, "second_order", boolean("sensitivity: second_order", self.second_order))
         put(self, "num_resamples", integer("sensitivity: num_resamples", self.num_resamples, low=2))
+        _check_design_size(self)
         level = number("sensitivity: conf_level", self.conf_level)
         if not 0 < level < 1:
             raise ValueError(f"sensitivity: conf_level must be in (0, 1), got {level:g}")
@@ -223,6 +225,27 @@ class SensitivitySpec:
         d["outputs"] = list(self.outputs)
         del d["settings"]
         return d
+
+
+def _check_design_size(spec: SensitivitySpec) -> None:
+    """Refuse, from the counts and before SALib draws anything, a design larger than an
+    explicit-points sweep holds (`MAX_POINT_VALUES`: it is stored with the spec); the
+    message gives the largest `samples` that fits."""
+    d = len(spec.ranges)
+    values = spec.n_runs * d
+    if values <= MAX_POINT_VALUES:
+        return
+    largest = 1 << max(0, (MAX_POINT_VALUES // (spec.block * d)).bit_length() - 1)
+    hint = (
+        f"at most samples = {largest} with {d} range(s)"
+        if largest >= MIN_SAMPLES
+        else "fewer ranges"
+    )
+    raise ValueError(
+        f"sensitivity: samples = {spec.samples} with {d} range(s) make {spec.n_runs} runs of "
+        f"{d} value(s), {values:.3g} values; the runs' design is stored with the sweep's spec, "
+        f"which holds at most {MAX_POINT_VALUES}: give {hint}"
+    )
 
 
 def _ranges(value: Any) -> tuple[Range, ...]:
@@ -342,14 +365,14 @@ class SensitivityResult:
 
 
 def analyze_output(
-    spec: SensitivitySpec, y: np.ndarray, balanced: np.ndarray | None = None
+    spec: SensitivitySpec, y: np.ndarray, verdict: np.ndarray | None = None
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
     """Sobol' indices of one output over `spec`'s design (SALib), and what they came from.
 
     Arguments:
     - `spec`: the analysis.
     - `y`: the output of every run, in the design's order (`n_runs`).
-    - `balanced`: with `spec.condition == "balanced"`, each run's verdict.
+    - `verdict`: with a `spec.condition`, each run's value of that verdict.
 
     Saltelli's estimators need every block whole (A, the cross-samples, B of one base
     sample), so a block is used or dropped as a whole: dropped where the output is not
@@ -365,8 +388,8 @@ def analyze_output(
     names = spec.names
     blocks = np.asarray(y, dtype=np.float64).reshape(spec.samples, spec.block)
     keep = np.isfinite(blocks).all(axis=1)
-    if spec.condition == "balanced" and balanced is not None:
-        keep &= np.asarray(balanced, dtype=bool).reshape(spec.samples, spec.block).all(axis=1)
+    if spec.condition is not None and verdict is not None:
+        keep &= np.asarray(verdict, dtype=bool).reshape(spec.samples, spec.block).all(axis=1)
     used = blocks[keep].ravel()
     info: dict[str, Any] = {
         "blocks": int(keep.sum()),
@@ -376,7 +399,9 @@ def analyze_output(
         "note": None,
     }
     if info["blocks"] < MIN_BLOCKS:
-        why = "balance throughout" if spec.condition == "balanced" else "are finite"
+        why = {"balanced": "balance throughout", "tracking": "track throughout"}.get(
+            spec.condition or "", "are finite"
+        )
         info["note"] = f"only {info['blocks']} of {spec.samples} blocks {why} (< {MIN_BLOCKS})"
     elif not np.ptp(used) > 0:
         info["note"] = "the output does not vary: its variance has no parts to share out"
@@ -411,11 +436,11 @@ def analyze(
     outputs: dict[str, dict[str, dict[str, Any]]] = {}
     for controller in [str(c) for c in ds["controller"].values]:
         run = ds.sel(controller=controller)
-        balanced = run["balanced"].values
+        verdict = run[spec.condition].values if spec.condition else None
         indices[controller], outputs[controller] = {}, {}
         for name in spec.outputs:
             indices[controller][name], outputs[controller][name] = analyze_output(
-                spec, run[name].values, balanced
+                spec, run[name].values, verdict
             )
     return indices, outputs
 
@@ -639,7 +664,7 @@ def plot_indices(result: SensitivityResult, controller: str, path: str | Path | 
             )
         ax.axvline(0.0, color="#555555", linewidth=0.6)
         ax.set_xlim(-0.1, 1.1)
-        title = output + (" | balanced" if spec.condition else "")
+        title = output + (f" | {spec.condition}" if spec.condition else "")
         ax.set_title(f"{title}\n{info['blocks']} of {spec.samples} blocks", fontsize=9)
         if info["note"]:
             note = "undefined:\n" + textwrap.fill(info["note"], 28)
@@ -649,10 +674,15 @@ def plot_indices(result: SensitivityResult, controller: str, path: str | Path | 
     axes[0][0].set_yticks(y, [_input_label(n) for n in names], fontsize=8)
     axes[0][0].invert_yaxis()
     axes[0][-1].legend(fontsize=7, loc="lower right")
-    fraction = float(np.mean(result.dataset["balanced"].sel(controller=controller).values))
+    runs = result.dataset.sel(controller=controller)
+    fraction = float(np.mean(runs["balanced"].values))
+    tracking = (
+        f", {float(np.mean(runs['tracking'].values)):.1%} tracking" if "tracking" in runs else ""
+    )
     fig.suptitle(
         f"{CONTROLLER_TITLES.get(controller, controller)}: Sobol' indices over "
-        f"{spec.n_runs} runs ({fraction:.1%} balanced; bars: {spec.conf_level:.0%} bootstrap CI)",
+        f"{spec.n_runs} runs ({fraction:.1%} balanced{tracking}; bars: "
+        f"{spec.conf_level:.0%} bootstrap CI)",
         fontsize=10,
     )
     fig.tight_layout()
