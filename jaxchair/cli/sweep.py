@@ -149,7 +149,11 @@ def build_sweep_spec(args: argparse.Namespace) -> Any:
             "no axis to sweep: give e.g. --theta-b0 -0.6:0.6:121 or "
             "--random theta_b0=uniform:-0.6:0.6 --samples 1000"
         )
-    return SweepSpec.from_dict(d)
+    spec = SweepSpec.from_dict(d)
+    from jaxchair.studies.engine import check_results_memory
+
+    check_results_memory(spec)  # from the counts, before a point is drawn or a folder made
+    return spec
 
 
 def _design(args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[str, float]]:

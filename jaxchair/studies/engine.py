@@ -116,15 +116,35 @@ def bytes_per_scenario(spec: SweepSpec) -> int:
     return BYTES_PER_SCENARIO + spec.config.delay_buffer_bytes(3, itemsize)
 
 
+def results_bytes(spec: SweepSpec) -> int:
+    """Memory a sweep's results take, from its counts alone: the points, every controller's
+    metrics, and the labelled dataset's copy of them, 8 bytes a value. Drawing the points
+    peaks lower (a Latin hypercube axis at about 9 columns while it is drawn)."""
+    columns = len(spec.axes) + 2 * len(spec.controllers) * len(METRIC_NAMES)
+    return spec.n_points * columns * 8
+
+
+def check_results_memory(spec: SweepSpec) -> None:
+    """Refuse a sweep whose results would not fit in memory, from the counts, before a
+    single point is drawn (a 44000 x 44000 grid's points alone are 31 GB)."""
+    if spec.grid:
+        design = "a " + " x ".join(str(a.count) for a in spec.grid) + " grid"
+    else:
+        design = "random samples" if spec.random else "explicit points"
+    check_memory(
+        f"the results of {spec.n_points} scenarios ({design}) for {len(spec.controllers)} "
+        "controller(s)",
+        results_bytes(spec),
+    )
+
+
 def check_sweep_memory(spec: SweepSpec, chunk_size: int) -> None:
     """Refuse, before computing, a sweep whose chunks or results would not fit in memory."""
+    check_results_memory(spec)
     check_memory(
         f"a chunk of {chunk_size} scenarios (delay buffer of {spec.config.delay_periods} periods)",
         chunk_size * bytes_per_scenario(spec),
     )
-    # The points, every controller's metrics, and the labelled dataset's copy of them.
-    columns = len(spec.axes) + 2 * len(spec.controllers) * len(METRIC_NAMES)
-    check_memory(f"the results of {spec.n_points} scenarios", spec.n_points * columns * 8)
 
 
 def default_chunk_size(spec: SweepSpec, n_devices: int) -> int:

@@ -189,7 +189,7 @@ class SweepSpec:
     def n_points(self) -> int:
         if self.points:
             return len(next(iter(self.points.values())))
-        return int(np.prod([a.count for a in self.grid])) if self.grid else self.samples
+        return math.prod(a.count for a in self.grid) if self.grid else self.samples
 
     @property
     def has_actuators(self) -> bool:

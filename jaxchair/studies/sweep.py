@@ -297,13 +297,13 @@ def run_sweep(
     import xarray as xr  # noqa: F401 - fail early if missing
 
     started = time.perf_counter()
-    points = sample_points(spec)
-    validate_points(spec, points)
     devices = list(devices) if devices is not None else jax.local_devices()
     chunk_size = default_chunk_size(spec, len(devices))
-    check_sweep_memory(spec, chunk_size)
+    check_sweep_memory(spec, chunk_size)  # from the counts: before any point is drawn
     if spec.precision == "auto":
         _check_auto(spec, chunk_size, process_count)
+    points = sample_points(spec)
+    validate_points(spec, points)
     if progress:  # the size of the job, before any of it is done (a mistyped size shows)
         steps = spec.config.n_steps
         work = spec.n_points * len(spec.controllers) * steps
