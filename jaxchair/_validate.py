@@ -193,6 +193,32 @@ def loads_toml(text: str) -> dict[str, Any]:
     return tomllib.loads(text)
 
 
+ENV_TRUE = ("1", "true", "yes", "on")
+ENV_FALSE = ("", "0", "false", "no", "off")
+"""How a boolean environment variable (`JAXCHAIR_DEBUG`, `JAXCHAIR_NO_CACHE`) is read, in
+any case and with spaces around; unset is false."""
+
+
+def env_flag(name: str, *, strict: bool = True) -> bool:
+    """The boolean environment variable `name`: true for 1/true/yes/on, false for
+    0/false/no/off, empty or unset.
+
+    Arguments:
+    - `name`: the variable.
+    - `strict`: refuse any other value (`ValueError` naming the variable); with False it
+      reads as false (for a caller already reporting an error).
+    """
+    text = os.environ.get(name, "").strip().lower()
+    if text in ENV_TRUE:
+        return True
+    if text in ENV_FALSE or not strict:
+        return False
+    raise ValueError(
+        f"environment variable {name}={show(os.environ[name])}: expected a boolean, "
+        f"{'/'.join(ENV_TRUE)} or {'/'.join(v for v in ENV_FALSE if v)} (or empty)"
+    )
+
+
 def physical_memory_bytes() -> int | None:
     """This machine's memory (None where the OS does not say)."""
     try:

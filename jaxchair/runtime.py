@@ -48,11 +48,15 @@ def enable_compilation_cache() -> str | None:
 
     A repeated command then loads its compiled rollouts instead of compiling them again.
     Folder: `$JAXCHAIR_CACHE_DIR`, else `$XDG_CACHE_HOME/jaxchair/xla` (`~/.cache/...`);
-    `JAXCHAIR_NO_CACHE=1` turns it off. The cache holds executable code: keep it private.
+    `JAXCHAIR_NO_CACHE=1` (or true, yes, on) turns it off, and 0, false, no, off or empty
+    leave it on; any other value is refused (`ValueError` naming the variable). The cache
+    holds executable code: keep it private.
     """
     import jax
 
-    if os.environ.get("JAXCHAIR_NO_CACHE"):
+    from jaxchair._validate import env_flag
+
+    if env_flag("JAXCHAIR_NO_CACHE"):
         return None
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     path = os.environ.get("JAXCHAIR_CACHE_DIR") or os.path.join(base, "jaxchair", "xla")

@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--debug",
         action="store_true",
-        help="show the traceback of an error (also JAXCHAIR_DEBUG=1)",
+        help="show the traceback of an error (also JAXCHAIR_DEBUG=1, true, yes or on)",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
@@ -84,8 +84,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     the run (one line saying what failed and where finished work is kept); 130
     interrupted. `--debug` (or `JAXCHAIR_DEBUG=1`) adds the traceback.
     """
+    _app.robust_output()  # the help and messages hold θ, ω, Δ: never an encoding error
     parser = build_parser()
     try:
+        _app.check_environment()
         argv = attach_negative_values(sys.argv[1:] if argv is None else argv)
         args = parser.parse_args(argv)
         _app.DEBUG = args.debug

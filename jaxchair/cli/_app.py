@@ -4,7 +4,6 @@ Ctrl-C (exit 130), and the traceback only with `--debug` or `JAXCHAIR_DEBUG=1`."
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 import traceback
@@ -12,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from jaxchair._validate import InputError
+from jaxchair._validate import InputError, env_flag
 
 
 class UsageError(Exception):
@@ -29,7 +28,33 @@ DEBUG = False
 
 
 def debug() -> bool:
-    return bool(DEBUG or os.environ.get("JAXCHAIR_DEBUG"))
+    """Whether to show tracebacks: `--debug`, or `JAXCHAIR_DEBUG` true (1, true, yes, on).
+    A value that is not a boolean reads as false here: `check_environment` refuses it."""
+    return bool(DEBUG or env_flag("JAXCHAIR_DEBUG", strict=False))
+
+
+ENV_FLAGS = ("JAXCHAIR_DEBUG", "JAXCHAIR_NO_CACHE")
+"""The boolean environment variables a command reads (`jaxchair._validate.env_flag`)."""
+
+
+def check_environment() -> None:
+    """Refuse (`ValueError`, exit 2) a boolean environment variable that is not one."""
+    for name in ENV_FLAGS:
+        env_flag(name)
+
+
+def robust_output() -> None:
+    """Let stdout and stderr print every character: on a stream whose encoding lacks one
+    (`PYTHONIOENCODING=ascii`, a C locale) it is written as an escape (`\\u03b8` for θ)
+    instead of failing the command; UTF-8 streams are unchanged."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is None:
+            continue
+        try:
+            reconfigure(errors="backslashreplace")
+        except (ValueError, OSError):  # a closed or foreign stream: leave it as it is
+            pass
 
 
 def one_line(exc: BaseException) -> str:
