@@ -157,6 +157,25 @@ def test_bisection_boundary_agrees_with_fine_grid(case):
     assert report["examples"] == {"over_resolution": [], "disagreeing": []}
 
 
+def test_tracking_boundary_agrees_with_fine_grid():
+    """`verdict="tracking"` bisects SPEC's tracking, and agrees with the same fine grid."""
+    controller, lines = CASES["hsmc"]
+    _, _, fine = computed("hsmc")
+    spec = spec_for(controller, lines, COARSE)
+    boundary = jc.find_boundary(spec, "delta_m_b", TOL, verdict="tracking")
+    assert boundary.attrs["verdict"] == "tracking"
+    assert "tracking_below" in boundary and "balanced_below" not in boundary
+    grid = jc.studies.boundary.sweep_transitions(fine, "delta_m_b", controller, "tracking")
+    found = boundary["n_transitions"].sel(controller=controller).values
+    assert found.tolist() == grid.count.tolist() and found.sum() > 0
+    report = jc.studies.boundary.compare_to_sweep(boundary, fine, controller)
+    assert report["lines_count_differs"] == 0
+    assert report["sweep_points_disagreeing"] == 0
+    assert not (fine["tracking"] & ~fine["balanced"]).any()
+    with pytest.raises(ValueError, match="verdict 'upright' is not one of balanced, tracking"):
+        jc.find_boundary(spec, "delta_m_b", TOL, verdict="upright")
+
+
 def test_qsmc_example_has_a_line_with_two_balanced_intervals():
     _, boundary, _ = computed("qsmc")
     line = boundary.sel(controller="qsmc").sel(theta_b0=0.2, method="nearest")
