@@ -23,7 +23,7 @@ watchdog), and classifies every outcome:
   harness-error     the case's own setup failed (not a verdict on jaxchair)
 
 Usage:
-  python3 experiments/hostile_audit.py --python /path/to/venv/bin/python --out results.json [--jobs 2]
+  python3 tools/hostile_audit.py --python /path/to/venv/bin/python --out results.json [--jobs 2]
          [--timeout 90] [--mem-limit-mb 4096] [--only REGEX] [--class CLASS] [--list]
 
 Writes the JSON results and prints a Markdown summary (per class: cases and counts per
