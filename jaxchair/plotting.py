@@ -105,9 +105,23 @@ def _surfaces(ax: Any, run: Any) -> None:
     ax.legend(loc="best", fontsize=8)
 
 
+def save_figure(fig: Any, path: str | Path, dpi: float = 120) -> None:
+    """`fig.savefig(path)`, written whole (`atomic_path`): never a half-written picture, and
+    never through a link to a file elsewhere. The format is `path`'s suffix (PNG if none).
+
+    Arguments:
+    - `fig`: the figure; `path`: the file; `dpi`: its resolution.
+    """
+    from jaxchair.io._store import atomic_path
+
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=fmt)
+
+
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 
@@ -218,6 +232,9 @@ def plot_overview(runs_by_case: dict[int, dict[str, Any]], path: Path) -> Path:
 OUTCOMES = ("balanced", "upright, not settled", "pendulum overrun", "fell", "diverged")
 # Light to dark, so the categories read in greyscale too.
 OUTCOME_COLORS = ("#f7f7f7", "#fee08b", "#f46d43", "#8e0152", "#000000")
+TRACKING_OUTCOMES = ("tracking", "balanced, not tracking", *OUTCOMES[1:])
+"""The stability map's categories of a dataset with the `tracking` verdict (SPEC)."""
+TRACKING_COLORS = ("#f7f7f7", "#bcd7ea", *OUTCOME_COLORS[1:])
 CONTROLLER_TITLES = {
     "hsmc": "CM + HSMC",
     "qsmc": "PM + QSMC",
@@ -233,13 +250,30 @@ METRIC_LABELS = {
 }
 
 
-def outcome_codes(ds: Any) -> Any:
-    """One integer per scenario: 0 balanced, 1 upright but outside the balance band at T,
-    2 upright but the pendulum left its range (`pendulum_overrun`), 3 fell, 4 diverged."""
+def has_tracking(ds: Any) -> bool:
+    """Whether `ds` holds the `tracking` verdict (datasets written before it do not)."""
+    return "tracking" in ds.data_vars
+
+
+def outcome_codes(ds: Any, tracking: bool | None = None) -> Any:
+    """One integer per scenario, by the first that applies from the worst: diverged, fell,
+    pendulum overrun, upright but outside the balance band at T, balanced.
+
+    Arguments:
+    - `ds`: a sweep dataset.
+    - `tracking`: split balanced into tracking (0) and balanced, not tracking (1), so the
+      codes index `TRACKING_OUTCOMES`; default where `ds` has the verdict. Without it the
+      codes index `OUTCOMES`: 0 balanced, 1 upright but not settled, 2 pendulum overrun,
+      3 fell, 4 diverged.
+    """
+    tracking = has_tracking(ds) if tracking is None else tracking
     code = (~ds["balanced"]).astype(int)
-    code = code.where(~ds["pendulum_overrun"], 2)
-    code = code.where(~ds["fell"], 3)
-    return code.where(~ds["diverged"], 4)
+    if tracking:
+        code = (code + 1).where(~ds["tracking"], 0)
+    base = int(tracking)
+    code = code.where(~ds["pendulum_overrun"], base + 2)
+    code = code.where(~ds["fell"], base + 3)
+    return code.where(~ds["diverged"], base + 4)
 
 
 def _axis_label(ds: Any, name: str) -> str:
@@ -264,7 +298,11 @@ def default_map_axes(axes: Sequence[str], x: str | None, y: str | None) -> tuple
 
 
 def plot_stability_map(
-    ds: Any, x: str | None = None, y: str | None = None, path: Path | None = None
+    ds: Any,
+    x: str | None = None,
+    y: str | None = None,
+    path: Path | None = None,
+    min_width: float = 0.0,
 ) -> Any:
     """Outcome per scenario over two inputs, one panel per controller, boundary drawn.
 
@@ -273,18 +311,24 @@ def plot_stability_map(
     - `x`, `y`: the two inputs (default the first two axes). Grid axes beyond these two are
       summarised as the balanced fraction over the rest.
     - `path`: where to save the PNG (the figure is returned either way).
+    - `min_width`: the figure's least width in inches (else 5.2 per controller).
+
+    With the `tracking` verdict in `ds`, balanced runs are split into tracking and
+    balanced, not tracking (`TRACKING_OUTCOMES`), and each panel's title gives both
+    fractions.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
     x, y = _map_axes(ds, x, y)
     controllers = list(ds["controller"].values)
-    fig, axes = plt.subplots(
-        1, len(controllers), figsize=(5.2 * len(controllers), 4.4), squeeze=False, sharey=True
-    )
-    cmap = ListedColormap(OUTCOME_COLORS)
-    norm = BoundaryNorm(np.arange(-0.5, len(OUTCOMES)), cmap.N)
-    codes = outcome_codes(ds)
+    width = max(5.2 * len(controllers), min_width)
+    fig, axes = plt.subplots(1, len(controllers), figsize=(width, 4.4), squeeze=False, sharey=True)
+    tracking = has_tracking(ds)
+    names, colors = (TRACKING_OUTCOMES, TRACKING_COLORS) if tracking else (OUTCOMES, OUTCOME_COLORS)
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm(np.arange(-0.5, len(names)), cmap.N)
+    codes = outcome_codes(ds, tracking)
     grid = "sample" not in ds.dims
     for ax, controller in zip(axes[0], controllers, strict=True):
         sel = codes.sel(controller=controller)
@@ -314,24 +358,72 @@ def plot_stability_map(
             ax.scatter(
                 ds[x], sel, c=sel, cmap=cmap, norm=norm, s=12, edgecolors="#555555", linewidths=0.3
             )
-            ax.set_yticks(range(len(OUTCOMES)), OUTCOMES)
+            ax.set_yticks(range(len(names)), names)
         ax.set_xlabel(_axis_label(ds, x))
-        ax.set_title(
-            f"{CONTROLLER_TITLES.get(controller, controller)}: {frac:.1%} balanced", fontsize=10
-        )
+        heading = f"{CONTROLLER_TITLES.get(controller, controller)}: {frac:.1%} balanced"
+        if tracking:
+            heading += f", {float(ds['tracking'].sel(controller=controller).mean()):.1%} tracking"
+        ax.set_title(heading, fontsize=10)
     handles = [
-        Patch(facecolor=c, edgecolor="#555555", label=n)
-        for c, n in zip(OUTCOME_COLORS, OUTCOMES, strict=True)
+        Patch(facecolor=c, edgecolor="#555555", label=n) for c, n in zip(colors, names, strict=True)
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=len(OUTCOMES), fontsize=8, frameon=False)
-    fig.suptitle(_title(ds), fontsize=10)
-    fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    frame_figure(fig, handles, _title(ds))
     if path is not None:
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
     return fig
 
 
+def _renderer(fig: Any) -> Any:
+    get = getattr(fig.canvas, "get_renderer", None)
+    return get() if get is not None else fig._get_renderer()
+
+
+def frame_figure(
+    fig: Any, handles: list[Any], title: str, fontsize: float = 8, pad: float = 0.08
+) -> None:
+    """Put a legend of `handles` under the panels and `title` above them, both inside the
+    figure, and fit the panels between (`tight_layout` leaves a figure legend out).
+
+    Arguments:
+    - `fig`: the figure, its panels drawn.
+    - `handles`: the legend's entries, in as many columns as fit the figure's width.
+    - `title`: the figure's title, wrapped to the figure's width.
+    - `fontsize`: the legend's; `pad`: inches between the figure's edge, the legend or
+      title, and the panels.
+
+    Measured with the figure's renderer, so it holds whatever the panel count, the font
+    and the label lengths (a one-panel map cannot take five legend columns in a row).
+    """
+    import textwrap
+
+    renderer = _renderer(fig)
+    width, height = fig.bbox.width, fig.bbox.height
+    margin = pad * fig.dpi
+    for ncol in range(len(handles), 0, -1):
+        legend = fig.legend(
+            handles=handles,
+            loc="lower center",
+            bbox_to_anchor=(0.5, pad / fig.get_size_inches()[1]),
+            ncol=ncol,
+            fontsize=fontsize,
+            frameon=False,
+            borderaxespad=0.0,
+        )
+        box = legend.get_window_extent(renderer)
+        if box.width <= width - 2 * margin or ncol == 1:
+            break
+        legend.remove()
+    text = fig.suptitle(title, fontsize=10)
+    for columns in range(len(title), 10, -4):
+        if text.get_window_extent(renderer).width <= width - 2 * margin:
+            break
+        text.set_text(textwrap.fill(title, columns))
+    # tight_layout leaves room for the title itself, not for a figure legend.
+    fig.tight_layout(rect=(0, (box.y1 + margin) / height, 1, 1))
+
+
 def _title(ds: Any) -> str:
+    """ "Outcome after T = 20 s (omega_d = 20, ...)": the horizon and the fixed inputs."""
     import json
 
     from jaxchair.studies.spec import SCENARIO_DEFAULTS
@@ -341,7 +433,9 @@ def _title(ds: Any) -> str:
     fixed = {k: v for k, v in SCENARIO_DEFAULTS.items() if k not in swept}
     fixed.update(spec.get("fixed", {}))
     fixed = ", ".join(f"{k} = {v:g}" for k, v in sorted(fixed.items()))
-    return f"Outcome after T = {spec.get('T', float('nan')):g} s" + (f" ({fixed})" if fixed else "")
+    # The horizon is in the spec's [config] table; files before that layout had it on top.
+    T = spec.get("config", {}).get("T", spec.get("T", float("nan")))
+    return f"Outcome after T = {T:g} s" + (f" ({fixed})" if fixed else "")
 
 
 def _panel_norm(values: np.ndarray) -> tuple[Any, np.ndarray]:
@@ -428,12 +522,13 @@ def plot_metric_map(
     fig.suptitle(f"{label}; grey: {blank}", fontsize=10)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
     return fig
 
 
 def sweep_summary_lines(ds: Any) -> list[str]:
-    """One line per controller: balanced / fell / diverged fractions, median energy."""
+    """One line per controller: balanced, tracking (where the dataset has it), fell and
+    diverged fractions, and the median energy of balanced runs."""
     lines = []
     for controller in ds["controller"].values:
         sub = ds.sel(controller=controller)
@@ -443,32 +538,74 @@ def sweep_summary_lines(ds: Any) -> list[str]:
         diverged = int(sub["diverged"].sum())
         energy = sub["energy_w"].where(sub["balanced"])
         median = float(energy.median()) if balanced else float("nan")
+        tracking = ""
+        if has_tracking(ds):
+            count = int(sub["tracking"].sum())
+            tracking = f"tracking {count / n:.1%} ({count}/{n}), "
         lines.append(
-            f"{controller}: balanced {balanced / n:.1%} ({balanced}/{n}), fell {fell / n:.1%}, "
-            f"diverged {diverged / n:.1%}, median energy_w of balanced runs {median:.1f} J"
+            f"{controller}: balanced {balanced / n:.1%} ({balanced}/{n}), {tracking}"
+            f"fell {fell / n:.1%}, diverged {diverged / n:.1%}, "
+            f"median energy_w of balanced runs {median:.1f} J"
         )
     return lines
 
 
 SWEEP_METRIC_MAPS = ("peak_abs_power_w", "energy_w", "max_abs_theta_p")
+SWEEP_FIGURE_FILES = (
+    "stability_map.png",
+    *(f"map_{metric}.png" for metric in SWEEP_METRIC_MAPS),
+    "summary.txt",
+)
+"""The files `write_sweep_figures` (and so `jaxchair plot`) writes in a folder."""
+
+
+def render_sweep_figures(ds: Any, x: str | None = None, y: str | None = None) -> dict[str, bytes]:
+    """The standard pictures of a sweep and its `summary.txt`, in memory: file name
+    (`SWEEP_FIGURE_FILES`) -> content. `jaxchair plot` knows what it will write before it
+    writes anything (its folder record, `jaxchair.cli.plot`).
+
+    Arguments:
+    - `ds`: a sweep dataset; `x`, `y`: the maps' axes, as `plot_stability_map`.
+    """
+    import io
+
+    def png(fig: Any) -> bytes:
+        buffer = io.BytesIO()
+        fig.savefig(buffer, dpi=120, format="png")
+        plt.close(fig)
+        return buffer.getvalue()
+
+    files = {"stability_map.png": png(plot_stability_map(ds, x, y))}
+    for metric in SWEEP_METRIC_MAPS:
+        files[f"map_{metric}.png"] = png(plot_metric_map(ds, metric, x, y))
+    files["summary.txt"] = ("\n".join(sweep_summary_lines(ds)) + "\n").encode("utf-8")
+    return files
+
+
+def write_files(out: Path, files: dict[str, bytes]) -> list[Path]:
+    """Write each `name -> content` of `files` into the folder `out` (created if needed),
+    each whole (`atomic_path`: never half-written, never through a link); the paths."""
+    from jaxchair.io._store import atomic_path
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, content in files.items():
+        with atomic_path(out / name) as tmp:
+            tmp.write_bytes(content)
+        paths.append(out / name)
+    return paths
 
 
 def write_sweep_figures(
     ds: Any, out: Path, x: str | None = None, y: str | None = None
 ) -> list[Path]:
-    """The standard pictures of a sweep plus `summary.txt`; returns the paths written."""
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    fig = plot_stability_map(ds, x, y, path=out / "stability_map.png")
-    plt.close(fig)
-    paths.append(out / "stability_map.png")
-    for metric in SWEEP_METRIC_MAPS:
-        path = out / f"map_{metric}.png"
-        plt.close(plot_metric_map(ds, metric, x, y, path=path))
-        paths.append(path)
-    (out / "summary.txt").write_text("\n".join(sweep_summary_lines(ds)) + "\n", encoding="utf-8")
-    paths.append(out / "summary.txt")
-    return paths
+    """The standard pictures of a sweep plus `summary.txt` (`render_sweep_figures`),
+    written into the folder `out` (`write_files`); returns the paths written.
+
+    Arguments:
+    - `ds`: a sweep dataset; `out`: the folder; `x`, `y`: the maps' axes.
+    """
+    return write_files(out, render_sweep_figures(ds, x, y))
 
 
 # --- boundaries (find_boundary) -------------------------------------------------------------
@@ -555,11 +692,8 @@ def plot_boundary_map(
     """
     map_ds = ds if map_ds is None else map_ds
     x, y = _map_axes(map_ds, x, y)
-    fig = plot_stability_map(map_ds, x, y)
-    width, height = fig.get_size_inches()
-    if width < 7.5:  # room for the outcome legend under a single panel
-        fig.set_size_inches(7.5, height)
-        fig.tight_layout(rect=(0, 0.06, 1, 0.95))
+    # At least 7.5 in wide: room for the boundary's own legend in a single panel.
+    fig = plot_stability_map(map_ds, x, y, min_width=7.5)
     controllers = list(map_ds["controller"].values)
     for ax, controller in zip(fig.axes, controllers, strict=False):
         if controller in ds["controller"].values:
@@ -567,7 +701,7 @@ def plot_boundary_map(
             if ax.get_legend_handles_labels()[0]:  # no transition found: nothing to label
                 ax.legend(loc="upper right", fontsize=7)
     if path is not None:
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -620,7 +754,7 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
     )
     fig.tight_layout(rect=(0, 0.07, 1, 0.95))
     if path is not None:
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -651,7 +785,7 @@ def plot_tuning_history(histories: dict[str, list[dict]], path: Path | None = No
     bottom.legend(fontsize=8)
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=120)
+        save_figure(fig, path, dpi=120)
     return fig
 
 
@@ -663,7 +797,7 @@ def limit_outcome_codes(ds: Any, tau_w_max: float, tau_p_max: float) -> Any:
     |τ_w| ≤ `tau_w_max`, |τ_p| ≤ `tau_p_max`), 1 balanced over a limit, then
     `outcome_codes` + 1 (upright not settled, pendulum overrun, fell, diverged)."""
     over = (ds["peak_abs_tau_w"] > tau_w_max) | (ds["peak_abs_tau_p"] > tau_p_max)
-    codes = outcome_codes(ds) + 1
+    codes = outcome_codes(ds, tracking=False) + 1
     return codes.where(~(ds["balanced"] & ~over), 0)
 
 
@@ -756,5 +890,5 @@ def plot_outcome_grid(
     bottom = (0.45 if ncol == len(handles) else 0.65) / height
     fig.tight_layout(rect=(0, bottom, 1, top))
     if path is not None:
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
     return fig

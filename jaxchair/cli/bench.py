@@ -48,9 +48,9 @@ def run(args: argparse.Namespace) -> int:
 
     def finish(result) -> None:
         from jaxchair.bench import format_table
+        from jaxchair.io._files import atomic_write_text
 
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(result, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
         print(format_table(result))
         print(f"\nwrote {args.out}")
 

@@ -1,7 +1,9 @@
 """The `jaxchair tune` job: gradient refinement, the gradient-free baseline on the same
 budget, held-out grid sweeps of the paper's, the tuned and the baseline gains, pictures and
 files. Everything it finds is written as it is found: the best gains so far and the
-history are rewritten after every validation, so an interrupted job keeps its work.
+history are rewritten after every validation, and each search's state after every
+iteration (`checkpoint.npz`, `baseline_checkpoint.npz`), so an interrupted job keeps its
+work and `resume` finishes it with the result of an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -10,29 +12,43 @@ import dataclasses
 import json
 import math
 import resource
+import struct
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from jaxchair._validate import boolean, check_memory, integer, number, numbers, sequence, string
 from jaxchair.control import DEFAULT_MODEL, get_controller, smooth_sign
-from jaxchair.io._files import gains_to_dict, save_gains, to_jsonable, write_json
+from jaxchair.io._files import (
+    atomic_write_text,
+    gains_to_dict,
+    save_gains,
+    to_jsonable,
+    write_json,
+)
 from jaxchair.io._store import (
     FolderError,
     FolderLock,
+    atomic_path,
     check_folder,
+    checksum,
     clean,
     damaged,
+    fingerprint,
     probe_lock,
     read_json_file,
     tune_inventory,
+    warn,
 )
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._realism import Realism, check_push_timing, realism_objects
 from jaxchair.studies.tune import (
     RISKS,
+    ResumeError,
     ScenarioBox,
+    SearchState,
     TuneObjective,
     TuneSettings,
     cmaes_search,
@@ -41,6 +57,10 @@ from jaxchair.studies.tune import (
 )
 
 JOB_FILE = "job.json"
+CHECKPOINTS = {"": "checkpoint.npz", "baseline_": "baseline_checkpoint.npz"}
+"""Each search's state after its last iteration, by the prefix of its files."""
+CHECKPOINT_FORMAT = "jaxchair-tune-checkpoint"
+CHECKPOINT_VERSION = 1
 
 
 def parse_risk(text: str) -> Callable[[Any], Any]:
@@ -220,15 +240,19 @@ def _heldout_spec(job: TuneJob, gains: Any) -> Any:
 
 
 def heldout_fraction(ds: Any, objective: TuneObjective) -> dict[str, float]:
-    """Balanced fractions of a held-out sweep: per SPEC, and within the motor limits."""
+    """Balanced and tracking fractions of a held-out sweep: per SPEC, and within the
+    objective's motor limits (both verdicts, whatever the tuning targeted)."""
     import numpy as np
 
     balanced = np.asarray(ds["balanced"]).astype(bool)
-    within = balanced & (np.asarray(ds["peak_abs_tau_w"]) <= objective.tau_w_max)
-    within &= ~(np.asarray(ds["peak_abs_tau_p"]) > objective.tau_p_max)
+    tracking = np.asarray(ds["tracking"]).astype(bool)
+    torque_ok = np.asarray(ds["peak_abs_tau_w"]) <= objective.tau_w_max
+    torque_ok &= ~(np.asarray(ds["peak_abs_tau_p"]) > objective.tau_p_max)
     return {
-        "balanced_within_limits": float(within.mean()),
+        "balanced_within_limits": float((balanced & torque_ok).mean()),
+        "tracking_within_limits": float((tracking & torque_ok).mean()),
         "balanced": float(balanced.mean()),
+        "tracking": float(tracking.mean()),
         "fell": float(np.asarray(ds["fell"]).mean()),
         "n": int(balanced.size),
     }
@@ -242,19 +266,44 @@ def _job_hint(out: Path) -> str:
     return f"pass --overwrite to replace the run in {str(out)!r} or choose another folder"
 
 
-def check_out_folder(out: Path, job: TuneJob, overwrite: bool) -> None:
+def check_out_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool = False) -> None:
     """Refuse, before any compute, a folder `run_tune_job` would refuse: not a folder, in
-    use by another run, holding entries a tuning run does not write, or (unless
-    `overwrite`) holding a tuning run already."""
+    use by another run, holding entries a tuning run does not write, holding a tuning run
+    already (unless `overwrite` or `resume`), or, with `resume`, holding none or one of
+    another job (naming the first field that differs)."""
     out = Path(out)
+    if resume and overwrite:
+        raise FolderError("resume and overwrite exclude each other")
     if out.is_dir():
         probe_lock(out)
-    _check_folder(out, overwrite)
+    _check_folder(out, job, overwrite, resume)
 
 
-def _check_folder(out: Path, overwrite: bool) -> None:
+def job_difference(stored: Any, current: Any, path: str = "") -> str | None:
+    """The first field (dotted, e.g. `settings.steps`) where two `job.json` documents
+    differ, with both values; None where they are equal."""
+    if isinstance(stored, dict) and isinstance(current, dict):
+        for key in sorted(set(stored) | set(current)):
+            where = f"{path}.{key}" if path else key
+            if key not in stored or key not in current:
+                side = "the stored job" if key not in stored else "this job"
+                return f"{where} (absent from {side})"
+            found = job_difference(stored[key], current[key], where)
+            if found is not None:
+                return found
+        return None
+    if stored == current and type(stored) is type(current):
+        return None
+    return f"{path or 'the job'} (stored {json.dumps(stored)}, now {json.dumps(current)})"
+
+
+def _check_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool) -> None:
     contents = check_folder(out, tune_inventory())
-    if contents is None or overwrite:
+    if overwrite:
+        return
+    if contents is None:
+        if resume:
+            raise FolderError(f"--resume: nothing to resume in {str(out)!r} (no such folder)")
         return
     previous = out / JOB_FILE
     if previous.exists():
@@ -265,10 +314,22 @@ def _check_folder(out: Path, overwrite: bool) -> None:
             raise damaged(previous, "not a tuning job", _job_hint(out))
         if not isinstance(doc.get("controller"), str):
             raise damaged(previous, "no controller name", _job_hint(out))
+        if resume:
+            # The same arguments or none: a resumed search must be the search that stopped.
+            differs = job_difference(doc, job.to_dict())
+            if differs is not None:
+                raise FolderError(
+                    f"--resume: the tuning run in {str(out)!r} was started with other "
+                    f"arguments: {differs}; give the same arguments, or --overwrite"
+                )
+            return
         raise FolderError(
             f"--out {str(out)!r} already holds a tuning run of {doc['controller']} "
-            f"({JOB_FILE}); {_job_hint(out)}"
+            f"({JOB_FILE}); pass --resume to finish it, --overwrite to replace it, or "
+            "choose another folder"
         )
+    if resume:
+        raise FolderError(f"--resume: nothing to resume in {str(out)!r} (no {JOB_FILE})")
     if contents.results:
         first = contents.results[0].relative_to(out)
         raise FolderError(
@@ -282,6 +343,7 @@ def run_tune_job(
     out: str | Path,
     *,
     overwrite: bool = False,
+    resume: bool = False,
     progress: bool = True,
     log: Callable[[str], None] = lambda msg: None,
 ) -> dict[str, Any]:
@@ -289,17 +351,27 @@ def run_tune_job(
 
     Files: `job.json`; `gains.json` (the tuned gains, SPEC's gains-file format, readable by
     `--gains`) and `history.json`; `baseline_gains.json` and `baseline_history.json`;
-    `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`, `objective.png`;
-    `summary.json` and `report.md`. The run holds `out`'s lock throughout; `overwrite`
-    deletes only those files (`jaxchair.io._store.tune_inventory`).
+    `checkpoint.npz` and `baseline_checkpoint.npz` (each search's state after every
+    iteration); `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`,
+    `objective.png`; `summary.json` and `report.md`. The run holds `out`'s lock
+    throughout; `overwrite` deletes only those files (`jaxchair.io._store.tune_inventory`).
+
+    `resume`: finish the run `out` holds, which must be of the same job (else
+    `FolderError` naming the first field that differs): each search goes on from its
+    checkpoint (one that is damaged or not this job's is recomputed, with a warning), the
+    held-out sweeps from their chunks. The gains, histories (but their `seconds`) and
+    held-out numbers are those of an uninterrupted run, bit for bit, when the run resumes
+    on as many devices (`--host-devices`) as it started on.
     """
     out = Path(out)
-    _check_folder(out, overwrite)  # before creating the folder
+    if resume and overwrite:
+        raise FolderError("resume and overwrite exclude each other")
+    _check_folder(out, job, overwrite, resume)  # before creating the folder
     with FolderLock(out, "jaxchair tune"):
-        _check_folder(out, overwrite)
+        _check_folder(out, job, overwrite, resume)
         # The previous run's files (with `overwrite`), or a killed run's temporary files.
         clean(out, tune_inventory(), results=overwrite)
-        return _run_tune_job(job, out, progress=progress, log=log)
+        return _run_tune_job(job, out, resume=resume, progress=progress, log=log)
 
 
 class _Run(NamedTuple):
@@ -312,13 +384,15 @@ class _Run(NamedTuple):
     start_gains: Any
     common: dict[str, Any]
     log: Callable[[str], None]
+    resume: bool
 
 
 def _run_tune_job(
-    job: TuneJob, out: Path, *, progress: bool, log: Callable[[str], None]
+    job: TuneJob, out: Path, *, resume: bool, progress: bool, log: Callable[[str], None]
 ) -> dict[str, Any]:
-    write_json(out / JOB_FILE, job.to_dict())
-    run = _prepare(job, out, progress, log)
+    if not resume:  # a resumed run's job.json is this job's already (`_check_folder`)
+        write_json(out / JOB_FILE, job.to_dict())
+    run = _prepare(job, out, progress, log, resume)
     result, methods, histories = _gradient(run)
     if job.baseline == "cmaes":
         methods["baseline"], histories["CMA-ES"] = _baseline(run, result.scenario_steps)
@@ -329,17 +403,20 @@ def _run_tune_job(
     plot_tuning_history(histories, out / "objective.png")
     summary = {
         "controller": job.controller,
+        "target": job.objective.target,
         "methods": methods,
         "check": _check_scenario(job, result.gains),
         "peak_rss_mb": _peak_rss_mb(),
         "job": job.to_dict(),
     }
     write_json(out / "summary.json", summary)
-    (out / "report.md").write_text(report_markdown(summary), encoding="utf-8")
+    atomic_write_text(out / "report.md", report_markdown(summary))
     return summary
 
 
-def _prepare(job: TuneJob, out: Path, progress: bool, log: Callable[[str], None]) -> _Run:
+def _prepare(
+    job: TuneJob, out: Path, progress: bool, log: Callable[[str], None], resume: bool
+) -> _Run:
     """The model, the controller, the paper's gains and the arguments both searches take."""
     import jax.numpy as jnp
 
@@ -356,13 +433,15 @@ def _prepare(job: TuneJob, out: Path, progress: bool, log: Callable[[str], None]
         progress=progress,
     )
     model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)
-    return _Run(job, out, model, controller, common["gains"], common, log)
+    return _Run(job, out, model, controller, common["gains"], common, log, resume)
 
 
-def _saver(run: _Run, prefix: str) -> Callable[[dict, dict | None], None]:
+def _saver(
+    run: _Run, prefix: str, resumed: SearchState | None
+) -> Callable[[dict, dict | None], None]:
     """`on_record` of a search: its history and best gains so far, on disk at each
     validation (an interrupted run keeps them)."""
-    history: list[dict] = []
+    history: list[dict] = [] if resumed is None else list(resumed.history)
 
     def on_record(record: dict, best: dict | None) -> None:
         history.append(record)
@@ -373,6 +452,110 @@ def _saver(run: _Run, prefix: str) -> Callable[[dict, dict | None], None]:
                 save_gains(run.out / f"{prefix}gains.json", run.controller, gains)
 
     return on_record
+
+
+def _devices() -> int:
+    import jax
+
+    return len(jax.local_devices())
+
+
+def _checkpoint_doc(run: _Run, prefix: str) -> dict[str, Any]:
+    """What a checkpoint must match to be resumed from: this job, this search, as many
+    devices (a batch split over another number of them sums in another order)."""
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "format_version": CHECKPOINT_VERSION,
+        "job": fingerprint(run.job.to_dict()),
+        "search": prefix or "gradient",
+        "devices": _devices(),
+    }
+
+
+def _save_checkpoint(run: _Run, prefix: str) -> Callable[[SearchState], None]:
+    """`on_checkpoint` of a search: its `SearchState`, whole or not at all (written under a
+    temporary name and renamed), with a checksum over its identity, history and arrays."""
+
+    def save(state: SearchState) -> None:
+        import numpy as np
+
+        # allow_nan: a history's NaN (an objective nothing finite went into) must come
+        # back as NaN, not as the `null` of the strict JSON files, for the same history.
+        doc = {
+            **_checkpoint_doc(run, prefix),
+            "history": state.history,
+            "best": state.best,
+            "stale": state.stale,
+        }
+        text = json.dumps(doc, allow_nan=True, separators=(",", ":"))
+        arrays = {f"state_{k}": np.asarray(v) for k, v in state.arrays.items()}
+        with atomic_path(run.out / CHECKPOINTS[prefix], ".npz") as tmp, open(tmp, "wb") as fh:
+            np.savez(fh, _identity=np.asarray(text), _checksum=checksum(text, arrays), **arrays)
+
+    return save
+
+
+class _Rejected(Exception):
+    """A checkpoint that cannot be resumed from; the search starts again."""
+
+
+def _load_checkpoint(run: _Run, prefix: str) -> SearchState | None:
+    """The `SearchState` a resumed search goes on from: None for a fresh run or a missing
+    checkpoint; a damaged checkpoint, or one of another job, is a warning and None (the
+    search is recomputed); one made on another number of devices is refused."""
+    path = run.out / CHECKPOINTS[prefix]
+    if not run.resume or not path.exists():
+        return None
+    try:
+        state, doc = _read_checkpoint(path)
+        expected = _checkpoint_doc(run, prefix)
+        for key in ("format", "format_version", "job", "search"):
+            if doc.get(key) != expected[key]:
+                raise _Rejected(f"its {key} is {doc.get(key)!r}, not {expected[key]!r}")
+    except _Rejected as exc:
+        warn(f"checkpoint {str(path)!r} {exc}; that search starts again")
+        return None
+    if doc.get("devices") != expected["devices"]:
+        raise FolderError(
+            f"--resume: {str(path)!r} was computed on {doc.get('devices')} device(s), this "
+            f"run has {expected['devices']}; resume with --host-devices {doc.get('devices')} "
+            "for the uninterrupted run's result"
+        )
+    return state
+
+
+def _read_checkpoint(path: Path) -> tuple[SearchState, dict[str, Any]]:
+    """A checkpoint file's state and identity; `_Rejected` if it is damaged."""
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not {"_identity", "_checksum"} <= set(data.files):
+                raise _Rejected("is damaged (no identity)")
+            text, stored_sum = str(data["_identity"]), str(data["_checksum"])
+            arrays = {k: data[k] for k in data.files if k.startswith("state_")}
+            if set(data.files) != {"_identity", "_checksum", *arrays}:
+                raise _Rejected("is damaged (it holds other arrays)")
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, struct.error) as exc:
+        raise _Rejected(f"is damaged ({type(exc).__name__})") from None
+    if stored_sum != checksum(text, arrays):
+        raise _Rejected("is damaged (its checksum does not match its contents)")
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError):
+        raise _Rejected("is damaged (its identity is not JSON)") from None
+    if not isinstance(doc, dict):
+        raise _Rejected("is damaged (its identity is not a JSON object)")
+    history, best, stale = (doc.get(k) for k in ("history", "best", "stale"))
+    if not (
+        isinstance(history, list)
+        and all(isinstance(r, dict) for r in history)
+        and (best is None or type(best) is int)
+        and type(stale) is int
+    ):
+        raise _Rejected("is damaged (its state is not a search's)")
+    state = SearchState(history, best, stale, {k[6:]: v for k, v in arrays.items()})
+    return state, doc
 
 
 def _method(result: Any) -> dict[str, Any]:
@@ -397,14 +580,18 @@ def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list
     run.log(
         f"tuning {job.controller} by gradient ({job.settings.steps} steps × {job.settings.batch} scenarios)"
     )
-    result = tune(
-        run.model,
-        controller,
-        optimizer=default_optimizer(job.learning_rate, job.settings.steps, job.clip_norm),
-        train_controller=train_controller,
-        train_config=job.train_config,
-        on_record=_saver(run, ""),
-        **run.common,
+    result = _resumable(
+        run,
+        "",
+        lambda **more: tune(
+            run.model,
+            controller,
+            optimizer=default_optimizer(job.learning_rate, job.settings.steps, job.clip_norm),
+            train_controller=train_controller,
+            train_config=job.train_config,
+            **more,
+            **run.common,
+        ),
     )
     write_json(run.out / "history.json", result.history)
     save_gains(run.out / "gains.json", controller, result.gains)
@@ -415,19 +602,43 @@ def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list
     return result, {"paper": paper, "tuned": _method(result)}, {"gradient (Adam)": result.history}
 
 
+def _resumable(run: _Run, prefix: str, search: Callable[..., Any]) -> Any:
+    """Run `search` saving its history and checkpoint as it goes, from the checkpoint a
+    resumed run left (a state the search cannot take is a warning, and it starts again)."""
+    state = _load_checkpoint(run, prefix)
+    if state is not None:
+        name = "baseline" if prefix else "gradient"
+        run.log(f"resuming the {name} search after {len(state.history)} of its records")
+        try:
+            return search(
+                on_record=_saver(run, prefix, state),
+                on_checkpoint=_save_checkpoint(run, prefix),
+                resume=state,
+            )
+        except ResumeError as exc:
+            warn(
+                f"checkpoint {str(run.out / CHECKPOINTS[prefix])!r}: {exc}; that search starts again"
+            )
+    return search(on_record=_saver(run, prefix, None), on_checkpoint=_save_checkpoint(run, prefix))
+
+
 def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
     """The gradient-free baseline: CMA-ES on the gradient search's budget."""
     job = run.job
     run.log(f"gradient-free baseline: CMA-ES on the same budget ({budget:.3g} scenario-steps)")
-    base = cmaes_search(
-        run.model,
-        run.controller,
-        budget=budget,
-        popsize=job.popsize,
-        per_candidate=job.baseline_batch,
-        on_record=_saver(run, "baseline_"),
-        train_config=job.train_config,
-        **run.common,
+    base = _resumable(
+        run,
+        "baseline_",
+        lambda **more: cmaes_search(
+            run.model,
+            run.controller,
+            budget=budget,
+            popsize=job.popsize,
+            per_candidate=job.baseline_batch,
+            train_config=job.train_config,
+            **more,
+            **run.common,
+        ),
     )
     write_json(run.out / "baseline_history.json", base.history)
     save_gains(run.out / "baseline_gains.json", run.controller, base.gains)
@@ -437,13 +648,20 @@ def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
 def _heldout(run: _Run, methods: dict[str, dict[str, Any]], progress: bool) -> None:
     """Each method's gains on the held-out grid: its fraction within limits, and the maps."""
     from jaxchair.plotting import plot_tuning_maps
-    from jaxchair.studies.sweep import run_sweep
+    from jaxchair.studies.sweep import prepare_folder_check, run_sweep
 
     job, datasets = run.job, {}
     for label, entry in methods.items():
         run.log(f"held-out grid {job.heldout[0]}×{job.heldout[1]}: {label} gains")
         spec = _heldout_spec(job, run.controller.make_gains(**entry["gains"]))
-        ds = run_sweep(spec, run.out / "heldout" / label, overwrite=True, progress=progress)
+        folder = run.out / "heldout" / label
+        resume = run.resume and (folder / "run.json").exists()
+        if resume:  # a resumed run finishes (or reuses) its own sweep, and replaces any other
+            try:
+                prepare_folder_check(folder, spec, resume=True, overwrite=False)
+            except FolderError:
+                resume = False
+        ds = run_sweep(spec, folder, resume=resume, overwrite=not resume, progress=progress)
         entry["heldout"] = heldout_fraction(ds, job.objective)
         datasets[label] = ds
     plot_tuning_maps(datasets, job.objective, run.out / "heldout_maps.png")
@@ -477,26 +695,37 @@ def report_markdown(summary: dict[str, Any]) -> str:
     """A short human-readable account of a tuning run."""
     job = summary["job"]
     obj = job["objective"]
+    target = obj.get("target", "balanced")  # summaries written before the choice: balanced
     lines = [
         f"# Gain refinement: {summary['controller']}",
         "",
         f"Box: θ_b0 {job['box']['theta_b0']}, Δm_b {job['box']['delta_m_b']}, ω_d "
         f"{job['box']['omega_d']}; limits |τ_w| ≤ {obj['tau_w_max']} N·m, |τ_p| ≤ "
         f"{obj['tau_p_max']} N·m; risk {job['risk']}; T = {job['config']['T']} s.",
+        f"Target: {target}; the gains kept are those with the best validated {target} "
+        "within limits. Tracking: balanced, and at the end |θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s.",
         "",
-        "| gains | validation objective | validation balanced within limits | held-out balanced "
-        "within limits | held-out balanced (any torque) | scenario-steps | seconds |",
-        "|---|---|---|---|---|---|---|",
+        "| gains | validation objective | validation balanced within limits | validation "
+        "tracking within limits | held-out balanced within limits | held-out tracking within "
+        "limits | held-out balanced (any torque) | held-out tracking (any torque) | "
+        "scenario-steps | seconds |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for label, m in summary["methods"].items():
         val = m.get("validation", {})
         held = m.get("heldout", {})
-        lines.append(
-            f"| {label} | {_fmt(val.get('val_objective'))} | "
-            f"{_fmt(val.get('val_balanced_within_limits'))} | "
-            f"{_fmt(held.get('balanced_within_limits'))} | {_fmt(held.get('balanced'))} | "
-            f"{_fmt(m.get('scenario_steps'))} | {_fmt(m.get('seconds'))} |"
-        )
+        cells = [
+            val.get("val_objective"),
+            val.get("val_balanced_within_limits"),
+            val.get("val_tracking_within_limits"),
+            held.get("balanced_within_limits"),
+            held.get("tracking_within_limits"),
+            held.get("balanced"),
+            held.get("tracking"),
+            m.get("scenario_steps"),
+            m.get("seconds"),
+        ]
+        lines.append(f"| {label} | " + " | ".join(_fmt(c) for c in cells) + " |")
     lines += ["", f"Peak memory (RSS): {summary['peak_rss_mb']:.0f} MB.", ""]
     for label, m in summary["methods"].items():
         lines.append(f"- {label}: `{json.dumps(m['gains'])}`")
