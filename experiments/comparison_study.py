@@ -12,7 +12,8 @@ Five conditions:
 
 - `ideal`: the paper's chair (unlimited, instant torque, perfect, immediate feedback);
   "balanced within limits" counts the balanced runs whose peak torques stay within
-  |τ_w| ≤ 150 N·m, |τ_p| ≤ 50 N·m;
+  |τ_w| ≤ 150 N·m, |τ_p| ≤ 50 N·m; "tracking" the balanced runs that also end at the
+  commanded speed (SPEC);
 - `saturated`: those limits as real saturation of the commanded torques;
 - `noisy`: the `noisy` variant's Gaussian measurement noise (seed 0);
 - `delayed`: the `delayed` variant: 200 Hz control reading a measurement one period old;
@@ -100,6 +101,7 @@ COLUMNS = {
     "gains": "gains",
     "condition": "condition",
     "balanced": "balanced %",
+    "tracking": "tracking %",
     "balanced_within_limits": "balanced within limits %",
     "fell": "fell %",
     "pendulum_overrun": "pendulum overrun %",
@@ -194,6 +196,7 @@ def row_metrics(ds: Any, condition: str) -> dict[str, Any]:
     return {
         "n": counts["n"],
         "balanced": counts["balanced"],
+        "tracking": float(np.asarray(ds["tracking"]).mean()),
         "balanced_within_limits": counts["balanced_within_limits"],
         "fell": counts["fell"],
         "pendulum_overrun": float(np.asarray(ds["pendulum_overrun"]).mean()) if pendulum else None,
@@ -208,7 +211,7 @@ def _cell(key: str, value: Any) -> str:
         return "–"
     if isinstance(value, str):
         return value
-    if key in ("balanced", "balanced_within_limits", "fell", "pendulum_overrun"):
+    if key in ("balanced", "tracking", "balanced_within_limits", "fell", "pendulum_overrun"):
         return f"{100 * value:.1f}"
     if key == "saturated_fraction":
         return f"{100 * value:.2f}"
@@ -226,7 +229,7 @@ def table_markdown(rows: list[dict[str, Any]], conditions: list[str]) -> str:
             cells = [_cell(k, row[k]) for k in COLUMNS]
         lines.append("| " + " | ".join(cells) + " |")
     pivot = [
-        "Balanced % (balanced within limits %) per condition:",
+        "Balanced % / tracking % (balanced within limits %) per condition:",
         "",
         "| controller | gains | " + " | ".join(conditions) + " |",
         "|---|---|" + "---|" * len(conditions),
@@ -244,7 +247,8 @@ def table_markdown(rows: list[dict[str, Any]], conditions: list[str]) -> str:
                 cells.append(row["status"])
             else:
                 cells.append(
-                    f"{100 * row['balanced']:.1f} ({100 * row['balanced_within_limits']:.1f})"
+                    f"{100 * row['balanced']:.1f} / {100 * row['tracking']:.1f} "
+                    f"({100 * row['balanced_within_limits']:.1f})"
                 )
         pivot.append(f"| {controller} | {gains} | " + " | ".join(cells) + " |")
     return "\n".join(pivot) + "\n\n" + "\n".join(lines) + "\n"

@@ -58,6 +58,7 @@ def test_quick_study_writes_table_maps_and_settings(tmp_path):
         assert set(study.COLUMNS) <= set(r), r
         assert r["n"] == 9
         assert 0 <= r["balanced_within_limits"] <= r["balanced"] <= 1 - r["fell"]
+        assert 0 <= r["tracking"] <= r["balanced"]
         assert r["pendulum_overrun"] is None  # conventional chairs have no pendulum
         if r["condition"] == "all":
             # real saturation: applied torque never exceeds the limits
