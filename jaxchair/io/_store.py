@@ -353,19 +353,24 @@ def _unopenable(folder: Path, exc: OSError) -> FolderError:
     import shlex
 
     path = folder / LOCK_FILE
+    why = exc.strerror or str(exc)
+    clear = f"if no jaxchair run uses the folder, remove it (rm -r {shlex.quote(str(path))})"
+    try:
+        regular = stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:  # no lock file: the folder itself refuses it
+        return FolderError(f"cannot lock output folder {str(folder)!r} ({why})")
+    if not regular:
+        return FolderError(
+            f"cannot lock output folder {str(folder)!r}: its {LOCK_FILE} is not a file "
+            f"({why}); {clear}"
+        )
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
-        fd = None
-    why = exc.strerror or str(exc)
-    if fd is None:
-        if os.path.lexists(path):
-            return FolderError(
-                f"cannot lock output folder {str(folder)!r}: its lock file {LOCK_FILE} cannot "
-                f"be opened ({why}); if no jaxchair run uses the folder, remove it "
-                f"(rm {shlex.quote(str(path))})"
-            )
-        return FolderError(f"cannot lock output folder {str(folder)!r} ({why})")
+        return FolderError(
+            f"cannot lock output folder {str(folder)!r}: its lock file {LOCK_FILE} cannot "
+            f"be opened ({why}) or read; {clear.replace('rm -r', 'rm')}"
+        )
     try:
         try:  # flock ignores the open mode: a live holder's lock shows on a read-only file
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
@@ -376,10 +381,11 @@ def _unopenable(folder: Path, exc: OSError) -> FolderError:
         holder = _holder(fd)
     finally:
         os.close(fd)
+    left = "an unknown run (the file does not say whose)" if "unknown" in holder else holder
     return FolderError(
         f"cannot lock output folder {str(folder)!r}: its lock file {LOCK_FILE} is stale "
-        f"(left by {holder}; no run holds it now) and cannot be opened for writing ({why}); "
-        f"if no jaxchair run uses the folder, remove it (rm {shlex.quote(str(path))})"
+        f"(left by {left}; no run holds it now) and cannot be opened for writing ({why}); "
+        + clear.replace("rm -r", "rm")
     )
 
 
@@ -751,6 +757,8 @@ def tune_inventory() -> Inventory:
         "history.json",
         "baseline_gains.json",
         "baseline_history.json",
+        "checkpoint.npz",
+        "baseline_checkpoint.npz",
         "summary.json",
         "report.md",
         "heldout_maps.png",

@@ -22,12 +22,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxchair._validate import InputError
+from jaxchair._validate import InputError, show
 from jaxchair.control import DEFAULT_MODEL, get_controller
 from jaxchair.io._cf import decode as cf_decode
 from jaxchair.io._cf import encode as cf_encode
 from jaxchair.io._cf import flag_attrs, global_attrs
 from jaxchair.io._files import atomic_write_text
+from jaxchair.io._space import named_write_errors
 from jaxchair.io._store import (
     ChunkRejected,
     FolderError,
@@ -56,7 +57,7 @@ from jaxchair.sim._metrics import (
     METRIC_NAN_MISSING,
     METRIC_UNITS,
 )
-from jaxchair.sim._realism import check_realism
+from jaxchair.sim._realism import PUSH_NAMES, check_realism
 from jaxchair.studies._precision import confirm
 from jaxchair.studies.engine import (
     INDEX,
@@ -112,26 +113,63 @@ def sample_points(spec: SweepSpec) -> dict[str, np.ndarray]:
 
 
 def validate_points(spec: SweepSpec, points: dict[str, np.ndarray]) -> None:
-    """Refuse swept values that make a plant or gains non-physical (before any compute)."""
-    nominal = TABLE_2.replace(**spec.params)
+    """Refuse swept values that make a plant or gains non-physical (before any compute),
+    naming the first scenario that does: its index, swept values and what is wrong."""
     n = spec.n_points
+    fixed = spec.scenario_values
+    # A push given as several pulses (equal-length tuples) gives every scenario those
+    # pulses; a swept push name sets that field of each of them.
+    pulses = max((len(v) for k, v in fixed.items() if isinstance(v, tuple)), default=0)
 
-    def column(value: Any) -> np.ndarray:
-        return np.broadcast_to(np.asarray(value, dtype=float), (n,))
+    def column(name: str, value: Any) -> np.ndarray:
+        a = np.asarray(value, dtype=float)
+        if pulses and name in PUSH_NAMES:
+            return np.broadcast_to(a[:, None] if name in points else a, (n, pulses))
+        return np.broadcast_to(a, (n,))
 
-    values = {**spec.scenario_values, **points}
-    plant = {k: column(values[k]) for k in PARAM_NAMES if k in values}
-    plant["m_b"] = column(values.get("m_b", nominal.m_b)) + column(values["delta_m_b"])
+    columns = {k: column(k, v) for k, v in {**fixed, **points}.items()}
+
+    def scenario(i: int) -> dict[str, Any]:  # one scenario's values, as plain numbers
+        return {k: float(c[i]) if c.ndim == 1 else tuple(c[i].tolist()) for k, c in columns.items()}
+
     try:
-        nominal.replace(**plant)
-        check_realism({k: column(v) for k, v in values.items()}, dt=spec.config.dt)
-        for name in spec.controllers:
-            controller = get_controller(name)
-            swept = {k: column(v) for k, v in points.items() if k in controller.gain_names}
-            if swept:
-                controller.make_gains(**{**spec.gains.get(name, {}), **swept})
-    except ValueError as exc:
-        raise InputError(f"sweep spec: swept values out of range: {exc}") from None
+        _check_values(spec, columns, points)
+    except ValueError as whole:
+        lo, hi = 0, n  # bisect to the first failing scenario: O(log n) vectorised checks
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            try:
+                _check_values(spec, {k: c[lo:mid] for k, c in columns.items()}, points)
+            except ValueError:
+                hi = mid
+            else:
+                lo = mid
+        try:
+            _check_values(spec, scenario(lo), points)
+        except ValueError as exc:
+            values = ", ".join(f"{k} = {show(float(points[k][lo]), 24)}" for k in points)
+            raise InputError(
+                f"sweep spec: swept values out of range: scenario {lo} of {n} ({values}): {exc}"
+            ) from None
+        # No one scenario fails alone (not a check of ours): the whole design's message.
+        raise InputError(f"sweep spec: swept values out of range: {whole}") from None
+
+
+def _check_values(spec: SweepSpec, values: dict[str, Any], points: dict[str, Any]) -> None:
+    """`ValueError` if any scenario of `values` (input name -> a column or a number) makes
+    a non-physical plant, realism or gains (`points` names the swept inputs)."""
+    nominal = TABLE_2.replace(**spec.params)
+    plant = {k: values[k] for k in PARAM_NAMES if k in values}
+    plant["m_b"] = values.get("m_b", nominal.m_b) + values["delta_m_b"]
+    nominal.replace(**plant)
+    # Push fields of several pulses, (scenarios, pulses), are checked as one row of pulses.
+    flat = {k: np.ravel(v) if k in PUSH_NAMES and np.ndim(v) == 2 else v for k, v in values.items()}
+    check_realism(flat, dt=spec.config.dt)
+    for name in spec.controllers:
+        controller = get_controller(name)
+        swept = {k: values[k] for k in points if k in controller.gain_names}
+        if swept:
+            controller.make_gains(**{**spec.gains.get(name, {}), **swept})
 
 
 # -- the compiled batch ---------------------------------------------------------------
@@ -209,11 +247,36 @@ def _read_run_file(out: Path, spec: SweepSpec) -> int:
     limit = spec.n_points + MAX_DEVICE_PADDING
     if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size < limit:
         raise damaged(path, f"chunk_size must be an integer in [1, {limit}), got {size!r}", _HINT)
-    if stored_spec != json.loads(spec.to_json()):
+    wanted = json.loads(spec.to_json())
+    if stored_spec != wanted:
         raise SweepFolderError(
-            f"output folder {str(out)!r} holds a different sweep; use another folder or --overwrite"
+            f"output folder {str(out)!r} holds a different sweep ({spec_difference(stored_spec, wanted)}); "
+            "use another folder or --overwrite"
         )
     return size
+
+
+def spec_difference(stored: dict[str, Any], wanted: dict[str, Any], limit: int = 3) -> str:
+    """Which fields of two spec documents differ, e.g. `chunk_size: 64 in the folder, 32
+    here` (nested tables by dotted name, `limit` fields at most)."""
+    diffs: list[str] = []
+
+    def say(v: Any) -> str:
+        return "not set" if v is _ABSENT or v is None else show(v, 40)
+
+    def walk(a: Any, b: Any, where: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):
+            for key in sorted(set(a) | set(b), key=str):
+                walk(a.get(key, _ABSENT), b.get(key, _ABSENT), f"{where}.{key}" if where else key)
+        elif a != b:
+            diffs.append(f"{where}: {say(a)} in the folder, {say(b)} here")
+
+    walk(stored, wanted, "")
+    more = f"; and {len(diffs) - limit} more" if len(diffs) > limit else ""
+    return "; ".join(diffs[:limit]) + more if diffs else "the specs differ"
+
+
+_ABSENT = object()
 
 
 def _stored_chunk_size(out: Path, spec: SweepSpec, resume: bool, overwrite: bool) -> int | None:
@@ -677,8 +740,8 @@ def save_dataset(ds: Any, path: str | Path) -> None:
     """Write a sweep (or boundary) dataset as CF-1.10 NetCDF-4, atomically (no temporary
     file stays on failure); `load_dataset` reads it back as it was (`jaxchair.io._cf`)."""
     ds, encoding = cf_encode(ds, NAN_MISSING)
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+    with atomic_path(path) as tmp, named_write_errors(path, ds.nbytes):
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)  # hides ENOSPC and EFBIG
 
 
 def load_dataset(path: str | Path) -> Any:
