@@ -9,6 +9,8 @@ validation belongs to construction by a user, not to JAX's bookkeeping.
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import jax
@@ -45,15 +47,27 @@ def is_concrete(value: Any) -> bool:
     return not isinstance(value, jax.core.Tracer)
 
 
+RULE_TESTS: dict[str, Callable[[Any, Any], Any]] = {
+    "finite": lambda xp, x: xp.isfinite(x),
+    "positive": lambda xp, x: xp.isfinite(x) & (x > 0),
+    "nonnegative": lambda xp, x: xp.isfinite(x) & (x >= 0),
+    "angle": lambda xp, x: xp.isfinite(x) & (xp.abs(x) < math.pi / 2),
+    "limit": lambda xp, x: ~xp.isnan(x) & (x >= 0),
+}
+"""What each validation rule accepts, elementwise, as `test(xp, x)` with `xp` NumPy (the
+eager refusals, `check_values`) or `jax.numpy` (the traced flag, `jaxchair.sim.input_validity`):
+one definition for both. `"limit"`: a number >= 0 that may be +inf (a torque limit)."""
+
+
 def check_fields(obj: Any, rules: dict[str, str]) -> None:
     """Validate the concrete numeric fields of a pytree dataclass.
 
     Arguments:
     - `obj`: the dataclass instance.
     - `rules`: field name -> one of `"positive"`, `"nonnegative"`, `"finite"`,
-      `"angle"` (finite and |x| < π/2).
+      `"angle"` (finite and |x| < π/2), `"limit"` (>= 0, +inf allowed): `RULE_TESTS`.
 
-    All fields must be real, finite numbers; every non-scalar field must share one batch
+    All fields must be real numbers, finite but for a `"limit"`; every non-scalar field must share one batch
     shape (so that a batch of parameters can be vmapped). Raises `ValueError` naming the
     offending field.
     """
@@ -89,14 +103,20 @@ def check_values(owner: str, values: dict[str, Any], rules: dict[str, str]) -> N
                     f"{cls}.{name}: shape {arr.shape} does not match "
                     f"{batch_field}'s batch shape {batch_shape}"
                 )
-        if not np.all(np.isfinite(arr)):
+        if np.all(RULE_TESTS[rule](np, arr)):
+            continue
+        if rule != "limit" and not np.all(np.isfinite(arr)):
             raise ValueError(f"{cls}.{name}: must be finite, got {value!r}")
-        if rule == "positive" and not np.all(arr > 0):
-            raise ValueError(f"{cls}.{name}: must be > 0, got {value!r}")
-        if rule == "nonnegative" and not np.all(arr >= 0):
-            raise ValueError(f"{cls}.{name}: must be >= 0, got {value!r}")
-        if rule == "angle" and not np.all(np.abs(arr) < np.pi / 2):
-            raise ValueError(f"{cls}.{name}: must be an angle in (-pi/2, pi/2) rad, got {value!r}")
+        raise ValueError(f"{cls}.{name}: {_RULE_WORDS[rule]}, got {value!r}")
+
+
+_RULE_WORDS = {
+    "finite": "must be finite",
+    "positive": "must be > 0",
+    "nonnegative": "must be >= 0",
+    "angle": "must be an angle in (-pi/2, pi/2) rad",
+    "limit": "must be >= 0 (inf: no limit)",
+}
 
 
 def as_dict(obj: Any) -> dict[str, Any]:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import jax.numpy as jnp
 from jax import Array
@@ -35,18 +35,19 @@ class HSMCGains:
     k1: Any = 1.0
     k2: Any = 0.36
 
+    RULES: ClassVar[dict[str, str]] = {
+        "c1": "positive",
+        "c2": "positive",
+        "alpha": "finite",
+        "beta": "finite",
+        "k1": "nonnegative",
+        "k2": "nonnegative",
+    }
+    """Each gain's validation rule (`jaxchair._pytree.RULE_TESTS`): refused here when
+    concrete, flagged in the run's `invalid_input` by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        check_fields(
-            self,
-            {
-                "c1": "positive",
-                "c2": "positive",
-                "alpha": "finite",
-                "beta": "finite",
-                "k1": "nonnegative",
-                "k2": "nonnegative",
-            },
-        )
+        check_fields(self, self.RULES)
 
 
 @register_controller("hsmc", model="conventional")

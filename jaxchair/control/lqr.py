@@ -18,7 +18,7 @@ gradients flow through the Riccati solve (`jaxchair.control._riccati`).
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -43,6 +43,20 @@ from jaxchair.physics._registry import get_model
 # the slow closed-loop pole but costs torque and pitch in the start-up transient.
 
 
+# Field order = state order of x̃ (then inputs): the diagonal of Q, then of R.
+_CM_WEIGHTS = ("q_theta_b", "q_theta_w", "q_dtheta_b", "q_dtheta_w", "r_w")
+_PM_WEIGHTS = (
+    "q_theta_b",
+    "q_theta_w",
+    "q_theta_p",
+    "q_dtheta_b",
+    "q_dtheta_w",
+    "q_dtheta_p",
+    "r_w",
+    "r_p",
+)
+
+
 @pytree_dataclass
 class LQRConventionalGains:
     """LQR weights for the conventional chair, state x̃ = [θ_b, θ_w − θ_wd, θ̇_b, θ̇_w − ω_d].
@@ -64,8 +78,12 @@ class LQRConventionalGains:
     q_dtheta_w: Any = 0.015
     r_w: Any = 1e-4
 
+    RULES: ClassVar[dict[str, str]] = dict.fromkeys(_CM_WEIGHTS, "positive")
+    """Each weight's validation rule (`jaxchair._pytree.RULE_TESTS`): refused here when
+    concrete, flagged in the run's `invalid_input` by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        check_fields(self, dict.fromkeys(_CM_WEIGHTS, "positive"))
+        check_fields(self, self.RULES)
 
 
 @pytree_dataclass
@@ -96,22 +114,12 @@ class LQRPendulumGains:
     r_w: Any = 1e-4
     r_p: Any = 3e-5
 
+    RULES: ClassVar[dict[str, str]] = dict.fromkeys(_PM_WEIGHTS, "positive")
+    """Each weight's validation rule (`jaxchair._pytree.RULE_TESTS`): refused here when
+    concrete, flagged in the run's `invalid_input` by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        check_fields(self, dict.fromkeys(_PM_WEIGHTS, "positive"))
-
-
-# Field order = state order of x̃ (then inputs): the diagonal of Q, then of R.
-_CM_WEIGHTS = ("q_theta_b", "q_theta_w", "q_dtheta_b", "q_dtheta_w", "r_w")
-_PM_WEIGHTS = (
-    "q_theta_b",
-    "q_theta_w",
-    "q_theta_p",
-    "q_dtheta_b",
-    "q_dtheta_w",
-    "q_dtheta_p",
-    "r_w",
-    "r_p",
-)
+        check_fields(self, self.RULES)
 
 
 @pytree_dataclass

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import jax.numpy as jnp
 from jax import Array
@@ -34,18 +34,19 @@ class QSMCGains:
     eps1: Any = 0.05
     eps2: Any = 0.05
 
+    RULES: ClassVar[dict[str, str]] = {
+        "c1": "positive",
+        "c2": "positive",
+        "rho1": "nonnegative",
+        "rho2": "nonnegative",
+        "eps1": "positive",
+        "eps2": "positive",
+    }
+    """Each gain's validation rule (`jaxchair._pytree.RULE_TESTS`): refused here when
+    concrete, flagged in the run's `invalid_input` by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        check_fields(
-            self,
-            {
-                "c1": "positive",
-                "c2": "positive",
-                "rho1": "nonnegative",
-                "rho2": "nonnegative",
-                "eps1": "positive",
-                "eps2": "positive",
-            },
-        )
+        check_fields(self, self.RULES)
 
 
 @register_controller("qsmc", model="pendulum")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -99,8 +99,12 @@ class PhysicalParams:
     slope: Any = 0.0
     lean: Any = 0.0
 
+    RULES: ClassVar[dict[str, str]] = _PARAM_RULES
+    """Each field's validation rule (`jaxchair._pytree.RULE_TESTS`): refused here when
+    concrete, flagged in the run's `invalid_input` by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        check_fields(self, _PARAM_RULES)
+        check_fields(self, self.RULES)
 
     def replace(self, **changes: Any) -> PhysicalParams:
         """A copy with some fields changed (validated like a new instance)."""
@@ -168,8 +172,11 @@ class Reference:
     omega_d: Any = 20.0
     theta_w0: Any = 0.0
 
+    RULES: ClassVar[dict[str, str]] = {"omega_d": "finite", "theta_w0": "finite"}
+    """Each field's validation rule (`jaxchair._pytree.RULE_TESTS`)."""
+
     def __post_init__(self) -> None:
-        check_fields(self, {"omega_d": "finite", "theta_w0": "finite"})
+        check_fields(self, self.RULES)
 
 
 @pytree_dataclass

@@ -3,7 +3,8 @@
 - `closed_loop`, `simulate`, `Scenario`, `make_scenario` (`sim/_loop.py`).
 - `rk4_step`, `plant_step` (`sim/_rk4.py`).
 - `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
-- `Metrics`: what a run reports (`sim/_metrics.py`).
+- `Metrics`: what a run reports (`sim/_metrics.py`); `input_validity`: whether a run's
+  inputs, traced or not, are a physical chair, its `invalid_input` (`sim/_validity.py`).
 - `Realism`: every option beyond the paper, by name, and the one codec from those names
   to `Actuators`, `Sensing` and `Push` (`sim/_realism.py`); the sensor and actuator paths they
   make are chains of small stages (`sim/_paths.py`).
@@ -45,6 +46,7 @@ from jaxchair.sim._realism import (
     sensing_key,
 )
 from jaxchair.sim._rk4 import plant_step, rk4_step
+from jaxchair.sim._validity import input_validity
 
 __all__ = [
     "ACTUATOR_NAMES",
@@ -68,6 +70,7 @@ __all__ = [
     "Simulator",
     "cast_floats",
     "closed_loop",
+    "input_validity",
     "make_scenario",
     "metrics_to_python",
     "plant_step",

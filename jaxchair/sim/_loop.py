@@ -12,7 +12,7 @@ measurement delay.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, NamedTuple
 
 import jax
@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxchair._pytree import check_values, is_concrete, pytree_dataclass
+from jaxchair._pytree import as_dict, check_values, is_concrete, pytree_dataclass
 from jaxchair.control import Controller
 from jaxchair.physics._model import ChairState, Model
 from jaxchair.physics._params import TABLE_2, PhysicalParams, Reference, perturbed
@@ -35,6 +35,7 @@ from jaxchair.sim._metrics import (
 from jaxchair.sim._paths import Stage, Tick, actuator_path, sensor_path
 from jaxchair.sim._realism import Actuators, Push, Sensing, check_push_timing, push_at
 from jaxchair.sim._rk4 import plant_step
+from jaxchair.sim._validity import input_validity
 
 
 @pytree_dataclass
@@ -66,6 +67,87 @@ PAPER_CASES: dict[int, dict[str, float]] = {
     2: {"theta_b0": 0.1, "omega_d": 10.0, "delta_m_b": 20.0},
 }
 """Section 5's two cases: initial pitch, desired wheel speed, body-mass uncertainty."""
+
+
+FLOAT_DTYPES: tuple[str, ...] = ("float32", "float64")
+"""The dtypes a run may compute in. float16 and bfloat16 are refused: a float16 step clock
+t = k dt stops counting at k = 2048 (dt = 1 ms), and its 11-bit angles cannot tell a
+balanced chair from one that is not."""
+
+
+def run_dtype(dtype: Any = None) -> Any:
+    """The floating dtype a run computes in, checked: `dtype` (default JAX's default float)
+    must be float32 or float64, and float64 needs `jax_enable_x64` (without it JAX would
+    compute in float32 and say nothing). Raises `ValueError` naming the problem."""
+    if dtype is None:
+        return jnp.dtype(jnp.result_type(float))
+    try:
+        resolved = jnp.dtype(dtype)
+    except TypeError:
+        raise ValueError(f"dtype: {dtype!r} is not a dtype; use float32 or float64") from None
+    if resolved.name not in FLOAT_DTYPES:
+        raise ValueError(
+            f"dtype: {resolved.name} is not supported; use float32 or float64 (a float16 "
+            "or integer clock cannot count a run's steps)"
+        )
+    if resolved.name == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError(
+            'dtype: float64 needs jax.config.update("jax_enable_x64", True) before any '
+            "computation; without it JAX computes in float32 (or ask for float32)"
+        )
+    return resolved
+
+
+def check_argument_kinds(**arguments: Any) -> None:
+    """Refuse, naming the argument and what to pass, a `model`, `controller` or `nominal`
+    of the wrong kind (a name where an object is wanted, a dict of parameters, None)."""
+    wanted = {
+        "model": (Model, 'a Model, e.g. jaxchair.physics.get_model("pendulum") or pendulum()'),
+        "controller": (
+            Controller,
+            'a Controller, e.g. jaxchair.control.get_controller("qsmc") or qsmc()',
+        ),
+        "nominal": (
+            PhysicalParams,
+            "PhysicalParams, e.g. TABLE_2.replace(m_b=50.0) or PhysicalParams(**values)",
+        ),
+    }
+    for name, value in arguments.items():
+        kind, hint = wanted[name]
+        if not isinstance(value, kind):
+            got = f"the string {value!r}" if isinstance(value, str) else type(value).__name__
+            raise ValueError(f"{name}: expected {hint}; got {got}")
+
+
+def _check_scalars(values: dict[str, Any]) -> None:
+    """Refuse a value that is not a scalar (tracers too: their shapes are known)."""
+    for name, value in values.items():
+        shape = np.shape(value) if not isinstance(value, jax.Array) else value.shape
+        if shape != ():
+            raise ValueError(
+                f"make_scenario.{name}: one scenario takes a scalar, got shape {shape} "
+                "(jax.vmap(make_scenario) makes a batch)"
+            )
+
+
+def _check_pulses(push: Push) -> None:
+    """A push's fields are a number or a 1-D array of pulses, all of one length."""
+    shapes = {}
+    for name, value in as_dict(push).items():
+        shape = np.shape(value) if not isinstance(value, jax.Array) else value.shape
+        if len(shape) > 1:
+            raise ValueError(
+                f"make_scenario.push.{name}: a number or a 1-D array of pulses, got shape "
+                f"{shape} (jax.vmap(make_scenario) makes a batch)"
+            )
+        if shape:
+            shapes[name] = shape
+    if len(set(shapes.values())) > 1:
+        raise ValueError(
+            "make_scenario.push: its fields list one value per pulse; shapes "
+            + ", ".join(f"{k} {v}" for k, v in shapes.items())
+            + " differ"
+        )
 
 
 def cast_floats(tree: Any, dtype: Any) -> Any:
@@ -111,23 +193,48 @@ def make_scenario(
     - `nominal`: the controller's parameters (Table 2).
     - `plant_deltas`: further additive plant-only perturbations, e.g. `{"l": 0.05}` (a
       taller rider) or `{"b_w": 0.2}` (axle friction the controller does not know of).
-    - `dtype`: floating dtype of every leaf; default JAX's default float dtype.
+    - `dtype`: floating dtype of every leaf, float32 or float64 (float64 needs
+      `jax_enable_x64`); default JAX's default float dtype. float16, bfloat16 and integer
+      dtypes are refused: a float16 step clock cannot even count a 20 s horizon's steps.
     - `actuators`: torque limits / motor lag (`Actuators`); default none (the paper).
     - `sensing`: measurement noise (`Sensing`); default none (the paper).
     - `push`: pushes on the body's CoG (`Push`); default none (the paper).
 
-    Arguments may be tracers, so this composes with `jax.vmap`.
+    Arguments may be tracers, so this composes with `jax.vmap`; every value is one
+    scenario's (a scalar; a push's fields may list pulses), else it is refused, naming the
+    field. Concrete non-physical values are refused; traced ones are flagged in the run's
+    `invalid_input` (`input_validity`).
     """
+    check_argument_kinds(model=model, nominal=nominal)
+    for name, kind in (("actuators", Actuators), ("sensing", Sensing), ("push", Push)):
+        value = {"actuators": actuators, "sensing": sensing, "push": push}[name]
+        if value is not None and not isinstance(value, kind):
+            raise ValueError(
+                f"make_scenario.{name}: expected {kind.__name__} or None, got "
+                f"{type(value).__name__}"
+            )
+    if plant_deltas is not None and not isinstance(plant_deltas, Mapping):
+        raise ValueError(
+            f"make_scenario.plant_deltas: expected a dict of parameter name -> change, got "
+            f"{type(plant_deltas).__name__}"
+        )
     inputs = {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b}
     check_values("make_scenario", inputs, dict.fromkeys(inputs, "finite"))
-    for name, value in inputs.items():
-        if not isinstance(value, jax.core.Tracer) and np.ndim(value) != 0:
-            raise ValueError(
-                f"make_scenario.{name}: one scenario takes a scalar, got shape "
-                f"{np.shape(value)} (jax.vmap(make_scenario) makes a batch)"
-            )
-    dtype = jnp.result_type(float) if dtype is None else dtype
     deltas = dict(plant_deltas or {})
+    # Shapes are static even under jit and vmap: a batch inside one scenario would fail
+    # deep in JAX (or broadcast silently), so it is refused here, naming the field.
+    _check_scalars(inputs)
+    _check_scalars({f"plant_deltas[{k!r}]": v for k, v in deltas.items()})
+    _check_scalars({f"nominal.{k}": v for k, v in as_dict(nominal).items()})
+    for name, value in (("actuators", actuators), ("sensing", sensing)):
+        if value is not None:
+            leaves = {k: v for k, v in as_dict(value).items() if k != "key"}
+            _check_scalars({f"{name}.{k}": v for k, v in leaves.items()})
+            if name == "sensing":
+                _check_scalars({"sensing.key": value.key})
+    if push is not None:
+        _check_pulses(push)
+    dtype = run_dtype(dtype)
     deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b
     plant = perturbed(nominal, **deltas)
     q0 = jnp.zeros(model.n_dof, dtype=dtype).at[0].set(theta_b0)
@@ -201,6 +308,12 @@ def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains:
         raise ValueError(
             f"scenario: expected a Scenario (make_scenario), got {type(scenario).__name__}"
         )
+    for name in ("plant", "nominal"):
+        if not isinstance(getattr(scenario, name), PhysicalParams):
+            raise ValueError(
+                f"scenario.{name}: expected PhysicalParams, got "
+                f"{type(getattr(scenario, name)).__name__} (make it with make_scenario)"
+            )
     n_dof = np.shape(scenario.initial.q)[-1:]
     if n_dof != (model.n_dof,):
         raise ValueError(
@@ -420,7 +533,13 @@ def simulate(
     - `config`: horizon, step, control period, measurement delay and outcome thresholds
       (static).
     - `record`: keep the trajectory (True) or only the metrics (False: no per-step storage).
+
+    Concrete inputs that are not a physical chair are refused (`ValueError` naming the
+    field). Traced ones (under `jit` / `vmap`) cannot be: the metrics then say
+    `invalid_input`, with every verdict false and every number NaN (`input_validity`); the
+    trajectory and final state are what the arithmetic gave, and mean nothing.
     """
+    check_argument_kinds(model=model, controller=controller)
     if gains is None:
         gains = controller.default_gains
     check_run_inputs(model, controller, scenario, gains)
@@ -440,5 +559,8 @@ def simulate(
         return carry, (rec if record else None)
 
     carry, trajectory = jax.lax.scan(body, sim.init(scenario, gains), None, length=config.n_steps)
-    metrics = metrics_finalize(carry.metrics, carry.state, scenario.reference.omega_d, config)
+    invalid = ~input_validity(controller, scenario, gains, config)
+    metrics = metrics_finalize(
+        carry.metrics, carry.state, scenario.reference.omega_d, config, invalid=invalid
+    )
     return SimResult(metrics=metrics, final_state=carry.state, trajectory=trajectory)

@@ -20,14 +20,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxchair._pytree import check_fields, is_concrete, pytree_dataclass
+from jaxchair._pytree import check_fields, pytree_dataclass
 from jaxchair._validate import MAX_SEED, boolean, integer, number, numbers, table
 from jaxchair.physics._model import ChairState
 
@@ -75,23 +75,6 @@ REALISM_LONG_NAMES = {
 }
 
 
-def _check_limits(obj: Any, names: tuple[str, ...]) -> None:
-    """Limits are numbers >= 0 and may be +inf (no limit); NaN and negatives are refused."""
-    cls = type(obj).__name__
-    for name in names:
-        value = getattr(obj, name)
-        if not is_concrete(value):
-            continue
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{cls}.{name}: not a number ({value!r})") from None
-        if arr.ndim > 1:
-            raise ValueError(f"{cls}.{name}: must be a scalar or a 1-D batch, got {arr.shape}")
-        if np.any(np.isnan(arr)) or np.any(arr < 0):
-            raise ValueError(f"{cls}.{name}: must be >= 0 (inf: no limit), got {value!r}")
-
-
 @pytree_dataclass
 class Actuators:
     """Torque limits and motor lag of the chair's actuators (defaults: the paper's ideal).
@@ -113,9 +96,16 @@ class Actuators:
     tau_p_max: Any = math.inf
     lag: Any = 0.0
 
+    RULES: ClassVar[dict[str, str]] = {
+        "tau_w_max": "limit",
+        "tau_p_max": "limit",
+        "lag": "nonnegative",
+    }
+    """Each field's validation rule (`jaxchair._pytree.RULE_TESTS`): a limit is >= 0, NaN
+    refused, +inf none; refused here when concrete, flagged by `input_validity` when traced."""
+
     def __post_init__(self) -> None:
-        _check_limits(self, ("tau_w_max", "tau_p_max"))
-        check_fields(self, {"lag": "nonnegative"})
+        check_fields(self, self.RULES)
 
     def limits(self, n_inputs: int, dtype: Any) -> Array:
         """[τ_w,max] or [τ_w,max, τ_p,max] as an array of `dtype`."""
@@ -159,8 +149,11 @@ class Sensing:
     noise_dtheta_p: Any = 0.0
     key: Any = None
 
+    RULES: ClassVar[dict[str, str]] = dict.fromkeys(NOISE_NAMES, "nonnegative")
+    """Each noise level's validation rule (`jaxchair._pytree.RULE_TESTS`)."""
+
     def __post_init__(self) -> None:
-        check_fields(self, _NOISE_RULES)
+        check_fields(self, self.RULES)
         key = self.key
         if key is None:
             key = 0
@@ -172,10 +165,6 @@ class Sensing:
             object.__setattr__(self, "key", sensing_key(int(key)))
         elif not (hasattr(key, "dtype") and jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)):
             raise ValueError(f"Sensing.key: expected jax.random.key(...) or a seed, got {key!r}")
-
-
-_NOISE_RULES = dict.fromkeys(NOISE_NAMES, "nonnegative")
-_PUSH_RULES = {"force": "finite", "start": "nonnegative", "duration": "nonnegative"}
 
 
 @pytree_dataclass
@@ -199,11 +188,19 @@ class Push:
     start: Any = 0.0
     duration: Any = 0.0
 
+    RULES: ClassVar[dict[str, str]] = {
+        "force": "finite",
+        "start": "nonnegative",
+        "duration": "nonnegative",
+    }
+    """Each field's validation rule (`jaxchair._pytree.RULE_TESTS`); the timing rule that
+    also needs the step is `short_pushes`."""
+
     def __post_init__(self) -> None:
-        for name in _PUSH_RULES:  # a list of pulses is one array leaf, not a pytree of them
+        for name in self.RULES:  # a list of pulses is one array leaf, not a pytree of them
             if isinstance(value := getattr(self, name), (list, tuple)):
                 object.__setattr__(self, name, np.asarray(value, dtype=float))
-        check_fields(self, _PUSH_RULES)
+        check_fields(self, self.RULES)
 
 
 def push_at(push: Push, t: Array) -> Array:
@@ -212,13 +209,19 @@ def push_at(push: Push, t: Array) -> Array:
     return jnp.sum(jnp.where(on, jnp.asarray(push.force, t.dtype), jnp.zeros((), t.dtype)))
 
 
+def short_pushes(force: Any, duration: Any, dt: float) -> Any:
+    """Which pulses are nonzero but shorter than the step `dt`, elementwise (NumPy or JAX
+    arrays): the pushes `check_push_timing` refuses and `input_validity` flags."""
+    return (force != 0) & (duration < dt)
+
+
 def check_push_timing(values: dict[str, Any], dt: float) -> None:
     """Refuse a nonzero pulse shorter than the step `dt`: RK4 samples the force at its
     stage instants only (start, midpoint, end), so a shorter pulse could be missed whole.
     `values` holds `push_force`, `push_duration` (numbers or arrays; missing: no push)."""
     force = np.asarray(values.get("push_force", 0.0), dtype=float)
     duration = np.asarray(values.get("push_duration", 0.0), dtype=float)
-    short = (force != 0) & (duration < dt)
+    short = short_pushes(force, duration, dt)
     if np.any(short):
         worst = float(np.min(np.broadcast_to(duration, short.shape)[short]))
         raise ValueError(
@@ -275,7 +278,7 @@ def check_realism(values: dict[str, Any], dt: float | None = None) -> None:
     stds = object.__new__(Sensing)  # the fields only: no key
     for name in NOISE_NAMES:
         object.__setattr__(stds, name, values.get(name, 0.0))
-    check_fields(stds, _NOISE_RULES)
+    check_fields(stds, Sensing.RULES)
     if dt is not None:
         check_push_timing(values, dt)
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from jaxchair._xla.barriers import shared_predicate
 from jaxchair.sim._metrics import METRIC_NAMES, metrics_finalize
+from jaxchair.sim._validity import input_validity
 
 SEGMENT_STEPS = 1000
 """Steps per segment at most: a lane that is decided mid-segment idles to its end, on
@@ -61,11 +62,17 @@ def segment_steps(n_steps: int, target: int = SEGMENT_STEPS) -> int:
 
 
 def lane_fns(
-    simulator: Any, scenario_of: Callable, config: Any, stop_at: str, steps: int
+    simulator: Any,
+    controller: Any,
+    scenario_of: Callable,
+    config: Any,
+    stop_at: str,
+    steps: int,
 ) -> LaneFns:
-    """The lane functions of `simulator` (`closed_loop`) on scenarios `scenario_of(point) ->
-    (scenario, gains)` (`jaxchair.studies.engine.lane_run`), `steps` per segment, retiring
-    at `stop_at` ("fall" or "overrun", `SweepSpec.stop_at`)."""
+    """The lane functions of `simulator` (`closed_loop` of `controller`) on scenarios
+    `scenario_of(point) -> (scenario, gains)` (`jaxchair.studies.engine.lane_run`), `steps`
+    per segment, retiring at `stop_at` ("fall" or "overrun", `SweepSpec.stop_at`). A lane
+    whose inputs are not a chair reports `invalid_input`, as `simulate` does."""
     n_steps = config.n_steps
 
     def start(point: dict[str, Any]) -> Any:
@@ -87,7 +94,10 @@ def lane_fns(
             return new, None
 
         carry, _ = jax.lax.scan(body, carry, jnp.arange(steps))
-        metrics = metrics_finalize(carry.metrics, carry.state, scenario.reference.omega_d, config)
+        invalid = ~input_validity(controller, scenario, gains, config)
+        metrics = metrics_finalize(
+            carry.metrics, carry.state, scenario.reference.omega_d, config, invalid=invalid
+        )
         done = ~carry.metrics.alive | (carry.step >= n_steps)
         if stop_at == "overrun":
             done = done | metrics.pendulum_overrun

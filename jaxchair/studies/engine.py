@@ -38,7 +38,15 @@ INDEX = "scenario_index"
 
 
 def _dtype(spec: SweepSpec) -> Any:
-    """The dtype the engine computes `spec` in ("auto" computes in float32 first)."""
+    """The dtype the engine computes `spec` in ("auto" computes in float32 first). float64
+    without `jax_enable_x64` is refused: JAX would compute in float32, and the run's record
+    would say float64."""
+    if spec.precision == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError(
+            'sweep spec: precision float64 needs jax.config.update("jax_enable_x64", '
+            "True) before any computation (the command line sets it); or ask for "
+            "precision float32"
+        )
     return jnp.float64 if spec.precision == "float64" else jnp.float32
 
 
@@ -349,7 +357,7 @@ class Engine:
             model, ctrl, scenario_of = lane_run(self.spec, controller)
             simulator = closed_loop(model, ctrl, self.spec.config)
             fns = lane_fns(
-                simulator, scenario_of, self.spec.config, self.spec.stop_at, self.segment
+                simulator, ctrl, scenario_of, self.spec.config, self.spec.stop_at, self.segment
             )
             advance = blocked(
                 lambda args: jax.vmap(fns.advance)(*args), n, n_devices, self._block(controller, n)
