@@ -249,12 +249,13 @@ def save_trajectory_netcdf(
     """Write a recorded trajectory as CF-1.10 NetCDF-4 (`trajectory_dataset`), atomically:
     for readers outside Python (MATLAB's `ncread`, Julia's NCDatasets)."""
     from jaxchair.io._cf import encode
+    from jaxchair.io._space import named_write_errors
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     ds, encoding = encode(trajectory_dataset(trajectory, final_state, info))
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)
+    with atomic_path(path) as tmp, named_write_errors(path, ds.nbytes):
+        ds.to_netcdf(tmp, engine="netcdf4", encoding=encoding)  # hides ENOSPC and EFBIG
 
 
 def save_trajectory(

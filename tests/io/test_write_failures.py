@@ -11,6 +11,7 @@ import resource
 import socket
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,7 @@ import xarray as xr
 
 from jaxchair.cli import main
 from jaxchair.io import _space, _store
+from jaxchair.io._files import save_trajectory_netcdf
 from jaxchair.io._store import LOCK_FILE, FolderError, FolderLock, probe_lock
 from jaxchair.studies.sweep import save_dataset
 
@@ -45,6 +47,36 @@ def test_a_file_size_limit_is_named_efbig(tmp_path):
     assert "EFBIG" in str(failed.value) and "ulimit -f" in str(failed.value)
     assert isinstance(failed.value.__cause__, RuntimeError)  # netCDF4's "HDF error"
     assert list(tmp_path.iterdir()) == []  # no temporary file, no partial dataset
+
+
+def test_a_trajectory_past_the_file_size_limit_is_named_efbig(tmp_path):
+    n = 20_000
+    trajectory = {"t": np.arange(n) * 1e-3, "q": np.zeros((n, 3)), "dq": np.ones((n, 3))}
+    trajectory["alive"] = np.ones(n, bool)
+    final = types.SimpleNamespace(q=np.zeros(3), dq=np.ones(3))
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
+    try:
+        with pytest.raises(OSError) as failed:
+            save_trajectory_netcdf(tmp_path / "t.nc", trajectory, final, {"model": "pendulum"})
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert failed.value.errno == errno.EFBIG and "EFBIG" in str(failed.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_chunk_past_the_file_size_limit_says_efbig_itself(tmp_path):
+    """Chunk files (zip) report the errno themselves; nothing is left half-written."""
+    arrays = {"x": np.zeros(100_000)}
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
+    try:
+        with pytest.raises(OSError) as failed:
+            _store.write_chunk(tmp_path / "c.npz", arrays, {"run": "r"})
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert failed.value.errno == errno.EFBIG
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_a_full_disk_is_named_enospc(tmp_path, monkeypatch):
