@@ -100,7 +100,9 @@ designs = st.one_of(
 )
 
 
-@given(design=designs, controllers=st.sampled_from([("hsmc",), ("hsmc", "qsmc", "lqr_cm", "lqr_pm")]))
+@given(
+    design=designs, controllers=st.sampled_from([("hsmc",), ("hsmc", "qsmc", "lqr_cm", "lqr_pm")])
+)
 def test_run_sweep_refuses_before_drawing_any_point(design, controllers):
     try:
         spec = jc.SweepSpec(controllers=controllers, **design)
