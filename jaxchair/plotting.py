@@ -234,7 +234,7 @@ OUTCOMES = ("balanced", "upright, not settled", "pendulum overrun", "fell", "div
 OUTCOME_COLORS = ("#f7f7f7", "#fee08b", "#f46d43", "#8e0152", "#000000")
 TRACKING_OUTCOMES = ("tracking", "balanced, not tracking", *OUTCOMES[1:])
 """The stability map's categories of a dataset with the `tracking` verdict (SPEC)."""
-TRACKING_COLORS = ("#f7f7f7", "#bcd7ea", *OUTCOME_COLORS[1:])
+TRACKING_COLORS = ("#f7f7f7", "#d9e9f5", *OUTCOME_COLORS[1:])
 CONTROLLER_TITLES = {
     "hsmc": "CM + HSMC",
     "qsmc": "PM + QSMC",

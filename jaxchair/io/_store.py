@@ -409,7 +409,8 @@ class FolderLock:
         self.folder.mkdir(parents=True, exist_ok=True)
         for _ in range(100):
             try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+                # Never through a link: the holder's details are written into the file.
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             except OSError as exc:
                 raise _unopenable(self.folder, exc) from None
             try:

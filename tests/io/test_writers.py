@@ -274,3 +274,16 @@ def test_simulate_refuses_a_linked_json_and_takes_a_fifo(capsys, tmp_path, reach
     os.mkfifo(tmp_path / "fifo.json")
     assert main(["simulate", "--T", "0.01", "--json", str(tmp_path / "fifo.json")]) == 0
     assert len(reached) == 1
+
+
+def test_a_linked_lock_file_is_not_written_through(tmp_path):
+    from jaxchair.io._store import LOCK_FILE, FolderError, FolderLock
+
+    outside = tmp_path / "outside"
+    outside.write_text("theirs")
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / LOCK_FILE).symlink_to(outside)
+    with pytest.raises(FolderError, match="not a file"):
+        FolderLock(folder, "jaxchair plot").acquire()
+    assert outside.read_text() == "theirs"
