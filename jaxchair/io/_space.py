@@ -20,8 +20,8 @@ MARGIN = 2**20
 with less free space than the file plus this, or a size limit below it, is why it failed."""
 
 
-def _mb(n: float) -> str:
-    return f"{n / 2**20:.3g} MiB"
+def _size(n: float) -> str:
+    return f"{n / 2**20:.3g} MiB" if n >= 2**20 else f"{n / 2**10:.3g} KiB"
 
 
 def room_error(path: str | os.PathLike, needed: int) -> OSError | None:
@@ -37,8 +37,8 @@ def room_error(path: str | os.PathLike, needed: int) -> OSError | None:
     if soft != resource.RLIM_INFINITY and soft < needed + MARGIN:
         return OSError(
             errno.EFBIG,
-            f"File too large (EFBIG): the file-size limit (ulimit -f) is {_mb(soft)} and "
-            f"the file needs about {_mb(needed)}",
+            f"File too large (EFBIG): the file-size limit (ulimit -f) is {_size(soft)}, "
+            f"for a file of {_size(needed)} of data and its format's headers",
             str(path),
         )
     try:
@@ -49,8 +49,8 @@ def room_error(path: str | os.PathLike, needed: int) -> OSError | None:
     if free < needed + MARGIN:
         return OSError(
             errno.ENOSPC,
-            f"No space left on device (ENOSPC): {_mb(free)} free in {str(path.parent)!r} "
-            f"and the file needs about {_mb(needed)}",
+            f"No space left on device (ENOSPC): {_size(free)} free in {str(path.parent)!r}, "
+            f"for a file of {_size(needed)} of data and its format's headers",
             str(path),
         )
     return None

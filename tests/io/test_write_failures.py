@@ -95,7 +95,7 @@ def test_a_full_disk_is_named_enospc(tmp_path, monkeypatch):
     with pytest.raises(OSError) as failed:
         save_dataset(_dataset(), tmp_path / "sweep.nc")
     assert failed.value.errno == errno.ENOSPC and "ENOSPC" in str(failed.value)
-    assert "0.0117 MiB free" in str(failed.value), failed.value
+    assert "12 KiB free" in str(failed.value) and "1.53 MiB of data" in str(failed.value)
     assert list(tmp_path.iterdir()) == []
 
 
