@@ -34,6 +34,10 @@ from jaxchair.io._files import (
     write_json,
 )
 from jaxchair.io._store import TargetError, atomic_path, target_kind, temp_path, write_chunk
+from jaxchair.plotting import write_files
+from jaxchair.studies.sweep import save_dataset
+
+from ..cli.test_plot_cli import sweep_dataset
 
 TRAJECTORY = {
     "t": np.arange(3) * 0.01,
@@ -42,6 +46,10 @@ TRAJECTORY = {
     "alive": np.ones(3, bool),
 }
 FINAL = types.SimpleNamespace(q=np.zeros(3), dq=np.ones(3))
+
+
+def _is_netcdf(content: bytes) -> bool:
+    return content.startswith(b"\x89HDF")
 
 
 def _figure(path: Path) -> None:
@@ -68,7 +76,7 @@ WRITERS = {
     "netcdf": (
         "t.nc",
         lambda p: save_trajectory_netcdf(p, TRAJECTORY, FINAL, {"model": "pendulum"}),
-        lambda b: b.startswith(b"\x89HDF"),
+        _is_netcdf,
     ),
     "chunk": (
         "qsmc-000000.npz",
@@ -76,6 +84,12 @@ WRITERS = {
         lambda b: np.load(io.BytesIO(b))["x"].tolist() == [0.0, 1.0],
     ),
     "figure": ("f.png", _figure, lambda b: b.startswith(b"\x89PNG")),
+    "sweep dataset": ("sweep.nc", lambda p: save_dataset(sweep_dataset(), p), _is_netcdf),
+    "plot's files": (
+        "summary.txt",
+        lambda p: write_files(p.parent, {p.name: b"qsmc: balanced"}),
+        lambda b: b == b"qsmc: balanced",
+    ),
 }
 
 
