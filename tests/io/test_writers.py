@@ -238,19 +238,24 @@ def test_names_are_refused_exactly_when_no_result_could_be_written(tmp_path, com
                 p.unlink()
 
 
+def _path_of_length(base: Path, size: int) -> Path:
+    """`base` and components of at most 200 bytes, `size` bytes in all."""
+    path = base
+    while (left := size - len(os.fsencode(path)) - 1) > 0:
+        path = path / ("d" * min(200, left))
+    assert len(os.fsencode(path)) == size
+    return path
+
+
 def test_a_path_near_path_max_is_refused_and_one_within_it_written(tmp_path):
     path_max = os.pathconf(tmp_path, "PC_PATH_MAX")
-    base = len(os.fsencode(tmp_path.absolute())) + 1
-    levels = (path_max - base) // 201  # components of 200 bytes and a slash
-    deep = tmp_path.joinpath(*["d" * 200] * levels)
-    spare = path_max - 1 - len(os.fsencode(deep))
-    assert 0 <= spare < 201
+    near = _path_of_length(tmp_path, path_max - 1 - FOLDER_ROOM // 2)
     with pytest.raises(ValueError, match=f"paths of up to {path_max - 1} bytes"):
-        check_path_name(deep, "--out", folder=True)
-    ok = tmp_path.joinpath(*["d" * 200] * (levels - 1))
-    check_writable(ok, "--out", folder=True)  # room left for FOLDER_ROOM inside
-    assert path_max - 1 - len(os.fsencode(ok)) > FOLDER_ROOM
+        check_path_name(near, "--out", folder=True)
+    ok = _path_of_length(tmp_path, path_max - 1 - FOLDER_ROOM - 8)
+    check_writable(ok, "--out", folder=True)  # room left for what is written inside
     write_json(ok / "chunks" / "qsmc-000000.json", {})
+    assert (ok / "chunks" / "qsmc-000000.json").read_text() == "{}\n"
 
 
 @pytest.fixture
