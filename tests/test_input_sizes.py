@@ -12,6 +12,7 @@ from __future__ import annotations
 import resource
 import tracemalloc
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -140,3 +141,17 @@ def test_a_sensitivity_design_too_large_is_refused_with_the_largest_that_fits(
                 SensitivitySpec(ranges, samples=2 * largest, second_order=second_order)
         return
     assert spec.n_runs * d <= MAX_POINT_VALUES
+
+
+def test_an_explicit_design_too_large_is_refused_before_it_is_copied():
+    """A NumPy column of 10^8 values (a view: no memory here) was copied into a list of
+    10^8 Python floats before the count was checked."""
+    column = np.broadcast_to(np.float64(0.1), (10**8,))
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match=f"more than {MAX_POINT_VALUES} values in all"):
+            jc.SweepSpec(controllers=("hsmc",), points={"theta_b0": column})
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 2**20, peak

@@ -341,15 +341,16 @@ def _points(value: Any) -> dict[str, tuple[float, ...]]:
     out = {}
     for name, values in points.items():
         where = f"sweep spec: points.{name}"
-        if isinstance(values, np.ndarray) and values.ndim == 1:
-            values = values.tolist()
-        values = sequence(where, values)
-        total += len(values)
+        if not (isinstance(values, np.ndarray) and values.ndim == 1):
+            values = sequence(where, values)  # (another array is refused here)
+        total += len(values)  # counted before an array is copied into a list
         if total > MAX_POINT_VALUES:
             raise ValueError(
                 f"sweep spec: points: more than {MAX_POINT_VALUES} values in all; an explicit "
                 "design is stored with the spec (use a grid or random design for more)"
             )
+        if isinstance(values, np.ndarray):
+            values = values.tolist()
         out[name] = tuple(number(f"{where}[{i}]", v) for i, v in enumerate(values))
     lengths = {len(v) for v in out.values()}
     if len(lengths) > 1:
