@@ -218,7 +218,7 @@ def test_a_metric_that_is_not_numeric_is_not_a_sweep(capsys, tmp_path):
     assert refused(code, err, "'energy_w'"), err
 
 
-def test_drawing_warnings_do_not_reach_stderr(capsys, sweep, tmp_path, monkeypatch):
+def test_drawing_warnings_do_not_reach_stderr(capsys, sweep, tmp_path, monkeypatch, recwarn):
     import jaxchair.plotting as plotting
 
     render = plotting.render_sweep_figures
@@ -231,6 +231,8 @@ def test_drawing_warnings_do_not_reach_stderr(capsys, sweep, tmp_path, monkeypat
     monkeypatch.setattr(plotting, "render_sweep_figures", warns)
     code, _, err = plot(capsys, sweep, "--out", tmp_path / "maps")
     assert code == 0 and err == "", err
+    # Under pytest a warning is recorded rather than printed: none may reach the record.
+    assert not [w for w in recwarn if issubclass(w.category, (UserWarning, RuntimeWarning))]
 
 
 def test_a_dataset_from_before_tracking_is_plotted_as_it_was(capsys, tmp_path):
