@@ -12,17 +12,24 @@ made up. Two conditions: the paper's ideal chair, and torque saturation at 150 /
 Every scenario starts upright (θ_b0 = 0) at ω_d = 4 rad/s (about 1 m/s); the controllers
 believe the paper's flat model (slope, lean and push are the plant's alone).
 
+Every "holds", "recovers" and "survives" here is SPEC's `tracking`: balanced at T *and*
+at the commanded speed, |θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s. Upright alone is not safe:
+a chair that stays up by racing off (or by rolling back down a ramp) has not done its job.
+
 - **ramp map**: slope ∈ [−0.1, 0.1] rad × Δm_b ∈ [−30, 40] kg, T = 20 s: where the chair
-  holds the ramp (balanced, and at T still driving the commanded way at ≥ ω_d / 2: a chair
-  rolling back down is balanced but has lost the ramp), and for the runs that hold it uphill at Δm_b = 0, +20, +40 kg the wheel energy
-  per metre climbed, ∫|P_w| dt / (r θ_w(T) sin α).
-  The 1:12 question is asked at exactly ±1/12 with Δm_b = 0, +20, +40 kg.
-- **push recovery**: `find_boundary` along the push force (0 to 4000 N, forward, at
-  t = 1 s) for durations 0.1, 0.3 and 1 s and Δm_b = −30, 0, +40 kg, T = 10 s: the
-  largest push after which the chair is still balanced at T, as force and impulse.
+  holds the ramp (`tracking`), where it is only balanced, and for the runs that hold it
+  uphill at Δm_b = 0, +20, +40 kg the wheel energy per metre climbed,
+  ∫|P_w| dt / (r θ_w(T) sin α). The 1:12 question is asked at exactly ±1/12 with
+  Δm_b = 0, +20, +40 kg.
+- **push recovery**: `find_boundary(verdict="tracking")` along the push force (0 to
+  4000 N, forward, at t = 1 s) for durations 0.2, 0.6 and 1 s and Δm_b from −30 to 40 kg,
+  T = 10 s: the largest push after which the chair still tracks at T, as force and impulse.
 - **lean**: the rider's lean from −0.3 to 0.3 rad (0.005 apart) for Δm_b from −30 to
-  40 kg, T = 20 s: the leans around upright each controller survives (not fallen, not
-  diverged, settled), and those it also ends `balanced` in.
+  40 kg, T = 20 s: the leans around upright at which each controller keeps the chair up
+  *and at speed* (not fallen, settled |θ̇_b(T)| < 0.05 rad/s, and SPEC's speed band, at
+  any pitch: a conventional chair under a leaning rider can only settle at θ_b ≈ −δ, so
+  `balanced`, and with it `tracking`, is the ±0.02 rad band by definition), those it ends
+  `tracking` and `balanced` in, and those it merely stays up in at any speed.
 
 Writes `study.json` (every number), `tables.md`, `ramp_maps.png` and `lean.png` to `--out`
 (default `experiments/results/world/`).
@@ -53,7 +60,6 @@ LIMITS = {"tau_w_max": 150.0, "tau_p_max": 50.0}
 CONDITIONS = {"ideal": {}, "saturated": LIMITS}
 OMEGA_D, RADIUS = 4.0, 0.26
 RAMP_1_12 = 1.0 / 12.0
-HALF_SPEED, SPEED_TOLERANCE = 0.5, 0.05
 # Slope counts 4k + 1 put ±1/12 on the grid (spacing 0.2 / (4k)); 15 masses: 5 kg apart.
 FULL = {"slopes": 25, "masses": 15, "lean_masses": 8, "pushes": 17, "leans": 121, "T": 20.0}
 QUICK = {"slopes": 5, "masses": 3, "lean_masses": 2, "pushes": 3, "leans": 5, "T": 2.0}
@@ -106,13 +112,9 @@ def ramp(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
     s = spec(controller, gains, condition, grid, size["T"])
     ds = squeeze(jc.run_sweep(s, progress=False), ("slope", "delta_m_b"))
     balanced = np.asarray(ds["balanced"].transpose("slope", "delta_m_b")).astype(bool)
-    # Balanced in pitch is not enough on a ramp: a chair rolling back down it is balanced.
-    # It holds the ramp if it also still drives the commanded way at T, at least half as
-    # fast as commanded (the wheel-angle error makes it catch up, so a transient above
-    # ω_d is no failure); "at speed" is the reproduction's stricter ω_d ± 5 %.
-    wheel = np.asarray(ds["final_dtheta_w"].transpose("slope", "delta_m_b"))
-    holds = balanced & (wheel >= HALF_SPEED * OMEGA_D)
-    at_speed = balanced & (np.abs(wheel - OMEGA_D) <= SPEED_TOLERANCE * OMEGA_D)
+    # Balanced in pitch is not enough on a ramp: a chair rolling back down it, or racing
+    # up it, is balanced. It holds the ramp where it tracks (SPEC: at the commanded speed).
+    holds = np.asarray(ds["tracking"].transpose("slope", "delta_m_b")).astype(bool)
     slopes, masses = np.asarray(ds["slope"]), np.asarray(ds["delta_m_b"])
     per_metre = climb_cost(controller, gains, condition, size, slopes, masses, holds)
     in_box = np.abs(slopes) <= RAMP_1_12 + 1e-9
@@ -129,7 +131,7 @@ def ramp(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
         "holds": holds.astype(int).tolist(),
         "balanced_fraction": float(balanced.mean()),
         "holds_fraction": float(holds.mean()),
-        "at_speed_fraction": float(at_speed.mean()),
+        "balanced_fraction_1_12_box": float(balanced[in_box].mean()),
         "holds_fraction_1_12_box": float(holds[in_box].mean()),
         "energy_per_metre_climbed": per_metre,
         "median_energy_per_metre_climbed": (
@@ -152,7 +154,7 @@ def climb_cost(
     masses: Any,
     balanced: Any,
 ) -> dict[str, float]:
-    """Wheel energy per metre climbed, ∫|P_w| dt / (r θ_w(T) sin α), of the balanced runs
+    """Wheel energy per metre climbed, ∫|P_w| dt / (r θ_w(T) sin α), of the tracking runs
     uphill at Δm_b = 0, +20, +40 kg (one run each, for its final wheel angle)."""
     import numpy as np
 
@@ -196,22 +198,23 @@ def push(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
     ]
     s = spec(controller, gains, condition, grid, min(PUSH_T, size["T"]))
     keep = ("push_force", "push_duration", "delta_m_b", "transition")
-    ds = squeeze(jc.find_boundary(s, "push_force", 5.0), keep)
+    ds = squeeze(jc.find_boundary(s, "push_force", 5.0, verdict="tracking"), keep)
     out = {}
     for i, duration in enumerate(np.asarray(ds["push_duration"])):
         for j, mass in enumerate(np.asarray(ds["delta_m_b"])):
             line = ds.isel(push_duration=i, delta_m_b=j)
-            unpushed = bool(line["balanced"].isel(push_force=0))
-            lower, below = np.asarray(line["boundary_lower"]), np.asarray(line["balanced_below"])
+            unpushed = bool(line["tracking"].isel(push_force=0))
+            lower, below = np.asarray(line["boundary_lower"]), np.asarray(line["tracking_below"])
             losses = [lo for lo, b in zip(lower, below, strict=True) if b and np.isfinite(lo)]
             if not unpushed:
-                force = None  # not balanced even without a push
+                force = None  # does not track even without a push
             elif losses:
-                force = float(losses[0])  # the last force balanced before the first loss
+                force = float(losses[0])  # the last force tracked before the first loss
             else:
-                force = top if bool(line["balanced"].isel(push_force=-1)) else None
+                force = top if bool(line["tracking"].isel(push_force=-1)) else None
             out[f"duration={duration:g} dm_b={mass:+g}"] = {
-                "balanced_without_push": unpushed,
+                "tracking_without_push": unpushed,
+                "balanced_without_push": bool(line["balanced"].isel(push_force=0)),
                 "largest_force_N": force,
                 "largest_impulse_Ns": None if force is None else force * float(duration),
                 "at_least": force == top,
@@ -235,9 +238,10 @@ def interval(values: Any, ok: Any) -> list[float] | None:
 
 
 def lean(controller: str, gains: dict, condition: str, size: dict) -> dict[str, Any]:
-    """Per Δm_b: the leans around upright the chair survives (not fallen, not diverged,
-    settled: |θ̇_b(T)| < 0.05 rad/s) and those it ends `balanced` in (SPEC: also
-    |θ_b(T)| < 0.02). A conventional chair cannot hold θ_b = 0 under a leaning rider (no
+    """Per Δm_b: the leans around upright at which the chair stays up at speed (not
+    fallen, not diverged, settled: |θ̇_b(T)| < 0.05 rad/s, and |θ̇_w − ω_d| within SPEC's
+    tracking band, at any pitch), those it ends `tracking` and `balanced` in, and those it
+    merely stays up in at any speed. A conventional chair cannot hold θ_b = 0 under a leaning rider (no
     torque on the body but the wheels' reaction): it settles with the rider's CoG over the
     axle, θ_b ≈ −δ, so its balanced interval is the tolerance's ±0.02 by definition."""
     import numpy as np
@@ -257,15 +261,19 @@ def lean(controller: str, gains: dict, condition: str, size: dict) -> dict[str, 
         line = ds.isel(delta_m_b=j)
         up = ~np.asarray(line["fell"]) & ~np.asarray(line["diverged"])
         up &= np.abs(np.asarray(line["final_dtheta_b"])) < config.balance_dtheta_b
+        band = jc.sim.TRACKING_REL * abs(OMEGA_D) + jc.sim.TRACKING_ABS
+        at_speed = up & (np.abs(np.asarray(line["final_speed_error"])) <= band)
         out[f"{mass:+g}"] = {
-            "stays_up": interval(leans, up),
+            "up_at_speed": interval(leans, at_speed),
+            "tracks": interval(leans, np.asarray(line["tracking"]).astype(bool)),
             "balanced": interval(leans, np.asarray(line["balanced"]).astype(bool)),
+            "stays_up_any_speed": interval(leans, up),
         }
     return out
 
 
 def ramp_figure(study: dict, path: Path) -> None:
-    """Balanced on the ramp map, controllers by row and gain sets by column (ideal chair;
+    """Tracking on the ramp map, controllers by row and gain sets by column (ideal chair;
     saturation changes little here, see tables.md)."""
     import matplotlib
 
@@ -302,8 +310,8 @@ def ramp_figure(study: dict, path: Path) -> None:
             if i == len(controllers) - 1:
                 ax.set_xlabel("slope α (rad)", fontsize=8)
     fig.suptitle(
-        "Holds the ramp (green: balanced, driving on at ≥ ω_d / 2; yellow: balanced, rolled "
-        "back or stalled; red: not balanced), T = 20 s, θ_b0 = 0, ω_d = 4 rad/s; dashed: 1:12",
+        "Holds the ramp (green: tracking, balanced at the commanded speed; yellow: balanced, "
+        "off speed; red: not balanced), T = 20 s, θ_b0 = 0, ω_d = 4 rad/s; dashed: 1:12",
         fontsize=9,
     )
     fig.tight_layout()
@@ -324,13 +332,13 @@ def lean_figure(study: dict, path: Path) -> None:
     for ax, c in zip(axes, study["gains"], strict=True):
         for g, style in zip(study["gains"][c], ("-", "--", ":", "-."), strict=False):
             curve = study["lean"][c][g]["ideal"]
-            pts = [(float(m), v["stays_up"]) for m, v in curve.items() if v["stays_up"]]
+            pts = [(float(m), v["up_at_speed"]) for m, v in curve.items() if v["up_at_speed"]]
             if not pts:
                 continue
             masses = [p[0] for p in pts]
             (line,) = ax.plot(masses, [p[1][1] for p in pts], style, label=g)
             ax.plot(masses, [p[1][0] for p in pts], style, color=line.get_color())
-        ax.set_title(f"{TITLES[c]}: lean it survives", fontsize=9)
+        ax.set_title(f"{TITLES[c]}: lean it holds speed in", fontsize=9)
         ax.set_xlabel("Δm_b (kg)")
         ax.axhline(0, color="k", lw=0.5)
         ax.legend(fontsize=6)
@@ -347,8 +355,8 @@ def yes(answer: bool | None) -> str:
 def tables(study: dict) -> str:
     lines = ["# World study: ramps, lean, pushes", ""]
     lines += [
-        "## Ramp map (holds the ramp: balanced and driving on at ≥ ω_d / 2 at T; % of the map, "
-        "of |slope| ≤ 1:12; balanced % of the map) and the 1:12 ramp",
+        "## Ramp map (holds the ramp: `tracking`, balanced and at the commanded speed at T; "
+        "% of the map, of |slope| ≤ 1:12; balanced % of the map) and the 1:12 ramp",
         "",
     ]
     lines += [
@@ -372,7 +380,11 @@ def tables(study: dict) -> str:
                     + " | ".join("–" if v is None else f"{v:.0f}" for v in costs)
                     + " |"
                 )
-    lines += ["", "## Largest push recovered (N; impulse N·s), forward, at t = 1 s", ""]
+    lines += [
+        "",
+        "## Largest push recovered (tracking at T; N, impulse N·s), forward, at t = 1 s",
+        "",
+    ]
     shown = ("-30", "+0", "+40")  # the table's masses; study.json has every line
     keys = [
         k
@@ -392,8 +404,8 @@ def tables(study: dict) -> str:
                 cells = []
                 for k in keys:
                     v = p[k]
-                    if not v["balanced_without_push"]:
-                        cells.append("not balanced unpushed")
+                    if not v["tracking_without_push"]:
+                        cells.append("does not track unpushed")
                     elif v["largest_force_N"] is None:
                         cells.append("–")
                     else:
@@ -401,7 +413,12 @@ def tables(study: dict) -> str:
                             f"{'≥' if v['at_least'] else ''}{v['largest_force_N']:.0f} ({v['largest_impulse_Ns']:.0f})"
                         )
                 lines.append(f"| {TITLES[c]} | {g} | {cond} | " + " | ".join(cells) + " |")
-    lines += ["", "## Lean survived (rad; [backward, forward]; balanced in brackets) by Δm_b", ""]
+    lines += [
+        "",
+        "## Lean survived: up and at speed at any pitch (rad, [backward, forward]; in "
+        "brackets: `tracking` / up at any speed) by Δm_b",
+        "",
+    ]
     masses = list(next(iter(next(iter(study["lean"].values())).values()))["ideal"])
     lines += [
         "| controller | gains | condition | " + " | ".join(f"{m} kg" for m in masses) + " |",
@@ -416,7 +433,9 @@ def tables(study: dict) -> str:
             for cond in CONDITIONS:
                 lean_c = study["lean"][c][g][cond]
                 cells = [
-                    f"{span(lean_c[m]['stays_up'])} ({span(lean_c[m]['balanced'])})" for m in masses
+                    f"{span(lean_c[m]['up_at_speed'])} ({span(lean_c[m]['tracks'])} / "
+                    f"{span(lean_c[m]['stays_up_any_speed'])})"
+                    for m in masses
                 ]
                 lines.append(f"| {TITLES[c]} | {g} | {cond} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -427,6 +446,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="a tiny smoke run")
     parser.add_argument("--out", type=Path, default=HERE / "results" / "world")
     parser.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated")
+    parser.add_argument(
+        "--parts",
+        default="ramp,push,lean",
+        help="comma-separated parts to compute; the others are kept from --out's study.json",
+    )
     parser.add_argument(
         "--redraw",
         action="store_true",
@@ -444,6 +468,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     size = QUICK if args.quick else FULL
     started = time.perf_counter()
+    parts = args.parts.split(",")
+    if set(parts) - {"ramp", "push", "lean"}:
+        parser.error(f"--parts: each of ramp, push, lean, not {args.parts!r}")
     study: dict[str, Any] = {
         "size": size,
         "omega_d": OMEGA_D,
@@ -453,10 +480,16 @@ def main(argv: list[str] | None = None) -> int:
         "push": {},
         "lean": {},
     }
+    if len(parts) < 3:  # the parts not asked for come from the stored study
+        stored = json.loads((args.out / "study.json").read_text(encoding="utf-8"))
+        if stored["size"] != size:
+            parser.error("--parts: the stored study.json was computed at another size")
+        study.update({k: v for k, v in stored.items() if k not in parts})
     for c in args.controllers.split(","):
         sets, status = gain_sets(c)
         study["gains"][c], study["gain_files"][c] = sets, status
-        for part, fn in (("ramp", ramp), ("push", push), ("lean", lean)):
+        chosen = (("ramp", ramp), ("push", push), ("lean", lean))
+        for part, fn in (pair for pair in chosen if pair[0] in parts):
             study[part][c] = {
                 g: {cond: fn(c, gains, cond, size) for cond in CONDITIONS}
                 for g, gains in sets.items()
