@@ -54,14 +54,22 @@ def add_parser(sub: Any) -> None:
         metavar="NxM|none",
         help="held-out grid over θ_b0 × Δm_b (default 121x71)",
     )
-    _options.add_folder_options(p, DEFAULT_TUNE_DIR)
+    _options.add_folder_options(p, DEFAULT_TUNE_DIR, resume=True)
     p.set_defaults(run=run)
 
 
 def _add_objective_options(p: argparse.ArgumentParser) -> None:
-    from jaxchair.studies.tune import TuneObjective
+    from jaxchair.studies.tune import TUNE_VERDICTS, TuneObjective
 
     defaults = {f.name: f.default for f in dataclasses.fields(TuneObjective)}
+    p.add_argument(
+        "--verdict",
+        choices=TUNE_VERDICTS,
+        default=defaults["verdict"],
+        help="the verdict the objective aims for and the gains are kept by (best validated "
+        "fraction within limits): balanced, or tracking (balanced and, at the end, "
+        "|θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s; adds the w_tracking term) (default balanced)",
+    )
     for name, flag in LIMIT_FLAGS.items():
         motor = "wheel" if name == "tau_w_max" else "pendulum"
         p.add_argument(
@@ -184,7 +192,7 @@ def _objective(args: argparse.Namespace, theta_p_max: float | None) -> Any:
     from jaxchair.studies.tune import TuneObjective
 
     weights = _options.once("--weight", args.weight)
-    flags = {**LIMIT_FLAGS, "theta_p_max": "--theta-p-max"}
+    flags = {**LIMIT_FLAGS, "theta_p_max": "--theta-p-max", "verdict": "--verdict"}
     clash = sorted(set(weights) & set(flags))
     if clash:
         raise UsageError(f"--weight {clash[0]}: not a weight; give it as {flags[clash[0]]}")
@@ -198,7 +206,7 @@ def _objective(args: argparse.Namespace, theta_p_max: float | None) -> Any:
             weights[name] = value
     if theta_p_max is not None:
         weights["theta_p_max"] = theta_p_max
-    return TuneObjective(**weights)
+    return TuneObjective(**weights, verdict=args.verdict)
 
 
 def _realism(args: argparse.Namespace, objective: Any) -> dict[str, float]:
@@ -233,27 +241,38 @@ def run(args: argparse.Namespace) -> int:
     from jaxchair.runtime import use_cpu_cores
     from jaxchair.studies.tune_job import check_out_folder, check_tune_memory, run_tune_job
 
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other")
     job = build_tune_job(args)
     check_tune_memory(job)
     _app.check_writable(args.out, "--out", folder=True)
-    check_out_folder(args.out, job, args.overwrite)
+    check_out_folder(args.out, job, args.overwrite, args.resume)
     use_cpu_cores(args.host_devices)
     log = _app.timed_log()
     return _app.run_stage(
         lambda: run_tune_job(
-            job, args.out, overwrite=args.overwrite, progress=not args.quiet, log=log
+            job,
+            args.out,
+            overwrite=args.overwrite,
+            resume=args.resume,
+            progress=not args.quiet,
+            log=log,
         ),
         lambda summary: _finish(args.out, summary),
-        partial=f"what was written so far is in {args.out}/",
+        partial=f"what was written so far is in {args.out}/ (finish with --resume)",
     )
 
 
 def _finish(out: Path, summary: dict[str, Any]) -> None:
     for label, m in summary["methods"].items():
-        held = m.get("heldout", {}).get("balanced_within_limits")
-        val = m.get("validation", {}).get("val_balanced_within_limits")
-        where = (
-            f"held-out {100 * held:.1f} %" if held is not None else f"validation {100 * val:.1f} %"
-        )
-        print(f"{label}: balanced within limits, {where}; gains {json.dumps(m['gains'])}")
+        # Held-out numbers where there is a held-out grid, else the validation batch's.
+        held, val = m.get("heldout"), m.get("validation", {})
+        where, numbers = ("held-out", held) if held else ("validation", val)
+        prefix = "" if held else "val_"
+        parts = [
+            f"{verdict} within limits {100 * numbers[f'{prefix}{verdict}_within_limits']:.1f} %"
+            for verdict in ("balanced", "tracking")
+            if f"{prefix}{verdict}_within_limits" in numbers
+        ]
+        print(f"{label}: {where} {', '.join(parts)}; gains {json.dumps(m['gains'])}")
     print(f"wrote {out / 'gains.json'}, {out / 'report.md'} and pictures in {out}/")

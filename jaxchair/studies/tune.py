@@ -12,7 +12,10 @@ The pieces are pure functions, composed by `tune`:
 - `batch_value_and_grad`: per-scenario values and gradients (vmapped), so a scenario whose
   gradient is not finite is dropped and counted rather than turning the batch's into NaN.
 - `tune` (optax, Adam by default) and `cmaes_search` (pycma), on the same objective and the
-  same budget of simulated scenario-steps.
+  same budget of simulated scenario-steps; each hands its `SearchState` to `on_checkpoint`
+  after every step and goes on from one (`resume=`) to the uninterrupted result.
+- `TuneObjective.verdict`: the verdict aimed for and selected by, SPEC's `balanced` or
+  `tracking` (which adds a final-speed term, `tracking_cost`).
 
 Gains are optimised in log space (`log_gains` / `gains_from_log`): they stay positive and a
 step changes each by a relative amount whatever its scale. A controller whose law is not
@@ -26,21 +29,21 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxchair._validate import MAX_INT, MAX_SEED, integer, number
+from jaxchair._validate import MAX_INT, MAX_SEED, integer, number, string
 from jaxchair.control import Controller
 from jaxchair.io._files import gains_to_dict
 from jaxchair.physics._model import Model
 from jaxchair.physics._params import PARAM_NAMES, TABLE_2, PhysicalParams
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import Scenario, cast_floats, closed_loop, make_scenario
-from jaxchair.sim._metrics import Metrics, metrics_finalize
+from jaxchair.sim._metrics import TRACKING_ABS, TRACKING_REL, Metrics, metrics_finalize
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
@@ -104,6 +107,10 @@ RISKS: dict[str, Callable[..., Callable[[Array], Array]]] = {
 # --------------------------------------------------------------------------------------
 # The objective.
 
+TUNE_VERDICTS = ("balanced", "tracking")
+"""The verdicts a tuning can aim for (`TuneObjective.verdict`): SPEC's `balanced`, or
+`tracking` (balanced, and holding the commanded speed at the end)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class TuneObjective:
@@ -131,6 +138,13 @@ class TuneObjective:
     - `w_terminal`: weight of `log1p((θ_b(T) / 0.02)² + (θ̇_b(T) / 0.05)²)`: SPEC's
       `balanced` test at the horizon, softened.
     - `theta_p_max`: the pendulum range (rad) used by `w_pendulum`.
+    - `verdict`: the verdict the tuning aims for and selects by, `"balanced"` (SPEC's) or
+      `"tracking"` (balanced, and at the end |θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s). A run
+      counts only if it also stays within the motor limits (`within_limits`).
+    - `w_tracking`: weight of `log1p((e(T) / band)²)`, the final speed error e(T) = θ̇_w(T) −
+      ω_d over the tracking band `0.1 |ω_d| + 0.5`: `tracking`'s test at the horizon,
+      softened (0.69 w at the band's edge). Only when `verdict` is `"tracking"`; a balanced
+      verdict's cost has no such term (its time-averaged `w_speed` term stays in both).
     """
 
     tau_w_max: float = 150.0
@@ -147,9 +161,14 @@ class TuneObjective:
     w_pendulum: float = 250.0
     w_terminal: float = 1.0
     theta_p_max: float = math.pi / 2
+    verdict: Literal["balanced", "tracking"] = "balanced"
+    w_tracking: float = 5.0
 
     def __post_init__(self) -> None:
+        string("TuneObjective.verdict", self.verdict, TUNE_VERDICTS)
         for f in dataclasses.fields(self):
+            if f.name == "verdict":
+                continue
             # Limits and scales divide: > 0; weights may be 0 (a term switched off).
             rule = {"positive": True} if f.name.endswith(("_max", "_scale")) else {"low": 0.0}
             value = number(f"TuneObjective.{f.name}", getattr(self, f.name), **rule)
@@ -250,7 +269,17 @@ def scenario_cost(
     )
     metrics = metrics_finalize(carry.metrics, final, omega_d, config)
     cost = total / config.n_steps + objective.w_terminal * terminal
+    if objective.verdict == "tracking":  # a Python branch: balanced's graph is unchanged
+        cost = cost + tracking_cost(final.dq[1] - omega_d, omega_d, objective)
     return cost + peak_torque_cost(metrics, objective), metrics
+
+
+def tracking_cost(speed_error: Array, omega_d: Array, objective: TuneObjective) -> Array:
+    """`w_tracking · log1p((e / band)²)`, `band = 0.1 |ω_d| + 0.5` rad/s: SPEC's tracking test
+    on the final speed error `e`, softened (0 on the commanded speed, 0.69 w at the band's
+    edge, logarithmic for a runaway, so one racing chair does not swamp the batch)."""
+    band = TRACKING_REL * jnp.abs(omega_d) + TRACKING_ABS
+    return objective.w_tracking * jnp.log1p((speed_error / band) ** 2)
 
 
 def peak_torque_cost(metrics: Metrics, objective: TuneObjective) -> Array:
@@ -269,10 +298,16 @@ def peak_torque_cost(metrics: Metrics, objective: TuneObjective) -> Array:
     return jnp.where(metrics.fell, 0.0, o.w_peak_torque * (cost + jnp.log1p((over_p / 0.05) ** 2)))
 
 
-def within_limits(metrics: Metrics, objective: TuneObjective) -> Array:
-    """SPEC's `balanced`, and the motors never past `objective`'s limits."""
-    ok = metrics.balanced & (metrics.peak_abs_tau_w <= objective.tau_w_max)
+def within_torque_limits(metrics: Metrics, objective: TuneObjective) -> Array:
+    """The motors never past `objective`'s limits (its own, which may differ from a clip)."""
+    ok = metrics.peak_abs_tau_w <= objective.tau_w_max
     return ok & ~(metrics.peak_abs_tau_p > objective.tau_p_max)  # NaN (CM) passes
+
+
+def within_limits(metrics: Metrics, objective: TuneObjective) -> Array:
+    """The target verdict (SPEC's `balanced` or `tracking`, `objective.verdict`), and the
+    motors never past `objective`'s limits."""
+    return getattr(metrics, objective.verdict) & within_torque_limits(metrics, objective)
 
 
 # --------------------------------------------------------------------------------------
@@ -604,8 +639,8 @@ class TuneSettings:
 class TuneResult(NamedTuple):
     """What a search found and how it got there.
 
-    - `gains`: the best gains by validation (balanced-within-limits fraction, then
-      objective), as the controller's gains pytree.
+    - `gains`: the best gains by validation (the target verdict's within-limits fraction,
+      `selection_key`, then objective), as the controller's gains pytree.
     - `best`: the history record of those gains.
     - `history`: one dict per step (objective, gains; validation numbers where evaluated).
     - `scenario_steps`: simulated training scenario-steps (the budget; validation excluded).
@@ -649,25 +684,36 @@ class _Validator:
         key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 1)
         draw = _batch_sampler(model, box, settings.validation, nominal, dtype)
         self.scenarios = draw(key)
+        self.objective = objective
         self.run = jax.jit(evaluate_fn(model, controller, objective, config))
 
     def __call__(self, gains: Any, risk: Callable[[Array], Array]) -> dict[str, float]:
-        costs, metrics, ok = self.run(gains, self.scenarios)
+        costs, metrics, _ = self.run(gains, self.scenarios)
         finite = np.isfinite(np.asarray(costs))
         filled = np.where(finite, np.asarray(costs), np.nanmax(np.where(finite, costs, -np.inf)))
+        torque_ok = np.asarray(within_torque_limits(metrics, self.objective))
+        balanced, tracking = np.asarray(metrics.balanced), np.asarray(metrics.tracking)
+        # Both verdicts whatever the target verdict: a report shows tracking beside balanced.
         return {
             "val_objective": float(risk(jnp.asarray(filled))),
-            "val_balanced_within_limits": float(np.mean(np.asarray(ok))),
-            "val_balanced": float(np.mean(np.asarray(metrics.balanced))),
+            "val_balanced_within_limits": float(np.mean(balanced & torque_ok)),
+            "val_tracking_within_limits": float(np.mean(tracking & torque_ok)),
+            "val_balanced": float(np.mean(balanced)),
+            "val_tracking": float(np.mean(tracking)),
             "val_fell": float(np.mean(np.asarray(metrics.fell))),
         }
 
 
-def _better(record: dict, best: dict | None) -> bool:
+def selection_key(objective: TuneObjective) -> str:
+    """The validation number a search keeps its best gains by: the validated fraction of
+    the target verdict within limits (`val_balanced_within_limits`, `val_tracking_...`)."""
+    return f"val_{objective.verdict}_within_limits"
+
+
+def _better(record: dict, best: dict | None, key: str) -> bool:
     if best is None:
         return True
-    key = (record["val_balanced_within_limits"], -record["val_objective"])
-    return key > (best["val_balanced_within_limits"], -best["val_objective"])
+    return (record[key], -record["val_objective"]) > (best[key], -best["val_objective"])
 
 
 def _progress(total: int, enabled: bool, desc: str):
@@ -728,15 +774,53 @@ class _Search(NamedTuple):
         return lambda g: validate(g, s.risk)
 
 
+class ResumeError(ValueError):
+    """A `SearchState` this search cannot go on from (another search's, or damaged)."""
+
+
+class SearchState(NamedTuple):
+    """Where a search stands after some iterations: enough to continue it and get, bit for
+    bit, what an uninterrupted search gets (`tune(..., resume=)`, `cmaes_search`'s too).
+
+    - `history`: the records so far (`TuneResult.history`, one per iteration done).
+    - `best`: the index in `history` of the best validated record (None before the first).
+    - `stale`: validations since the best one (for `TuneSettings.patience`).
+    - `arrays`: the search's own state, by name: the log-gains and the optimizer's state
+      (`tune`), or every generation's candidates and their values (`cmaes_search`, which
+      rebuilds its strategy by replaying them).
+    """
+
+    history: list[dict]
+    best: int | None
+    stale: int
+    arrays: dict[str, np.ndarray]
+
+
 class _Steps(NamedTuple):
     """A search's moves, for `_run_search`: how many, the scenario-steps each simulates,
-    the log-gains now (`current()`), one move (`advance(i)`) and validation."""
+    the log-gains now (`current()`), one move (`advance(i)`), validation, and its state as
+    arrays (`snapshot()`) and back (`restore(arrays, moves_done)`)."""
 
     iterations: int
     steps_per_iteration: int
     current: Callable[[], Array]
     advance: Callable[[int], dict[str, Any]]
     validate: Callable[[Any], dict[str, float]]
+    snapshot: Callable[[], dict[str, np.ndarray]]
+    restore: Callable[[dict[str, np.ndarray], int], None]
+
+
+def _check_resume(state: SearchState, iterations: int) -> None:
+    """Refuse a `SearchState` that cannot be this search's (before restoring it)."""
+    n = len(state.history)
+    if not 1 <= n <= iterations + 1:
+        raise ResumeError(f"{n} records, expected 1 to {iterations + 1}")
+    if [r.get("step") for r in state.history] != list(range(n)):
+        raise ResumeError("the history's steps are not 0, 1, 2, ...")
+    if state.best is not None and not (0 <= state.best < n):
+        raise ResumeError(f"best record {state.best} is not in the history")
+    if not isinstance(state.stale, int) or state.stale < 0:
+        raise ResumeError(f"stale must be a count, got {state.stale!r}")
 
 
 def _run_search(
@@ -746,14 +830,28 @@ def _run_search(
     bar: Any,
     on_record: Callable[[dict, dict | None], None] | None,
     started: float,
+    resume: SearchState | None = None,
+    on_checkpoint: Callable[[SearchState], None] | None = None,
 ) -> TuneResult:
     """The loop both searches share: validate on schedule, step, record, keep the best,
-    stop early; `steps.current()` gives the log-gains now, `steps.advance(i)` takes step `i`."""
+    stop early; `steps.current()` gives the log-gains now, `steps.advance(i)` takes step `i`.
+    From `resume` it goes on where that state stopped; `on_checkpoint` gets the state after
+    every iteration."""
     controller, settings, iterations = s.controller, s.settings, steps.iterations
+    key = selection_key(s.objective)
     history: list[dict] = []
-    best: dict | None = None
+    best_index: int | None = None
     stale = 0
-    for i in range(iterations + 1):
+    if resume is not None:
+        _check_resume(resume, iterations)
+        history = [dict(r) for r in resume.history]
+        best_index, stale = resume.best, resume.stale
+        steps.restore(resume.arrays, min(len(history), iterations))
+        started -= history[-1].get("seconds", 0.0)  # seconds keep counting from the stop
+        bar.update(min(len(history), iterations))
+    best = None if best_index is None else history[best_index]
+    i = len(history)
+    while i <= iterations and not (settings.patience and stale >= settings.patience):
         now = gains_from_log(controller, s.gains, s.names, steps.current())
         record: dict[str, Any] = {"step": i, "gains": gains_to_dict(now)}
         evaluate = i % settings.eval_every == 0 or i == iterations
@@ -765,19 +863,17 @@ def _run_search(
         record["seconds"] = time.perf_counter() - started
         history.append(record)
         if evaluate:
-            if _better(record, best):
-                best, stale = record, 0
+            if _better(record, best, key):
+                best, best_index, stale = record, i, 0
             else:
                 stale += 1
         if on_record is not None:
             on_record(record, best)
+        if on_checkpoint is not None:
+            on_checkpoint(SearchState(list(history), best_index, stale, steps.snapshot()))
         bar.update(1 if i < iterations else 0)
-        bar.set_postfix(
-            obj=f"{record.get('objective', float('nan')):.3g}",
-            val=f"{best['val_balanced_within_limits']:.2f}",
-        )
-        if settings.patience and stale >= settings.patience:
-            break
+        bar.set_postfix(obj=f"{record.get('objective', float('nan')):.3g}", val=f"{best[key]:.2f}")
+        i += 1
     bar.close()
     assert best is not None
     return TuneResult(
@@ -807,6 +903,8 @@ def tune(
     dtype: Any = None,
     progress: bool = False,
     on_record: Callable[[dict, dict | None], None] | None = None,
+    resume: SearchState | None = None,
+    on_checkpoint: Callable[[SearchState], None] | None = None,
 ) -> TuneResult:
     """Refine `controller`'s gains by gradient descent through the simulator.
 
@@ -826,6 +924,9 @@ def tune(
     - `nominal`, `dtype`: the controller's model parameters, float type.
     - `progress`: a tqdm bar on stderr.
     - `on_record(record, best)`: called after each step (e.g. to save the history).
+    - `on_checkpoint(state)`: called after each step with the `SearchState` (log-gains,
+      optimizer state, history) that `resume=` continues from: a search resumed with the
+      same arguments gives the gains and history (but `seconds`) of one never interrupted.
     """
     started = time.perf_counter()
     s = _Search.of(
@@ -848,7 +949,15 @@ def tune(
     optimizer = default_optimizer(steps=settings.steps) if optimizer is None else optimizer
     steps = _gradient_steps(s, train_controller, optimizer)
     bar = _progress(settings.steps, progress, f"tune {controller.name}")
-    return _run_search(s, steps, bar=bar, on_record=on_record, started=started)
+    return _run_search(
+        s,
+        steps,
+        bar=bar,
+        on_record=on_record,
+        started=started,
+        resume=resume,
+        on_checkpoint=on_checkpoint,
+    )
 
 
 def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) -> _Steps:
@@ -887,8 +996,35 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
             "grad_norm": float(jnp.linalg.norm(out.grad)),
         }
 
+    def snapshot() -> dict[str, np.ndarray]:
+        leaves = jax.tree_util.tree_leaves(state["opt"])
+        return {"params": np.asarray(state["params"])} | {
+            f"opt_{k:03d}": np.asarray(leaf) for k, leaf in enumerate(leaves)
+        }
+
+    def restore(arrays: dict[str, np.ndarray], done: int) -> None:
+        leaves, treedef = jax.tree_util.tree_flatten(state["opt"])
+        names = ["params", *(f"opt_{k:03d}" for k in range(len(leaves)))]
+        if sorted(arrays) != sorted(names):
+            raise ResumeError("the stored optimizer state is not this optimizer's")
+        for name, like in zip(names, [state["params"], *leaves], strict=True):
+            a = arrays[name]
+            if a.shape != like.shape or a.dtype != like.dtype:
+                raise ResumeError(f"the stored {name} is {a.dtype}{list(a.shape)}")
+        state["params"] = jnp.asarray(arrays["params"])
+        stored = [jnp.asarray(arrays[n]) for n in names[1:]]
+        state["opt"] = jax.tree_util.tree_unflatten(treedef, stored)
+
     steps_per_iteration = s.settings.batch * s.train_config.n_steps
-    return _Steps(s.settings.steps, steps_per_iteration, lambda: state["params"], advance, validate)
+    return _Steps(
+        s.settings.steps,
+        steps_per_iteration,
+        lambda: state["params"],
+        advance,
+        validate,
+        snapshot,
+        restore,
+    )
 
 
 def cmaes_search(
@@ -911,6 +1047,8 @@ def cmaes_search(
     dtype: Any = None,
     progress: bool = False,
     on_record: Callable[[dict, dict | None], None] | None = None,
+    resume: SearchState | None = None,
+    on_checkpoint: Callable[[SearchState], None] | None = None,
 ) -> TuneResult:
     """The gradient-free baseline: CMA-ES (pycma) on log-gains, same objective and budget.
 
@@ -925,7 +1063,9 @@ def cmaes_search(
     - `popsize`: candidates per generation (default pycma's 4 + 3 ln n).
     - `per_candidate`: scenarios each candidate is judged on per generation.
     - `sigma0`: initial step size in log-gain units (0.5: about ×1.6).
-    - The rest as in `tune` (`settings.steps` is not used; the budget decides).
+    - The rest as in `tune` (`settings.steps` is not used; the budget decides). A resumed
+      search rebuilds the strategy by replaying its stored generations (`ask`, then `tell`
+      the stored values), checking that each `ask` gives the stored candidates bit for bit.
     """
     started = time.perf_counter()
     s = _Search.of(
@@ -944,7 +1084,15 @@ def cmaes_search(
     )
     steps = _cmaes_steps(s, budget, popsize, 8 if per_candidate is None else per_candidate, sigma0)
     bar = _progress(steps.iterations, progress, f"cma-es {controller.name}")
-    return _run_search(s, steps, bar=bar, on_record=on_record, started=started)
+    return _run_search(
+        s,
+        steps,
+        bar=bar,
+        on_record=on_record,
+        started=started,
+        resume=resume,
+        on_checkpoint=on_checkpoint,
+    )
 
 
 def _cmaes_steps(
@@ -967,17 +1115,46 @@ def _cmaes_steps(
             f"cmaes_search: a budget of {budget} scenario-steps is less than one generation "
             f"({lam} candidates × {per_candidate} scenarios × {s.train_config.n_steps} steps)"
         )
-    advance = _generation(s, es, per_candidate)
+    # Every generation's candidates and the values told: the state a resume replays (pycma
+    # draws from NumPy's global generator, which its constructor seeds).
+    told: dict[str, list] = {"candidates": [], "values": []}
+    advance = _generation(s, es, per_candidate, told)
 
     def current() -> Array:
         return jnp.asarray(es.result.xfavorite if es.countiter else x0, s.dtype)
 
-    return _Steps(generations, steps_per_generation, current, advance, s.validator())
+    def snapshot() -> dict[str, np.ndarray]:
+        return {
+            "candidates": np.asarray(told["candidates"], np.float64).reshape(-1, lam, x0.size),
+            "values": np.asarray(told["values"], np.float64).reshape(-1, lam),
+        }
+
+    def restore(arrays: dict[str, np.ndarray], done: int) -> None:
+        candidates, values = arrays.get("candidates"), arrays.get("values")
+        if sorted(arrays) != ["candidates", "values"] or (
+            candidates.shape != (done, lam, x0.size) or values.shape != (done, lam)
+        ):
+            raise ResumeError(f"the stored CMA-ES state is not {done} generations of {lam}")
+        for g in range(done):
+            asked = es.ask()
+            if not np.array_equal(np.stack(asked), candidates[g]):
+                raise ResumeError(
+                    f"CMA-ES does not replay its stored generation {g} (another pycma or NumPy?)"
+                )
+            es.tell(asked, [float(v) for v in values[g]])
+            told["candidates"].append(np.stack(asked))
+            told["values"].append(np.asarray(values[g]))
+
+    return _Steps(
+        generations, steps_per_generation, current, advance, s.validator(), snapshot, restore
+    )
 
 
-def _generation(s: _Search, es: Any, per_candidate: int) -> Callable[[int], dict[str, Any]]:
+def _generation(
+    s: _Search, es: Any, per_candidate: int, told: dict[str, list]
+) -> Callable[[int], dict[str, Any]]:
     """One CMA-ES generation: ask for candidates, cost each on the generation's fresh batch
-    (a non-finite cost counts as the worst), tell the strategy their risks."""
+    (a non-finite cost counts as the worst), tell the strategy their risks (and `told`)."""
 
     def candidate_costs(log_values: Array, scenarios: Scenario) -> Array:
         g = gains_from_log(s.controller, s.gains, s.names, log_values)
@@ -1010,6 +1187,8 @@ def _generation(s: _Search, es: Any, per_candidate: int) -> Callable[[int], dict
             for c, f in zip(costs, finite, strict=True)
         ]
         es.tell(candidates, values)
+        told["candidates"].append(np.stack(candidates))
+        told["values"].append(np.asarray(values, np.float64))
         return {"objective": float(np.min(values)), "dropped": int(np.sum(~finite))}
 
     return advance

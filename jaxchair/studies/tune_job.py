@@ -403,7 +403,7 @@ def _run_tune_job(
     plot_tuning_history(histories, out / "objective.png")
     summary = {
         "controller": job.controller,
-        "target": job.objective.target,
+        "verdict": job.objective.verdict,
         "methods": methods,
         "check": _check_scenario(job, result.gains),
         "peak_rss_mb": _peak_rss_mb(),
@@ -695,14 +695,14 @@ def report_markdown(summary: dict[str, Any]) -> str:
     """A short human-readable account of a tuning run."""
     job = summary["job"]
     obj = job["objective"]
-    target = obj.get("target", "balanced")  # summaries written before the choice: balanced
+    verdict = obj.get("verdict", "balanced")  # written before the choice: balanced
     lines = [
         f"# Gain refinement: {summary['controller']}",
         "",
         f"Box: θ_b0 {job['box']['theta_b0']}, Δm_b {job['box']['delta_m_b']}, ω_d "
         f"{job['box']['omega_d']}; limits |τ_w| ≤ {obj['tau_w_max']} N·m, |τ_p| ≤ "
         f"{obj['tau_p_max']} N·m; risk {job['risk']}; T = {job['config']['T']} s.",
-        f"Target: {target}; the gains kept are those with the best validated {target} "
+        f"Target verdict: {verdict}; the gains kept are those with the best validated {verdict} "
         "within limits. Tracking: balanced, and at the end |θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s.",
         "",
         "| gains | validation objective | validation balanced within limits | validation "
