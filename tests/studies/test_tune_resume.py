@@ -229,3 +229,56 @@ def test_tracking_target_adds_the_final_speed_term_and_judges_tracking():
     np.testing.assert_array_equal(okt, np.asarray(mt.tracking) & torque_ok)
     with pytest.raises(ValueError, match="verdict"):
         tune_lib.TuneObjective(verdict="upright")
+
+
+def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_refused(
+    tmp_path, capsys
+):
+    from jaxchair.io._store import FolderError
+    from jaxchair.studies import tune_job
+
+    job = tune_job.TuneJob(baseline="none", heldout=(0, 0))
+
+    def run_of(job, resume=True):
+        return tune_job._Run(job, tmp_path, None, None, None, {}, lambda msg: None, resume)
+
+    state = tune_lib.SearchState(
+        history=[{"step": 0, "val_objective": float("nan")}],
+        best=0,
+        stale=0,
+        arrays={"params": np.arange(3.0), "opt_000": np.int32(1)},
+    )
+    tune_job._save_checkpoint(run_of(job), "")(state)
+    loaded = tune_job._load_checkpoint(run_of(job), "")
+    assert np.isnan(loaded.history[0]["val_objective"])  # NaN comes back as NaN
+    assert loaded.best == 0 and loaded.arrays["opt_000"].dtype == np.int32
+    np.testing.assert_array_equal(loaded.arrays["params"], state.arrays["params"])
+    assert tune_job._load_checkpoint(run_of(job, resume=False), "") is None
+    capsys.readouterr()
+    # Another job's checkpoint: that search starts again, said in one warning line.
+    other = tune_job.TuneJob(baseline="none", heldout=(0, 0), risk="cvar:0.5")
+    assert tune_job._load_checkpoint(run_of(other), "") is None
+    assert "its job is" in capsys.readouterr().err
+    # Another device count: refused, since the batch would sum in another order.
+    path = tmp_path / "checkpoint.npz"
+    good = path.read_bytes()
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    doc = json.loads(str(arrays["_identity"]))
+    doc["devices"] += 1
+    text = json.dumps(doc)
+    arrays["_identity"] = np.asarray(text)
+    from jaxchair.io._store import checksum
+
+    body = {k: v for k, v in arrays.items() if k.startswith("state_")}
+    arrays["_checksum"] = np.asarray(checksum(text, body))
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+    with pytest.raises(FolderError, match="--host-devices"):
+        tune_job._load_checkpoint(run_of(job), "")
+    # A flipped bit in the log-gains: damaged, a warning, and the search starts again.
+    damaged = bytearray(good)
+    damaged[good.index(np.arange(3.0).tobytes()) + 9] ^= 0x01
+    path.write_bytes(bytes(damaged))
+    assert tune_job._load_checkpoint(run_of(job), "") is None
+    assert "is damaged" in capsys.readouterr().err
