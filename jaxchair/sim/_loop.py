@@ -119,35 +119,60 @@ def check_argument_kinds(**arguments: Any) -> None:
             raise ValueError(f"{name}: expected {hint}; got {got}")
 
 
-def _check_scalars(values: dict[str, Any]) -> None:
-    """Refuse a value that is not a scalar (tracers too: their shapes are known)."""
+def _shape(value: Any) -> tuple[int, ...]:
+    """The shape of a number, array or tracer (a tracer's is known while tracing)."""
+    return tuple(value.shape) if isinstance(value, jax.Array) else np.shape(value)
+
+
+def _check_scalars(values: dict[str, Any], where: str = "make_scenario") -> None:
+    """Refuse a value that is not a scalar, naming it as `where.name`."""
     for name, value in values.items():
-        shape = np.shape(value) if not isinstance(value, jax.Array) else value.shape
-        if shape != ():
+        if (shape := _shape(value)) != ():
             raise ValueError(
-                f"make_scenario.{name}: one scenario takes a scalar, got shape {shape} "
-                "(jax.vmap(make_scenario) makes a batch)"
+                f"{where}.{name}: one scenario takes a scalar, got shape {shape} "
+                "(jax.vmap makes a batch: of make_scenario, or of simulate over scenarios)"
             )
 
 
-def _check_pulses(push: Push) -> None:
+def _check_pulses(push: Push, where: str = "make_scenario") -> None:
     """A push's fields are a number or a 1-D array of pulses, all of one length."""
     shapes = {}
     for name, value in as_dict(push).items():
-        shape = np.shape(value) if not isinstance(value, jax.Array) else value.shape
+        shape = _shape(value)
         if len(shape) > 1:
             raise ValueError(
-                f"make_scenario.push.{name}: a number or a 1-D array of pulses, got shape "
-                f"{shape} (jax.vmap(make_scenario) makes a batch)"
+                f"{where}.push.{name}: a number or a 1-D array of pulses, got shape "
+                f"{shape} (jax.vmap makes a batch)"
             )
         if shape:
             shapes[name] = shape
     if len(set(shapes.values())) > 1:
         raise ValueError(
-            "make_scenario.push: its fields list one value per pulse; shapes "
+            f"{where}.push: its fields list one value per pulse; shapes "
             + ", ".join(f"{k} {v}" for k, v in shapes.items())
             + " differ"
         )
+
+
+def _check_shapes(
+    where: str,
+    nominal: Any,
+    actuators: Any,
+    sensing: Any,
+    push: Any,
+    plant: dict[str, Any] | None = None,
+) -> None:
+    """One scenario's shapes: every parameter, limit and noise level a scalar, a push's
+    fields pulses of one length. Shapes are static even under jit and vmap, and a batch
+    inside one scenario would fail deep in JAX (or broadcast silently)."""
+    if plant is not None:
+        _check_scalars(plant, where)
+    _check_scalars({f"nominal.{k}": v for k, v in as_dict(nominal).items()}, where)
+    for name, value in (("actuators", actuators), ("sensing", sensing)):
+        if value is not None:
+            _check_scalars({f"{name}.{k}": v for k, v in as_dict(value).items()}, where)
+    if push is not None:
+        _check_pulses(push, where)
 
 
 def cast_floats(tree: Any, dtype: Any) -> Any:
@@ -221,19 +246,9 @@ def make_scenario(
     inputs = {"theta_b0": theta_b0, "omega_d": omega_d, "delta_m_b": delta_m_b}
     check_values("make_scenario", inputs, dict.fromkeys(inputs, "finite"))
     deltas = dict(plant_deltas or {})
-    # Shapes are static even under jit and vmap: a batch inside one scenario would fail
-    # deep in JAX (or broadcast silently), so it is refused here, naming the field.
     _check_scalars(inputs)
-    _check_scalars({f"plant_deltas[{k!r}]": v for k, v in deltas.items()})
-    _check_scalars({f"nominal.{k}": v for k, v in as_dict(nominal).items()})
-    for name, value in (("actuators", actuators), ("sensing", sensing)):
-        if value is not None:
-            leaves = {k: v for k, v in as_dict(value).items() if k != "key"}
-            _check_scalars({f"{name}.{k}": v for k, v in leaves.items()})
-            if name == "sensing":
-                _check_scalars({"sensing.key": value.key})
-    if push is not None:
-        _check_pulses(push)
+    plant_values = {f"plant_deltas[{k!r}]": v for k, v in deltas.items()}
+    _check_shapes("make_scenario", nominal, actuators, sensing, push, plant_values)
     dtype = run_dtype(dtype)
     deltas["m_b"] = deltas.get("m_b", 0.0) + delta_m_b
     plant = perturbed(nominal, **deltas)
@@ -308,10 +323,14 @@ def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains:
         raise ValueError(
             f"scenario: expected a Scenario (make_scenario), got {type(scenario).__name__}"
         )
-    for name in ("plant", "nominal"):
-        if not isinstance(getattr(scenario, name), PhysicalParams):
+    for name, kind in (
+        ("plant", PhysicalParams),
+        ("nominal", PhysicalParams),
+        ("reference", Reference),
+    ):
+        if not isinstance(getattr(scenario, name), kind):
             raise ValueError(
-                f"scenario.{name}: expected PhysicalParams, got "
+                f"scenario.{name}: expected {kind.__name__}, got "
                 f"{type(getattr(scenario, name)).__name__} (make it with make_scenario)"
             )
     n_dof = np.shape(scenario.initial.q)[-1:]
@@ -320,6 +339,17 @@ def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains:
             f"scenario: its state has {n_dof[0] if n_dof else 0} coordinates, the "
             f"{model.name!r} model {model.n_dof}; make it with make_scenario(model, ...)"
         )
+    for name in ("q", "dq"):
+        if (shape := _shape(getattr(scenario.initial, name))) != (model.n_dof,):
+            raise ValueError(
+                f"scenario.initial.{name}: one scenario's state has shape ({model.n_dof},), "
+                f"got {shape} (jax.vmap(simulate, in_axes=...) runs a batch)"
+            )
+    plant = {f"plant.{k}": v for k, v in as_dict(scenario.plant).items()}
+    plant.update({f"reference.{k}": v for k, v in as_dict(scenario.reference).items()})
+    _check_shapes(
+        "scenario", scenario.nominal, scenario.actuators, scenario.sensing, scenario.push, plant
+    )
 
 
 def closed_loop(model: Model, controller: Controller, config: SimConfig = SimConfig()) -> Simulator:

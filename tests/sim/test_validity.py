@@ -262,6 +262,19 @@ def test_batch_shapes_that_do_not_match_are_refused_naming_the_field():
     make_scenario(CONVENTIONAL, push=Push(force=[1.0, 2.0], start=[0.0, 1.0], duration=0.1))
 
 
+def test_a_scenario_built_by_hand_with_a_batch_inside_is_refused_by_simulate():
+    scenario = make_scenario(CONVENTIONAL)
+    batched_plant = dataclasses.replace(scenario, plant=TABLE_2.replace(m_b=np.ones(3)))
+    with pytest.raises(ValueError, match=r"scenario\.plant\.m_b: one scenario takes a scalar"):
+        simulate(CONVENTIONAL, HSMC, batched_plant, config=CONFIG)
+    batched_state = dataclasses.replace(
+        scenario,
+        initial=dataclasses.replace(scenario.initial, q=jnp.zeros((4, 2)), dq=jnp.zeros((4, 2))),
+    )
+    with pytest.raises(ValueError, match=r"scenario\.initial\.q"):
+        simulate(CONVENTIONAL, HSMC, batched_state, config=CONFIG)
+
+
 def test_wrong_kinds_of_argument_get_a_message():
     scenario = make_scenario(CONVENTIONAL)
     with pytest.raises(ValueError, match=r"controller: expected a Controller.*get_controller"):
@@ -275,3 +288,24 @@ def test_wrong_kinds_of_argument_get_a_message():
     with pytest.raises(ValueError, match=r"scenario\.nominal: expected PhysicalParams"):
         bad = dataclasses.replace(scenario, nominal={"m_b": 50.0})
         simulate(CONVENTIONAL, HSMC, bad, config=CONFIG)
+
+
+@pytest.mark.slow
+def test_the_sweep_engines_lanes_flag_what_simulate_flags():
+    """The early-exit engine finalizes its lanes itself: the same flag, the same voiding,
+    and a valid lane beside an invalid one keeps its numbers. (Sweeps refuse such values
+    up front; the engine's own inputs are traced, so it must not rely on that.)"""
+    from jaxchair.studies.engine import Engine
+    from jaxchair.studies.spec import SweepSpec
+
+    spec = SweepSpec(
+        controllers=("hsmc",), points={"delta_m_b": (0.0, 10.0, 0.0, 5.0)}, config=CONFIG
+    )
+    engine = Engine(spec, 4, jax.local_devices()[:1])
+    assert engine.early_exit
+    bad = engine.run("hsmc", {"delta_m_b": np.array([0.0, -100.0, 10.0, -48.0])})
+    good = engine.run("hsmc", {"delta_m_b": np.array([0.0, 0.0, 10.0, 0.0])})
+    np.testing.assert_array_equal(bad["invalid_input"], [False, True, False, True])
+    assert_voided(bad, bad["invalid_input"])
+    for name, value in bad.items():
+        np.testing.assert_array_equal(value[[0, 2]], good[name][[0, 2]], err_msg=name)
