@@ -103,8 +103,9 @@ def add_config_options(
                 choices=["float64", "float32", *(["auto"] if auto_precision else [])],
                 help="floating precision (default float64)"
                 + (
-                    "; auto: float32, then float64 for the scenarios near a verdict's "
-                    "threshold or, on a grid, unlike a neighbour"
+                    "; auto: float32, then float64 for the scenarios that did not settle "
+                    "(fell, overran, still moving), lie near a verdict's threshold or, on a "
+                    "grid, differ from a neighbour"
                     if auto_precision
                     else ""
                 ),

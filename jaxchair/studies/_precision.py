@@ -1,11 +1,36 @@
 """`precision = "auto"`: a sweep in float32, then float64 for the scenarios whose float32
 verdict cannot be trusted.
 
-A float32 run is trusted where every quantity a verdict compares with a threshold is far
-from it: the largest pitch from the fall angle, the final pitch and pitch rate from the
-balance band, the pendulum's largest angle from its range; `MARGIN` says how far. Near a
-threshold, or where float32 diverged, or (a grid) where a neighbour's verdict differs,
-the scenario runs again in float64 and its float64 numbers replace the float32 ones.
+Why the rule is what it is. Rounding makes a float32 trajectory part from the float64 one:
+a difference of one rounding (1e-7) grows as e^(λt), λ the rate at which nearby
+trajectories separate. What a run shows is each verdict's *margin*
+(`jaxchair.sim._metrics.verdict_margins`): its distance to its threshold as a fraction of
+it, whose sign is the verdict. A float32 verdict is wrong only where float64's margin has
+the other sign. Three things can make it so:
+
+- **A fall ends the run**, at the step that crossed the fall angle (a divergence at the
+  first non-finite state). Its largest pitch is that step's, past the angle by whatever
+  the step overshot (20 % in issue 23's sample 1935), not how close float64 came (97.8 %
+  there, and no fall): a fall's own numbers cannot vouch for it. Likewise an overrun that
+  `stop_at = "overrun"` ends.
+- **A run that did not settle** (not `balanced`: it fell, its pendulum left its range, or
+  it is still moving at the end) is not held near an equilibrium that pulls trajectories
+  together, and λ can be positive: with torque limits, motor lag and noise, QSMC chairs
+  whose pendulum spins round part so far that float32 stays up (pitch peaking at 0.35 θ_fall)
+  where float64 falls, or the reverse. No margin of such a run bounds float64's.
+- **A settled run near a threshold**: once settled, the difference stays about as small
+  as it was, so its margins are float64's to within a small spread, and a verdict is trusted
+  where every margin (fall, balanced, tracking, pendulum range, torque limit) is at least
+  `MARGIN` from zero. A compound verdict's margin is the least of its parts', so one test
+  per margin covers `balanced` and `tracking`.
+
+So float32 is trusted only for settled runs far from every threshold; every other run, and
+every invalid input (whether a borderline input is a chair can depend on its rounding), is
+re-run in float64. On a grid, a scenario with a neighbour (one step along any axis) of
+another verdict is re-run too (the boundary passes between them), and that check is
+repeated on the new verdicts.
+
+The re-runs' float64 numbers replace the float32 ones.
 """
 
 from __future__ import annotations
@@ -17,32 +42,30 @@ import numpy as np
 from jaxchair.studies.spec import SweepSpec
 
 MARGIN = 0.1
-"""Relative distance to a threshold inside which a float32 verdict is checked in float64:
-10 %. On the 121 x 71 stability grid at T = 20 s, float32 and float64 differ in the largest
-pitch of upright runs by at most 0.32 % of the fall angle, but HSMC has near-misses whose
-pitch peaks 2.2 % below it (docs/sweeps.md, "Mixed precision"). A fall's largest pitch is
-the fall angle itself, so every float32 fall is checked."""
+"""How close to zero a float32 verdict margin may be and still be trusted: 0.1 (10 % of the
+threshold). Near a threshold (|margin| < 0.5), float32 and float64 margins of runs that
+neither precision ended early differed by at most 0.022 on random designs, and every
+verdict float32 got wrong there had |margin| ≤ 0.022 (docs/sweeps.md, "Mixed precision")."""
 
+MARGINS = ("margin_fall", "margin_balanced", "margin_tracking", "margin_pendulum", "margin_torque")
+"""The verdict margins that decide trust: one per verdict in the dataset."""
 
-GRID_VERDICTS = ("fell", "balanced", "pendulum_overrun")
+GRID_VERDICTS = ("fell", "balanced", "tracking", "pendulum_overrun")
 """The verdicts a grid neighbour is compared in (a divergence is a fall)."""
 
 
-def _near(value: np.ndarray, threshold: float) -> np.ndarray:
-    return np.abs(np.abs(value) - threshold) <= MARGIN * threshold
-
-
 def untrusted(spec: SweepSpec, metrics: dict[str, np.ndarray]) -> np.ndarray:
-    """Which scenarios' float32 `metrics` (flat, one controller) need a float64 run."""
-    c = spec.config
-    fell = metrics["fell"]
-    flags = _near(metrics["max_abs_theta_b"], c.theta_fall) | metrics["diverged"]
-    # The balance band matters only where the run did not fall.
-    band = _near(metrics["final_theta_b"], c.balance_theta_b) | _near(
-        metrics["final_dtheta_b"], c.balance_dtheta_b
-    )
-    flags |= ~fell & band
-    flags |= _near(metrics["max_abs_theta_p"], c.theta_p_max)
+    """Which scenarios' float32 `metrics` (flat, one controller) need a float64 run.
+
+    Arguments:
+    - `spec`: the sweep (its grid, if any, and `stop_at`).
+    - `metrics`: metric name -> float32 values, one per scenario (`Metrics`' fields).
+    """
+    # Not settled (fell, diverged, overran, still moving, or an invalid input: balanced is
+    # false for each): its trajectory may have parted from float64's by any amount.
+    flags = ~metrics["balanced"]
+    for name in MARGINS:
+        flags |= np.abs(metrics[name]) <= MARGIN  # NaN (invalid input) is flagged above
     if spec.grid:
         flags |= _neighbours_disagree(spec, metrics)
     return flags
@@ -74,8 +97,13 @@ def confirm(
     (replaced in place, every metric then float64), then those whose grid neighbour's
     verdict the re-run changed, until none is left; which were re-run, by controller.
 
-    `run(controller, points)` computes float64 metrics of the given scenarios, whose
-    `points` carry each one's flat index (its noise key)."""
+    Arguments:
+    - `spec`: the sweep.
+    - `points`: input name -> every scenario's value (flat).
+    - `metrics`: controller -> metric name -> float32 values (flat); updated in place.
+    - `run`: `run(controller, points, index)` computes float64 metrics of the given
+      scenarios, `index` their flat indices (their noise keys).
+    """
     confirmed = {}
     n_steps = spec.config.n_steps
     for controller, values in metrics.items():

@@ -140,8 +140,9 @@ class SweepSpec:
       Actuators are compiled in only if a limit or the lag is swept or set, noise only if
       a std is swept or set nonzero.
     - `precision`: `"float64"` (default), `"float32"`, or `"auto"`: float32, then float64
-      for the scenarios whose float32 verdict is near a threshold or, on a grid, differs
-      from a neighbour's (`jaxchair.studies._precision`); the dataset's
+      for the scenarios whose float32 run did not settle (not balanced: fell, overran,
+      still moving), whose verdict is near a threshold or, on a grid, differs from a
+      neighbour's (`jaxchair.studies._precision`); the dataset's
       `confirmed_float64` says which.
     - `chunk_size`: scenarios per compiled call; default from `memory_budget_mb`.
     - `stop_at`: when the engine stops simulating a scenario, its verdict decided:

@@ -702,8 +702,9 @@ def to_dataset(
             dims,
             np.stack([confirmed[c].reshape(shape) for c in spec.controllers]),
             flag_attrs(
-                "confirmed in float64: the float32 verdict was near a threshold or, on a "
-                "grid, differed from a neighbour's, and these numbers are float64's",
+                "confirmed in float64: the float32 run did not settle (fell, diverged, "
+                "overran or still moved at the end), or a verdict was near its threshold "
+                "or, on a grid, differed from a neighbour's, and these numbers are float64's",
                 "float32 float64",
             ),
         )
