@@ -25,6 +25,13 @@ watchdog), and classifies every outcome:
 Usage:
   python3 tools/hostile_audit.py --python /path/to/venv/bin/python --out results.json [--jobs 2]
          [--timeout 90] [--mem-limit-mb 4096] [--only REGEX] [--class CLASS] [--list]
+         [--extended] [--in-process]
+
+With --in-process (run it with the installation's own interpreter), the cases that need no
+process of their own (`Case.process` is None) run in the audit's process through
+`jaxchair.cli.main` / `exec`, serially: minutes faster, as tests/test_hostile.py runs them
+in CI. The others (`PROCESS_REASONS`: background writers, timeouts, memory-guarded sizes,
+backend start-up, environment) always run as subprocesses.
 
 Writes the JSON results and prints a Markdown summary (per class: cases and counts per
 outcome; then every defective case with one line of evidence). The harness itself never
@@ -35,7 +42,9 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import re
@@ -48,6 +57,7 @@ import textwrap
 import threading
 import time
 import traceback
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -142,6 +152,7 @@ class ProcResult:
     peak_rss_mb: float = 0.0
     error: str | None = None
     snapshot: str | None = None  # stderr as it was `snapshot_at` seconds in
+    cpu_seconds: float | None = None  # in-process runs: this process's CPU time (all threads)
 
 
 def run_process(
@@ -215,6 +226,103 @@ def run_process(
     return res
 
 
+def _exit_code(exc: SystemExit) -> int:
+    """The status a process would exit with on `exc` (a message goes to stderr: 1)."""
+    if exc.code is None:
+        return 0
+    if isinstance(exc.code, int):
+        return exc.code
+    print(exc.code, file=sys.stderr)
+    return 1
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
+    # The interpreter's default, bound to the current (captured) stderr: a warning is a
+    # stderr line as it would be in a process (pytest otherwise records it out of sight).
+    sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
+def run_in_process(
+    call: Callable[[], int | None], cwd: Path, env: dict[str, str | None] | None = None
+) -> ProcResult:
+    """Run `call()` here as a process would run it: in `cwd`, with `env`'s changes in
+    os.environ, stdin at /dev/null, stdout and stderr captured, warnings printed once per
+    place, a SystemExit taken as the exit status and an uncaught exception printed as a
+    traceback with status 1. Serial only: the working directory and streams are global.
+
+    Arguments:
+    - `call`: what the process would run (e.g. `lambda: jaxchair.cli.main(argv)`); its
+      return value is the exit status (None: 0).
+    - `cwd`: the working directory for the call; the previous one is restored.
+    - `env`: environment changes for the call (None unsets); os.environ is restored.
+    """
+    res = ProcResult()
+    out = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True)
+    err = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True)
+    saved_env, saved_cwd, saved_stdin = dict(os.environ), os.getcwd(), sys.stdin
+    start, cpu_start = time.monotonic(), time.process_time()
+    try:
+        for name, value in (env or {}).items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+        os.chdir(cwd)
+        with (
+            open(os.devnull, encoding="utf-8") as devnull,
+            contextlib.redirect_stdout(out),
+            contextlib.redirect_stderr(err),
+            warnings.catch_warnings(),
+        ):
+            sys.stdin = devnull
+            warnings.simplefilter("default")
+            warnings.showwarning = _show_warning
+            try:
+                rc = call()
+                res.rc = 0 if rc is None else int(rc)
+            except SystemExit as exc:
+                res.rc = _exit_code(exc)
+            except Exception:  # noqa: BLE001 - what the interpreter does with it
+                traceback.print_exc()
+                res.rc = 1
+    except Exception as exc:  # noqa: BLE001 - the harness must not crash
+        res.error = f"harness: {exc!r}"
+    finally:
+        sys.stdin = saved_stdin
+        os.chdir(saved_cwd)
+        for name in set(os.environ) - set(saved_env):  # only what changed: threads read it
+            del os.environ[name]
+        for name, value in saved_env.items():
+            if os.environ.get(name) != value:
+                os.environ[name] = value
+    res.seconds = time.monotonic() - start
+    res.cpu_seconds = time.process_time() - cpu_start
+    res.stdout = out.buffer.getvalue().decode("utf-8", "replace")
+    res.stderr = err.buffer.getvalue().decode("utf-8", "replace")
+    return res
+
+
+def run_cli_in_process(argv: list[str], cwd: Path, env: dict[str, str | None] | None = None):
+    """`jaxchair ARGV` in this process (`run_in_process` of `jaxchair.cli.main`)."""
+    from jaxchair.cli import main as cli_main
+
+    return run_in_process(lambda: cli_main(list(argv)), cwd, env)
+
+
+def run_code_in_process(code: str, args: list[str], cwd: Path) -> ProcResult:
+    """`python -c CODE ARGS...` in this process: a fresh namespace, sys.argv set."""
+    saved_argv = sys.argv
+
+    def call() -> None:
+        sys.argv = ["-c", *args]
+        try:
+            exec(compile(code, "<string>", "exec"), {"__name__": "__main__"})
+        finally:
+            sys.argv = saved_argv
+
+    return run_in_process(call, cwd)
+
+
 def _read_text(path: Path, limit: int = 2_000_000) -> str:
     try:
         with open(path, "rb") as fh:
@@ -249,12 +357,69 @@ class Case:
     warn_within: float | None = (
         None  # a run still going at the timeout is fine if it warned this soon
     )
+    env: dict[str, str | None] = dataclasses.field(default_factory=dict)  # None: unset
+    # Why the case needs a process of its own (a key of PROCESS_REASONS), or None: it can
+    # run in the harness's process (`Harness(in_process=True)`). Derived in __post_init__
+    # from what the case does; PROCESS_CASES adds the cases a watchdog must guard.
+    process: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.process is None:
+            self.process = _process_reason(self)
+        if self.process is not None and self.process not in PROCESS_REASONS:
+            raise ValueError(f"case {self.id}: unknown process reason {self.process!r}")
 
     @property
     def command(self) -> str:
         if self.argv is not None:
             return "jaxchair " + " ".join(_shell_quote(a) for a in self.argv)
         return self.py or ""
+
+
+PROCESS_REASONS = {
+    "timing": "runs alone beside a background writer it spawns (a concurrency case)",
+    "timeout": "judged by what it does before a timeout (a run that may never end)",
+    "memory": "refused only by a size check: were that check lost, the run would exhaust "
+    "a test process's memory, so it runs under the RSS watchdog",
+    "backend": "what it tests is read when JAX's backend or runtime starts (XLA_FLAGS, "
+    "jax.distributed), which has happened in a process that already computed",
+    "environment": "sets an environment variable read at import or by the interpreter",
+}
+"""Why a case needs its own process; every other case can run in the harness's process."""
+
+# Read at import or by the interpreter: a case setting one needs a fresh process.
+_IMPORT_ENV = ("PYTHON", "JAX_", "XLA_", "MPLBACKEND", "LC_", "LANG")
+
+PROCESS_CASES = {
+    # Sizes and horizons refused by a check on the counts (a lost check allocates it all).
+    **dict.fromkeys(
+        """
+        range-sim-T-1e300 range-sim-dt-1e-300 range-sim-delay-1e9 range-sim-delay-huge-int
+        range-sim-control-every-huge range-sweep-T-1e300 range-sweep-dt-1e-300
+        range-sweep-delay-1e9 range-sweep-samples-1e12 range-sweep-four-axes-65536
+        range-sweep-three-axes-10000 range-boundary-T-1e300 range-tune-heldout-huge
+        range-tune-train-T-1e300 range-tune-delay-1e9 range-tune-batch-1e9
+        range-reproduce-T-1e300
+        """.split(),
+        "memory",
+    ),
+    "range-sweep-host-devices-huge": "backend",  # --host-devices sets XLA_FLAGS
+    "range-sweep-process-id": "backend",  # --coordinator starts jax.distributed
+}
+"""Cases that need a process for a reason their fields do not show (id -> reason)."""
+
+
+def _process_reason(case: Case) -> str | None:
+    """Why `case` needs its own process, from what it does (None: it does not)."""
+    if case.id in PROCESS_CASES:
+        return PROCESS_CASES[case.id]
+    if case.serial:
+        return "timing"
+    if case.warn_within is not None or case.on_timeout or case.timeout:
+        return "timeout"
+    if any(name.startswith(_IMPORT_ENV) for name in case.env):
+        return "environment"
+    return None
 
 
 def _shell_quote(text: str) -> str:
@@ -316,15 +481,18 @@ class Ctx:
     def cli(self, argv: list[str], timeout: float = 120, ok: bool = True) -> ProcResult:
         """Run the CLI synchronously (setup / checks); SetupError if `ok` and it fails."""
         self._n += 1
-        res = run_process(
-            [self.h.python, "-m", "jaxchair", *argv],
-            self.dir,
-            self.h.env,
-            timeout,
-            self.h.mem_limit_mb,
-            self.logs,
-            f"setup{self._n}",
-        )
+        if self.h.in_process:
+            res = run_cli_in_process(argv, self.dir)
+        else:
+            res = run_process(
+                [self.h.python, "-m", "jaxchair", *argv],
+                self.dir,
+                self.h.env,
+                timeout,
+                self.h.mem_limit_mb,
+                self.logs,
+                f"setup{self._n}",
+            )
         if ok and res.rc != 0:
             last = (res.stderr.strip().splitlines() or [res.error or "?"])[-1]
             raise SetupError(f"setup command failed (rc {res.rc}): {' '.join(argv)}: {last}")
@@ -333,6 +501,8 @@ class Ctx:
     def py(self, code: str, *args: str, timeout: float = 120) -> ProcResult:
         """Run Python code with the target interpreter in the case's folder."""
         self._n += 1
+        if self.h.in_process:
+            return run_code_in_process(code, list(args), self.dir)
         return run_process(
             [self.h.python, "-c", code, *args],
             self.dir,
@@ -562,6 +732,33 @@ class Fixtures:
         return got
 
 
+class _FirstFixture(Exception):
+    pass
+
+
+class _DryCtx:
+    """A stand-in Ctx that stops a setup at its first step, noting a fixture it copies."""
+
+    def fixture(self, name: str, dest: str) -> Path:
+        raise _FirstFixture(name)
+
+    def __getattr__(self, name: str) -> Any:
+        raise SetupError(name)
+
+
+def fixture_of(case: Case) -> str | None:
+    """The fixture `case`'s setup starts from (FIXTURES' key), or None: without running it."""
+    if case.setup is None:
+        return None
+    try:
+        case.setup(_DryCtx())  # type: ignore[arg-type]
+    except _FirstFixture as first:
+        return str(first)
+    except Exception:  # noqa: BLE001 - any other first step: no fixture first
+        return None
+    return None
+
+
 # =========================================================================================
 # Classification
 # =========================================================================================
@@ -672,8 +869,25 @@ def classify_api(case: Case, res: ProcResult, api: dict | None) -> tuple[str, st
 
 
 class Harness:
-    def __init__(self, python: str, timeout: float, mem_limit_mb: float, keep: bool, cache: bool):
+    """Runs cases, each in a fresh temporary folder, and judges them (`run_case`).
+
+    With `in_process`, every case whose `process` is None (and every setup command and
+    check) runs in this process, serially (`run_in_process`): the CLI through
+    `jaxchair.cli.main`, an API snippet through `exec`. The other cases, and every case
+    without `in_process`, run as subprocesses of `python` under the timeout and watchdog.
+    """
+
+    def __init__(
+        self,
+        python: str,
+        timeout: float,
+        mem_limit_mb: float,
+        keep: bool,
+        cache: bool,
+        in_process: bool = False,
+    ):
         self.python = python
+        self.in_process = in_process
         self.timeout = timeout
         self.mem_limit_mb = mem_limit_mb
         self.keep = keep
@@ -709,8 +923,12 @@ class Harness:
             "description": case.desc,
             "command": case.command,
             "expect": "|".join(case.expect),
+            "process": case.process,
         }
+        if self.keep:
+            record["folder"] = str(root)
         ctx = None
+        start, cpu_start = time.monotonic(), time.process_time()
         try:
             ctx = Ctx(self, case, root)
             for rel, content in case.files.items():
@@ -718,24 +936,35 @@ class Harness:
             if case.setup is not None:
                 case.setup(ctx)
             timeout = case.timeout or self.timeout
+            here = self.in_process and case.process is None
+            record["ran"] = "in-process" if here else "subprocess"
+            env = {k: v for k, v in {**self.env, **case.env}.items() if v is not None}
             api = None
             if case.py is not None:
                 ctx.write("case.py", API_PREAMBLE + textwrap.dedent(case.py))
                 (ctx.root / "runner.py").write_text(API_RUNNER, encoding="utf-8")
-                res = run_process(
-                    [self.python, str(ctx.root / "runner.py"), str(ctx.root / "api.json"), "case.py"],
-                    ctx.dir, self.env, timeout, self.mem_limit_mb, ctx.logs, "case",
-                )  # fmt: skip
+                if here:
+                    res = run_code_in_process(
+                        API_RUNNER, [str(ctx.root / "api.json"), "case.py"], ctx.dir
+                    )
+                else:
+                    res = run_process(
+                        [self.python, str(ctx.root / "runner.py"), str(ctx.root / "api.json"), "case.py"],
+                        ctx.dir, env, timeout, self.mem_limit_mb, ctx.logs, "case",
+                    )  # fmt: skip
                 try:
                     api = json.loads((ctx.root / "api.json").read_text(encoding="utf-8"))
                 except (OSError, ValueError):
                     api = None
                 outcome, evidence = classify_api(case, res, api)
+            elif here:
+                res = run_cli_in_process(case.argv, ctx.dir, case.env)
             else:
                 res = run_process(
                     [self.python, "-m", "jaxchair", *case.argv],
-                    ctx.dir, self.env, timeout, self.mem_limit_mb, ctx.logs, "case", case.warn_within,
+                    ctx.dir, env, timeout, self.mem_limit_mb, ctx.logs, "case", case.warn_within,
                 )  # fmt: skip
+            if case.py is None:
                 outcome, evidence = classify_cli(case, res)
             lines = [ln for ln in res.stderr.replace("\r", "\n").splitlines() if ln.strip()]
             notes = []
@@ -791,6 +1020,7 @@ class Harness:
                 notes=[str(n)[:400] for n in notes],
                 rc=res.rc,
                 seconds=round(res.seconds, 2),
+                cpu_seconds=None if res.cpu_seconds is None else round(res.cpu_seconds, 2),
                 peak_rss_mb=round(res.peak_rss_mb, 1),
                 stderr_lines=len(lines),
                 stderr_tail=res.stderr[-3000:],
@@ -816,6 +1046,10 @@ class Harness:
                     pass
             if not self.keep:
                 shutil.rmtree(root, ignore_errors=True)
+        # The whole case, its setup, fixtures built for it and checks included (CPU: this
+        # process's, which is every in-process part's).
+        record["total_seconds"] = round(time.monotonic() - start, 2)
+        record["total_cpu_seconds"] = round(time.process_time() - cpu_start, 2)
         return record
 
     def close(self) -> None:
@@ -2563,9 +2797,14 @@ def build_cases() -> list[Case]:
         "sweep --delay-periods 1000000000",
         [*SWQ, "--delay-periods", "1000000000", "--out", "o"],
     )
+    # A chunk size beyond the sweep is the sweep (engine.default_chunk_size clamps it to the
+    # scenario count): refusing or running a chunk of the 5 scenarios are both right;
+    # allocating 10^8 is not.
     rng("range-sweep-chunk-size-1e8", "sweep --chunk-size 100000000 with 5 scenarios",
         ["sweep", "--controllers", "qsmc", "--theta-b0", "0:0.2:5", "--T", "0.02", "--quiet",
-         "--chunk-size", "100000000", "--out", "o"])  # fmt: skip
+         "--chunk-size", "100000000", "--out", "o"], "refuse|accept",
+        check=lambda ctx, run: None if run.rc != 0 or ctx.read_json("o/run.json")["chunk_size"] < 1000
+        else "exit 0; run.json says chunks of 10^8 scenarios for a 5-scenario sweep")  # fmt: skip
     rng("range-sweep-four-axes-65536", "four grid axes of 65536 points (n_points overflows int64)",
         ["sweep", "--controllers", "qsmc", "--theta-b0", "0:0.2:65536", "--delta-m-b", "0:1:65536",
          "--omega-d", "0:1:65536", "--axis", "l=0.1:0.3:65536", "--T", "0.02", "--quiet", "--out", "o"],
@@ -3815,7 +4054,15 @@ def _sanitize(value: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--python", required=True, help="interpreter of the jaxchair installation under test"
+        "--python",
+        default=sys.executable,
+        help="interpreter of the jaxchair installation under test (default: this one)",
+    )
+    ap.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the cases that need no process of their own in this interpreter, serially "
+        "(jaxchair must be importable here; the rest still run as subprocesses of --python)",
     )
     ap.add_argument("--out", required=True, type=Path, help="results JSON")
     ap.add_argument(
@@ -3860,7 +4107,8 @@ def main(argv: list[str] | None = None) -> int:
         cases = [c for c in cases if c.cls in args.cls]
     if args.list:
         for c in cases:
-            print(f"{c.id:48s} {c.cls:14s} {'|'.join(c.expect):18s} {c.command[:100]}")
+            where = c.process or "-"
+            print(f"{c.id:48s} {c.cls:14s} {'|'.join(c.expect):18s} {where:11s} {c.command[:100]}")
         print(f"{len(cases)} cases")
         return 0
     if not os.access(args.python, os.X_OK):
@@ -3870,7 +4118,12 @@ def main(argv: list[str] | None = None) -> int:
     # must be made absolute here, but not resolved (a venv's python is a symlink).
     args.python = os.path.abspath(args.python)
 
-    harness = Harness(args.python, args.timeout, args.mem_limit_mb, args.keep, not args.no_cache)
+    harness = Harness(
+        args.python, args.timeout, args.mem_limit_mb, args.keep, not args.no_cache, args.in_process
+    )
+    if args.in_process:  # this process is now every case's: the audit's settings, then serial
+        os.environ.update(harness.env)
+        args.jobs = 1
     started = time.strftime("%Y-%m-%d %H:%M:%S")
     t0 = time.monotonic()
     results: dict[str, dict] = {}
@@ -3890,6 +4143,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         parallel = [c for c in cases if not c.serial]
         serial = [c for c in cases if c.serial]
+        if args.in_process:  # in-process cases share the working directory: one at a time
+            parallel, serial = [], sorted(cases, key=lambda c: c.process is None)
         with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
             futures = [pool.submit(harness.run_case, c) for c in parallel]
             for fut in concurrent.futures.as_completed(futures):

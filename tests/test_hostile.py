@@ -1,0 +1,124 @@
+"""The hostile-user audit's catalogue (tools/hostile_audit.py) as regression tests.
+
+Every case the harness can run in this process (`Case.process` is None: the CLI through
+`jaxchair.cli.main`, an API snippet through `exec`) is one test, named by its case id, that
+passes when the harness judges the outcome correct (ok-refused, ok-failed, ok-accepted):
+the refusals in the quick loop (milliseconds each), the cases that compute under `slow`,
+and the `COSTLY` ones (a tuning each) only with HOSTILE_AUDIT=all. The cases that need a
+process of their own (background writers, timeouts, sizes guarded by the RSS watchdog,
+backend start-up) are run by the script; one per reason runs here, under `slow`. The
+fixtures the harness builds once per audit (tiny sweeps, a boundary run, damaged NetCDF
+files) are built once per module (per xdist worker), on first use.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.cli
+
+_PATH = Path(__file__).resolve().parents[1] / "tools" / "hostile_audit.py"
+_spec = importlib.util.spec_from_file_location("hostile_audit", _PATH)
+audit = importlib.util.module_from_spec(_spec)
+sys.modules["hostile_audit"] = audit  # dataclasses resolve the module's annotations there
+_spec.loader.exec_module(audit)
+
+CASES = audit.build_cases()
+# HOSTILE_AUDIT=all runs every case here: the costly ones and every process-needing one.
+ALL = os.environ.get("HOSTILE_AUDIT", "").lower() == "all"
+# In-process cases that run a tuning (tens of CPU seconds each, 183 s together, measured
+# with `tools/hostile_audit.py --in-process`: the records' total_cpu_seconds), or need a
+# tuning run's folder as their fixture (29 s to build), or reproduce (9 s): more than the
+# suite's budget holds. The script runs them (and the tests, with HOSTILE_AUDIT=all).
+COSTLY = frozenset(
+    """
+    one-tune-limit-tau-w one-tune-saturate-clip-wins one-tune-saturate-limits one-tune-tau-p-max
+    one-tune-tau-w-max range-tune-tau-w-max-zero store-jobjson-deep-overwrite
+    store-jobjson-empty-overwrite store-jobjson-garbage-overwrite store-jobjson-list-overwrite
+    store-boundary-into-tune-folder store-sweep-into-tune-folder store-tune-again-no-overwrite
+    out-plot-tune-folder one-reproduce-gains-qsmc
+    """.split()
+)
+IN_PROCESS = [c for c in CASES if c.process is None and (ALL or c.id not in COSTLY)]
+NEEDS_PROCESS = [c for c in CASES if c.process is not None]
+
+
+def _computes(case) -> bool:
+    """A case that runs to the end (a valid input) or starts from a fixture folder compiles
+    and computes, about a second or more: `slow`. Refusals of bad input take milliseconds."""
+    return "accept" in case.expect or audit.fixture_of(case) is not None
+
+
+PROCESS_SAMPLE = {
+    "timing": "store-concurrent-overwrite",
+    "timeout": "range-sim-T-1e12",
+    "memory": "range-sweep-four-axes-65536",
+    "backend": "range-sweep-host-devices-huge",
+}
+
+
+@pytest.fixture(scope="module")
+def harness():
+    """One harness for the module: its fixtures are built once, on first use."""
+    h = audit.Harness(
+        sys.executable, timeout=90, mem_limit_mb=4096, keep=False, cache=True, in_process=True
+    )
+    yield h
+    h.close()
+
+
+def _judge(harness, case) -> None:
+    record = harness.run_case(case)
+    assert record["outcome"] in audit.OK, (
+        f"{case.id}: {record['outcome']}: {record.get('evidence')}\n"
+        f"command: {case.command}\nnotes: {record.get('notes')}\n"
+        f"stderr: {record.get('stderr_tail', '')[-1500:]}"
+    )
+
+
+def test_the_catalogue_is_consistent():
+    ids = [c.id for c in CASES]
+    assert len(ids) == len(set(ids)), "duplicate case ids"
+    assert audit.EXTENDED <= set(ids), sorted(audit.EXTENDED - set(ids))
+    assert set(audit.PROCESS_CASES) <= set(ids), sorted(set(audit.PROCESS_CASES) - set(ids))
+    costly = {c.id: c.process for c in CASES if c.id in COSTLY}
+    assert set(costly) == COSTLY and not any(costly.values()), costly
+    assert {c.process for c in NEEDS_PROCESS} == set(PROCESS_SAMPLE) <= set(audit.PROCESS_REASONS)
+    for reason, case_id in PROCESS_SAMPLE.items():
+        assert next(c for c in CASES if c.id == case_id).process == reason
+
+
+def test_a_case_that_needs_a_process_says_why():
+    derived = {
+        "timing": audit.Case("a", "store", "", argv=["--help"], serial=True),
+        "timeout": audit.Case("b", "ranges", "", argv=["--help"], warn_within=10),
+        "environment": audit.Case("c", "ranges", "", argv=["--help"], env={"XLA_FLAGS": "x"}),
+        None: audit.Case("d", "ranges", "", argv=["--help"], env={"JAXCHAIR_DEBUG": "1"}),
+    }
+    for reason, case in derived.items():
+        assert case.process == reason, case
+    with pytest.raises(ValueError, match="unknown process reason"):
+        audit.Case("e", "ranges", "", argv=["--help"], process="because")
+
+
+@pytest.mark.parametrize(
+    "case",
+    [pytest.param(c, id=c.id, marks=[pytest.mark.slow] * _computes(c)) for c in IN_PROCESS],
+)
+def test_hostile_case_in_process(harness, case):
+    _judge(harness, case)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "case",
+    [c for c in NEEDS_PROCESS if ALL or c.id in PROCESS_SAMPLE.values()],
+    ids=lambda c: f"{c.process}:{c.id}",
+)
+def test_hostile_case_in_its_own_process(harness, case):
+    _judge(harness, case)
