@@ -32,9 +32,11 @@ from tests.studies.test_sweep import cli, env_with
 BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 TINY = [
     "tune", "--controller", "qsmc", "--T", "0.1", "--steps", "12", "--batch", "4",
-    "--validation", "4", "--eval-every", "2", "--popsize", "4", "--baseline-batch", "2",
-    "--heldout", "3x3", "--verdict", "tracking", "--quiet", "--host-devices", "1",
+    "--validation", "4", "--eval-every", "2", "--baseline", "none", "--heldout", "3x3",
+    "--verdict", "tracking", "--quiet", "--host-devices", "1",
 ]  # fmt: skip
+"""A tiny job: the gradient search (CMA-ES's resume is tested through the API, cheaper), its
+held-out sweeps and report."""
 
 
 def _strip(history: list[dict]) -> list[dict]:
@@ -189,13 +191,12 @@ def test_tune_resumed_after_a_kill_equals_an_uninterrupted_run(tmp_path, capsys)
     def read(folder: Path, name: str):
         return json.loads((folder / name).read_text())
 
-    for name in ("gains.json", "baseline_gains.json"):
-        assert read(killed, name) == read(full, name), name
-    for name in ("history.json", "baseline_history.json"):
-        assert _strip(read(killed, name)) == _strip(read(full, name)), name
+    assert read(killed, "gains.json") == read(full, "gains.json")
+    assert _strip(read(killed, "history.json")) == _strip(read(full, "history.json"))
     a, b = read(killed, "summary.json"), read(full, "summary.json")
     assert a["verdict"] == "tracking"
-    for label in ("paper", "tuned", "baseline"):
+    assert set(a["methods"]) == {"paper", "tuned"}
+    for label in a["methods"]:
         held = a["methods"][label]["heldout"]
         assert held == b["methods"][label]["heldout"], label
         assert 0 <= held["tracking_within_limits"] <= held["tracking"] <= held["balanced"]
