@@ -122,3 +122,48 @@ def test_hostile_case_in_process(harness, case):
 )
 def test_hostile_case_in_its_own_process(harness, case):
     _judge(harness, case)
+
+
+def test_the_in_process_runner_behaves_like_a_process(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOSTILE_KEEP", "1")
+    here = Path.cwd()
+
+    def call():
+        print("out")
+        print("err", file=sys.stderr)
+        assert Path.cwd() == tmp_path and sys.stdin.read() == ""
+        assert "HOSTILE_KEEP" not in os.environ and os.environ["HOSTILE_NEW"] == "x"
+        os.environ["HOSTILE_LEAK"] = "1"
+        import warnings
+
+        warnings.warn("once", UserWarning, stacklevel=1)
+        raise SystemExit(3)
+
+    res = audit.run_in_process(call, tmp_path, {"HOSTILE_KEEP": None, "HOSTILE_NEW": "x"})
+    assert (res.rc, res.stdout) == (3, "out\n")
+    assert res.stderr.startswith("err\n") and "UserWarning: once" in res.stderr
+    assert Path.cwd() == here and os.environ["HOSTILE_KEEP"] == "1"
+    assert "HOSTILE_NEW" not in os.environ and "HOSTILE_LEAK" not in os.environ
+    crashed = audit.run_in_process(lambda: 1 / 0, tmp_path)
+    assert crashed.rc == 1 and audit.TRACEBACK in crashed.stderr
+    assert audit.run_in_process(lambda: None, tmp_path).rc == 0
+
+
+@pytest.mark.slow
+def test_in_process_and_subprocess_judge_alike(tmp_path):
+    """The in-process runner's verdicts are the subprocess's: a refusal, a failure while
+    writing, an accepted run (same outcome, exit status and count of stderr lines)."""
+    ids = ("range-sim-T-nan", "out-sim-json-proc", "range-sim-valid-control")
+    procs = audit.Harness(sys.executable, 90, 4096, keep=False, cache=True, in_process=False)
+    here = audit.Harness(sys.executable, 90, 4096, keep=False, cache=True, in_process=True)
+    cases = [c for c in CASES if c.id in ids]
+    assert len(cases) == len(ids)
+    try:
+        for case in cases:
+            a, b = procs.run_case(case), here.run_case(case)
+            assert (a["ran"], b["ran"]) == ("subprocess", "in-process")
+            keys = ("outcome", "rc", "stderr_lines")
+            assert [a[k] for k in keys] == [b[k] for k in keys], (case.id, a, b)
+    finally:
+        procs.close()
+        here.close()

@@ -236,6 +236,18 @@ def _exit_code(exc: SystemExit) -> int:
     return 1
 
 
+# What `python` (no -W, not in development mode) starts with: once per place, library
+# deprecations silent.
+_DEFAULT_WARNING_FILTERS = (
+    ("default", DeprecationWarning, "__main__"),
+    ("ignore", DeprecationWarning, ""),
+    ("ignore", PendingDeprecationWarning, ""),
+    ("ignore", ImportWarning, ""),
+    ("ignore", ResourceWarning, ""),
+    ("default", Warning, ""),
+)
+
+
 def _show_warning(message, category, filename, lineno, file=None, line=None):  # noqa: ARG001
     # The interpreter's default, bound to the current (captured) stderr: a warning is a
     # stderr line as it would be in a process (pytest otherwise records it out of sight).
@@ -246,8 +258,8 @@ def run_in_process(
     call: Callable[[], int | None], cwd: Path, env: dict[str, str | None] | None = None
 ) -> ProcResult:
     """Run `call()` here as a process would run it: in `cwd`, with `env`'s changes in
-    os.environ, stdin at /dev/null, stdout and stderr captured, warnings printed once per
-    place, a SystemExit taken as the exit status and an uncaught exception printed as a
+    os.environ, stdin at /dev/null, stdout and stderr captured, warnings filtered and
+    printed as a fresh interpreter would (once per place), a SystemExit taken as the exit status and an uncaught exception printed as a
     traceback with status 1. Serial only: the working directory and streams are global.
 
     Arguments:
@@ -275,7 +287,9 @@ def run_in_process(
             warnings.catch_warnings(),
         ):
             sys.stdin = devnull
-            warnings.simplefilter("default")
+            warnings.resetwarnings()  # the interpreter's own filters, as a fresh process has
+            for action, category, module in _DEFAULT_WARNING_FILTERS:
+                warnings.filterwarnings(action, category=category, module=module, append=True)
             warnings.showwarning = _show_warning
             try:
                 rc = call()
