@@ -277,7 +277,13 @@ def scenario_cost(
 def tracking_cost(speed_error: Array, omega_d: Array, objective: TuneObjective) -> Array:
     """`w_tracking · log1p((e / band)²)`, `band = 0.1 |ω_d| + 0.5` rad/s: SPEC's tracking test
     on the final speed error `e`, softened (0 on the commanded speed, 0.69 w at the band's
-    edge, logarithmic for a runaway, so one racing chair does not swamp the batch)."""
+    edge, logarithmic for a runaway, so one racing chair does not swamp the batch).
+
+    Arguments:
+    - `speed_error`: θ̇_w(T) − ω_d (rad/s).
+    - `omega_d`: the commanded wheel speed (rad/s), which sets the band.
+    - `objective`: its `w_tracking`.
+    """
     band = TRACKING_REL * jnp.abs(omega_d) + TRACKING_ABS
     return objective.w_tracking * jnp.log1p((speed_error / band) ** 2)
 
@@ -299,14 +305,24 @@ def peak_torque_cost(metrics: Metrics, objective: TuneObjective) -> Array:
 
 
 def within_torque_limits(metrics: Metrics, objective: TuneObjective) -> Array:
-    """The motors never past `objective`'s limits (its own, which may differ from a clip)."""
+    """The motors never past `objective`'s limits (its own, which may differ from a clip).
+
+    Arguments:
+    - `metrics`: one run's or a batch's `Metrics` (peaks of the applied torques).
+    - `objective`: its `tau_w_max` and `tau_p_max`.
+    """
     ok = metrics.peak_abs_tau_w <= objective.tau_w_max
     return ok & ~(metrics.peak_abs_tau_p > objective.tau_p_max)  # NaN (CM) passes
 
 
 def within_limits(metrics: Metrics, objective: TuneObjective) -> Array:
     """The target verdict (SPEC's `balanced` or `tracking`, `objective.verdict`), and the
-    motors never past `objective`'s limits."""
+    motors never past `objective`'s limits.
+
+    Arguments:
+    - `metrics`: one run's or a batch's `Metrics`.
+    - `objective`: its `verdict` and limits.
+    """
     return getattr(metrics, objective.verdict) & within_torque_limits(metrics, objective)
 
 
@@ -706,7 +722,11 @@ class _Validator:
 
 def selection_key(objective: TuneObjective) -> str:
     """The validation number a search keeps its best gains by: the validated fraction of
-    the target verdict within limits (`val_balanced_within_limits`, `val_tracking_...`)."""
+    the target verdict within limits (`val_balanced_within_limits`, `val_tracking_...`).
+
+    Arguments:
+    - `objective`: its `verdict`.
+    """
     return f"val_{objective.verdict}_within_limits"
 
 

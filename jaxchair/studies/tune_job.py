@@ -270,7 +270,13 @@ def check_out_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool = Fa
     """Refuse, before any compute, a folder `run_tune_job` would refuse: not a folder, in
     use by another run, holding entries a tuning run does not write, holding a tuning run
     already (unless `overwrite` or `resume`), or, with `resume`, holding none or one of
-    another job (naming the first field that differs)."""
+    another job (naming the first field that differs).
+
+    Arguments:
+    - `out`: the output folder.
+    - `job`: the job to run (compared with the folder's `job.json` on `resume`).
+    - `overwrite`, `resume`: as in `run_tune_job`; they exclude each other.
+    """
     out = Path(out)
     if resume and overwrite:
         raise FolderError("resume and overwrite exclude each other")
@@ -281,7 +287,12 @@ def check_out_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool = Fa
 
 def job_difference(stored: Any, current: Any, path: str = "") -> str | None:
     """The first field (dotted, e.g. `settings.steps`) where two `job.json` documents
-    differ, with both values; None where they are equal."""
+    differ, with both values; None where they are equal.
+
+    Arguments:
+    - `stored`, `current`: the documents (`TuneJob.to_dict()` or a read `job.json`).
+    - `path`: the dotted name of where they sit (for the recursion).
+    """
     if isinstance(stored, dict) and isinstance(current, dict):
         for key in sorted(set(stored) | set(current)):
             where = f"{path}.{key}" if path else key
