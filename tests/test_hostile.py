@@ -54,6 +54,8 @@ def _computes(case) -> bool:
     return "accept" in case.expect or audit.fixture_of(case) is not None
 
 
+# One process-needing case per reason, the cheapest of each (refused at once, 2-6 s with
+# the interpreter's start); the rest run with `python tools/hostile_audit.py`.
 PROCESS_SAMPLE = {
     "timing": "store-concurrent-overwrite",
     "timeout": "range-sim-T-1e12",

@@ -323,7 +323,9 @@ def run_cli_in_process(argv: list[str], cwd: Path, env: dict[str, str | None] | 
     return run_in_process(lambda: cli_main(list(argv)), cwd, env)
 
 
-def run_code_in_process(code: str, args: list[str], cwd: Path) -> ProcResult:
+def run_code_in_process(
+    code: str, args: list[str], cwd: Path, env: dict[str, str | None] | None = None
+) -> ProcResult:
     """`python -c CODE ARGS...` in this process: a fresh namespace, sys.argv set."""
     saved_argv = sys.argv
 
@@ -334,7 +336,7 @@ def run_code_in_process(code: str, args: list[str], cwd: Path) -> ProcResult:
         finally:
             sys.argv = saved_argv
 
-    return run_in_process(call, cwd)
+    return run_in_process(call, cwd, env)
 
 
 def _read_text(path: Path, limit: int = 2_000_000) -> str:
@@ -959,7 +961,7 @@ class Harness:
                 (ctx.root / "runner.py").write_text(API_RUNNER, encoding="utf-8")
                 if here:
                     res = run_code_in_process(
-                        API_RUNNER, [str(ctx.root / "api.json"), "case.py"], ctx.dir
+                        API_RUNNER, [str(ctx.root / "api.json"), "case.py"], ctx.dir, case.env
                     )
                 else:
                     res = run_process(
