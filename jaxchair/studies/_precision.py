@@ -42,10 +42,11 @@ import numpy as np
 from jaxchair.studies.spec import SweepSpec
 
 MARGIN = 0.1
-"""How close to zero a float32 verdict margin may be and still be trusted: 0.1 (10 % of the
-threshold). Near a threshold (|margin| < 0.5), float32 and float64 margins of runs that
-neither precision ended early differed by at most 0.022 on random designs, and every
-verdict float32 got wrong there had |margin| ≤ 0.022 (docs/sweeps.md, "Mixed precision")."""
+"""How close to zero a settled float32 run's verdict margin may be and still be trusted:
+0.1 (10 % of the threshold). Near a threshold (|margin| < 0.5), the margins of settled runs
+differed from float64's by at most 0.0025 on random designs at T = 20 s (four controllers,
+with and without torque limits, lag, noise and delay; docs/sweeps.md, "Mixed precision"),
+so 0.1 leaves a factor of 40."""
 
 MARGINS = ("margin_fall", "margin_balanced", "margin_tracking", "margin_pendulum", "margin_torque")
 """The verdict margins that decide trust: one per verdict in the dataset."""

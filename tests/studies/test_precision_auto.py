@@ -30,34 +30,16 @@ def _verdicts(ds) -> dict[str, np.ndarray]:
     return {**{v: values[v] for v in VERDICTS}, "torque": values["margin_torque"] >= 0}
 
 
-def _compare(auto, full, some_trusted: bool = True) -> None:
+def _compare(auto, full) -> None:
     va, vf = _verdicts(auto), _verdicts(full)
     for name in va:
         assert np.array_equal(va[name], vf[name]), name
     confirmed = auto["confirmed_float64"].values
-    assert confirmed.any()
-    assert not some_trusted or (~confirmed).any()
+    assert confirmed.any() and (~confirmed).any()
     # The confirmed scenarios carry float64's numbers (their noise keys kept), bitwise.
     for name in METRIC_NAMES:
         a, f = auto[name].values[confirmed], full[name].values[confirmed]
         assert np.array_equal(a, f, equal_nan=True), name
-
-
-def test_auto_on_a_small_grid_with_noise(tmp_path):
-    spec = dataclasses.replace(
-        grid_spec((15, 5), 3.0, "auto"),
-        controllers=("qsmc",),
-        realism=Realism(noise_theta_b=0.002, tau_w_max=80.0),
-    )
-    auto = run_sweep(spec, out=tmp_path / "auto")
-    full = run_sweep(dataclasses.replace(spec, precision="float64"))
-    # No QSMC chair of this grid settles within 3 s (its pendulum still swings), so every
-    # one is re-run: what this checks is the wiring, the dtype and the stored flags.
-    _compare(auto, full, some_trusted=False)
-    assert auto["confirmed_float64"].values.all()
-    assert auto["energy_w"].dtype == np.float64
-    stored = load_dataset(tmp_path / "auto" / "sweep.nc")
-    assert np.array_equal(stored["confirmed_float64"].values, auto["confirmed_float64"].values)
 
 
 # -- the rule, on numbers -----------------------------------------------------------------
@@ -279,18 +261,24 @@ def _auto_against_float64(specs: list[SweepSpec], realism: str) -> tuple[int, in
     return flips, reruns
 
 
-def test_auto_is_verdict_equal_to_float64_on_a_random_design_with_realism():
+def test_auto_on_a_random_design_with_realism(tmp_path):
+    """The whole sweep (HSMC, realism on, T = 3 s) against all-float64: falls, unsettled
+    runs and near-misses re-run, settled runs kept; the dataset stores which."""
     spec = _random_spec(("hsmc",), 0, 150, 3.0, "mild")
-    _, reruns = _auto_against_float64([spec], "mild")
-    assert 0 < reruns < spec.n_points  # falls and near-misses re-run, settled runs not
+    auto = run_sweep(spec, out=tmp_path / "auto", progress=False)
+    full = run_sweep(dataclasses.replace(spec, precision="float64"), progress=False)
+    _compare(auto, full)
+    assert auto["energy_w"].dtype == np.float64
+    stored = load_dataset(tmp_path / "auto" / "sweep.nc")
+    assert np.array_equal(stored["confirmed_float64"].values, auto["confirmed_float64"].values)
 
 
 @pytest.mark.slow
 def test_auto_is_verdict_equal_to_float64_on_random_designs():
-    """Two seeds, three controllers, harsh realism, the full horizon: float32 alone gets
-    some verdicts wrong (QSMC chairs whose pendulum spins round), `auto` none."""
-    controllers = ("hsmc", "qsmc", "lqr_pm")
-    specs = [_random_spec(controllers, s, 100, 20.0, "harsh") for s in (0, 1)]
+    """Harsh realism over the full horizon, HSMC and QSMC on three seeds, LQR on one: float32
+    alone gets some verdicts wrong (QSMC chairs whose pendulum spins round), `auto` none."""
+    specs = [_random_spec(("hsmc", "qsmc"), s, 80, 20.0, "harsh") for s in (0, 1, 2)]
+    specs.append(_random_spec(("lqr_pm",), 0, 80, 20.0, "harsh"))
     flips, _ = _auto_against_float64(specs, "harsh")
     assert flips > 0
 
