@@ -59,7 +59,7 @@ def untrusted(spec: SweepSpec, metrics: dict[str, np.ndarray]) -> np.ndarray:
     """Which scenarios' float32 `metrics` (flat, one controller) need a float64 run.
 
     Arguments:
-    - `spec`: the sweep (its grid, if any, and `stop_at`).
+    - `spec`: the sweep (its grid, if any).
     - `metrics`: metric name -> float32 values, one per scenario (`Metrics`' fields).
     """
     # Not settled (fell, diverged, overran, still moving, or an invalid input: balanced is
