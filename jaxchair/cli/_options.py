@@ -325,6 +325,23 @@ def one_gains_file(paths: Sequence[Path], controller: Any) -> Any:
 # -- run and output -------------------------------------------------------------------
 
 
+VERDICTS = ("balanced", "tracking")
+
+
+def add_verdict(parser: argparse.ArgumentParser) -> None:
+    """`--verdict`: which of SPEC's verdicts a command judges by (one meaning, one help
+    line, in every command that has it)."""
+    parser.add_argument(
+        "--verdict",
+        choices=VERDICTS,
+        default="balanced",
+        help="the verdict judged by: balanced, or tracking (balanced and, at the end, "
+        "|θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s); boundary: what it separates; tune: what the "
+        "objective aims for (tracking adds the w_tracking term) and the gains are kept by "
+        "(default balanced)",
+    )
+
+
 def add_seed(parser: argparse.ArgumentParser, default: int | None = None) -> None:
     """`--seed`: the seed of the scenarios a command draws at random (never the noise's
     alone: that is `--noise-seed`)."""

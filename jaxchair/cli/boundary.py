@@ -31,13 +31,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--tol", type=finite_float, required=True, metavar="VALUE", help="bisection tolerance"
     )
-    p.add_argument(
-        "--verdict",
-        choices=("balanced", "tracking"),
-        default="balanced",
-        help="what the boundary separates: balanced (default), or tracking (balanced and "
-        "at the commanded speed)",
-    )
+    _options.add_verdict(p)
     _options.add_folder_options(p, DEFAULT_BOUNDARY_DIR)
     p.set_defaults(run=run)
 

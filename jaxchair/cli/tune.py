@@ -59,17 +59,10 @@ def add_parser(sub: Any) -> None:
 
 
 def _add_objective_options(p: argparse.ArgumentParser) -> None:
-    from jaxchair.studies.tune import TUNE_VERDICTS, TuneObjective
+    from jaxchair.studies.tune import TuneObjective
 
     defaults = {f.name: f.default for f in dataclasses.fields(TuneObjective)}
-    p.add_argument(
-        "--verdict",
-        choices=TUNE_VERDICTS,
-        default=defaults["verdict"],
-        help="the verdict the objective aims for and the gains are kept by (best validated "
-        "fraction within limits): balanced, or tracking (balanced and, at the end, "
-        "|θ̇_w − ω_d| ≤ 0.1 |ω_d| + 0.5 rad/s; adds the w_tracking term) (default balanced)",
-    )
+    _options.add_verdict(p)
     for name, flag in LIMIT_FLAGS.items():
         motor = "wheel" if name == "tau_w_max" else "pendulum"
         p.add_argument(
