@@ -121,10 +121,21 @@ def _rows(result, impl):
     return [r for r in result["results"] if r["impl"] == impl]
 
 
-def test_run_bench_quick_is_json_and_all_agree():
-    result = run_bench(quick=True)
-    text = json.dumps(result, allow_nan=False)
-    assert json.loads(text) == result
+@pytest.mark.cli
+def test_run_bench_quick_is_json_and_all_agree(capsys, tmp_path):
+    """The quick bench, once, from the command line (which computes `run_bench(quick=True)`
+    and writes it): the table printed, strict JSON written, and everything in it."""
+    from jaxchair.cli import main
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "scen-steps/s" in printed and WRONG not in printed
+    text = out.read_text()
+    result = json.loads(text)
+    assert json.dumps(result, allow_nan=False)
+    assert result["settings"]["controller"] == "qsmc"
+    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 2  # a folder, not a file
     assert {
         "schema",
         "settings",

@@ -230,17 +230,6 @@ def test_reproduce_short_horizon_writes_everything(capsys, tmp_path):
 
 
 @pytest.mark.slow
-def test_bench_quick_writes_table_and_json(capsys, tmp_path):
-    out = tmp_path / "bench.json"
-    code, printed, _ = run_cli(capsys, "bench", "--quick", "--out", str(out))
-    assert code == 0
-    result = json.loads(out.read_text())
-    assert result["settings"]["controller"] == "qsmc"
-    assert "scen-steps/s" in printed and "WRONG" not in printed
-    assert main(["bench", "--quick", "--out", str(tmp_path)]) == 2
-
-
-@pytest.mark.slow
 def test_gains_and_trajectory_files_round_trip(tmp_path):
     from jaxchair.io._files import load_gains, load_trajectory_npz, save_gains
 
