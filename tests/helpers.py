@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import jax.numpy as jnp
 import numpy as np
 
 import jaxchair as jc
 from jaxchair._pytree import as_dict
+from jaxchair.io import _store
 
 # The paper's pairings: (model name, controller name).
 PAIRS = [("conventional", "hsmc"), ("pendulum", "qsmc")]
@@ -69,3 +75,33 @@ def assert_metrics_close(a: jc.Metrics, b: jc.Metrics, rtol: float, atol: float 
             np.testing.assert_array_equal(x, y, err_msg=name)
         else:
             np.testing.assert_allclose(x, y, rtol=rtol, atol=atol, equal_nan=True, err_msg=name)
+
+
+HOLD_LOCK = """
+import os, sys, time, types
+# The package without its __init__ (which imports JAX): _store needs only _validate.
+package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
+package.__path__ = [os.path.dirname(sys.argv[1])]
+import jaxchair.io._store as store
+store.FolderLock(sys.argv[2], "test holder").acquire()
+print("locked", flush=True)
+time.sleep(600)
+"""
+
+
+def hold_lock(folder: Path) -> subprocess.Popen:
+    """A child process holding `folder`'s lock, once it says so (it imports only
+    `jaxchair.io._store`: fast). The caller kills it."""
+    store_file = Path(_store.__file__)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(store_file.parents[2]), env.get("PYTHONPATH", "")])
+    env["JAX_PLATFORMS"] = "cpu"
+    env.pop("XLA_FLAGS", None)
+    child = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(store_file), str(folder)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    assert child.stdout is not None and child.stdout.readline().strip() == "locked"
+    return child

@@ -32,6 +32,8 @@ from jaxchair.runtime import enable_compilation_cache
 from jaxchair.studies.engine import default_chunk_size
 from jaxchair.studies.sweep import SweepFolderError, save_dataset
 
+from ..helpers import hold_lock
+
 # Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
 pytestmark = pytest.mark.slow
 
@@ -60,7 +62,6 @@ TUNE = ["tune", "--T", "0.05", "--steps", "1", "--batch", "2", "--validation", "
 TUNE += ["--heldout", "none", "--baseline", "none", "--quiet"]
 BOUNDARY = ["boundary", "--controllers", "hsmc", "--theta-b0=0.0:0.4:2", "--delta-m-b=-30:40:4"]
 BOUNDARY += ["--omega-d", "10", "--T", "0.05", "--search", "delta_m_b", "--tol", "20", "--quiet"]
-STORE_FILE = Path(_store.__file__)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -430,29 +431,6 @@ def test_an_empty_folder_is_fine_and_sweep_files_without_run_json_need_overwrite
 
 
 # -- the lock ------------------------------------------------------------------------------
-
-HOLD_LOCK = """
-import os, sys, time, types
-# The package without its __init__ (which imports JAX): _store needs only _validate.
-package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
-package.__path__ = [os.path.dirname(sys.argv[1])]
-import jaxchair.io._store as store
-store.FolderLock(sys.argv[2], "test holder").acquire()
-print("locked", flush=True)
-time.sleep(600)
-"""
-
-
-def hold_lock(folder: Path) -> subprocess.Popen:
-    """A child process holding `folder`'s lock (it imports only `_store`: fast)."""
-    child = subprocess.Popen(
-        [sys.executable, "-c", HOLD_LOCK, str(STORE_FILE), str(folder)],
-        stdout=subprocess.PIPE,
-        text=True,
-        env=child_env(),
-    )
-    assert child.stdout is not None and child.stdout.readline().strip() == "locked"
-    return child
 
 
 def test_a_held_lock_refuses_every_writer_and_a_stale_one_blocks_none(tmp_path, reference, capsys):

@@ -9,8 +9,6 @@ import json
 import os
 import resource
 import socket
-import subprocess
-import sys
 import types
 from pathlib import Path
 
@@ -24,7 +22,7 @@ from jaxchair.io._files import save_trajectory_netcdf
 from jaxchair.io._store import LOCK_FILE, FolderError, FolderLock, probe_lock
 from jaxchair.studies.sweep import save_dataset
 
-STORE_FILE = Path(_store.__file__)
+from ..helpers import hold_lock
 
 
 def _dataset(n: int = 200_000) -> xr.Dataset:
@@ -166,26 +164,9 @@ def test_a_stale_lock_of_unknown_origin_says_so(tmp_path, unwritable_lock):
         FolderLock(tmp_path, "me").acquire()
 
 
-HOLD_LOCK = """
-import os, sys, time, types
-package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
-package.__path__ = [os.path.dirname(sys.argv[1])]
-import jaxchair.io._store as store
-store.FolderLock(sys.argv[2], "test holder").acquire()
-print("locked", flush=True)
-time.sleep(600)
-"""
-
-
 def test_a_live_holder_is_named_even_when_its_file_cannot_be_opened(tmp_path, monkeypatch):
-    child = subprocess.Popen(
-        [sys.executable, "-c", HOLD_LOCK, str(STORE_FILE), str(tmp_path)],
-        stdout=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONPATH": str(STORE_FILE.parents[2])},
-    )
+    child = hold_lock(tmp_path)
     try:
-        assert child.stdout is not None and child.stdout.readline().strip() == "locked"
         real = os.open
 
         def fake(path, flags, *args, **kwargs):

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax
@@ -41,9 +42,9 @@ def env_with(**extra: str) -> dict[str, str]:
     return env
 
 
-def kill_mid_run(argv: list[str], chunks: Path, at_least: int = 3) -> int:
-    """Start `jaxchair *argv` in a subprocess, SIGKILL it once `chunks` holds `at_least`
-    finished chunk files (or after 240 s), and return how many it had finished."""
+def kill_when(argv: list[str], ready: Callable[[], bool]) -> None:
+    """Start `jaxchair *argv` in a subprocess and SIGKILL it as soon as `ready()` (or
+    after 240 s)."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "jaxchair", *argv],
         env=env_with(),
@@ -51,10 +52,16 @@ def kill_mid_run(argv: list[str], chunks: Path, at_least: int = 3) -> int:
         stderr=subprocess.DEVNULL,
     )
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and len(list(chunks.glob("*.npz"))) < at_least:
+    while time.monotonic() < deadline and not ready():
         time.sleep(0.002)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+
+
+def kill_mid_run(argv: list[str], chunks: Path, at_least: int = 3) -> int:
+    """Start `jaxchair *argv` in a subprocess, SIGKILL it once `chunks` holds `at_least`
+    finished chunk files (or after 240 s), and return how many it had finished."""
+    kill_when(argv, lambda: len(list(chunks.glob("*.npz"))) >= at_least)
     return len(list(chunks.glob("*.npz")))
 
 

@@ -5,11 +5,6 @@ refused naming the field; `--verdict tracking` costs and selects by SPEC's track
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import jax
@@ -27,7 +22,7 @@ from jaxchair.runtime import enable_compilation_cache
 from jaxchair.sim._metrics import TRACKING_ABS, TRACKING_REL
 from jaxchair.studies import tune as tune_lib
 from jaxchair.studies.tune_job import _read_checkpoint, job_difference
-from tests.studies.test_sweep import cli, env_with
+from tests.studies.test_sweep import cli, kill_when
 
 BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 TINY = [
@@ -158,28 +153,13 @@ def test_cmaes_resumed_from_its_checkpoint_equals_the_uninterrupted_search():
         run(resume=saved[1]._replace(stale=-1))
 
 
-def _kill_once_checkpointed(argv: list[str], out: Path) -> None:
-    """Start `jaxchair *argv`, SIGKILL it as soon as its first checkpoint is on disk."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "jaxchair", *argv],
-        env=env_with(),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and not (out / "checkpoint.npz").exists():
-        time.sleep(0.002)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-
-
 @pytest.mark.slow
 def test_tune_resumed_after_a_kill_equals_an_uninterrupted_run(tmp_path, capsys):
     full = tmp_path / "full"
     assert main([*TINY, "--out", str(full)]) == 0
     capsys.readouterr()
     killed = tmp_path / "killed"
-    _kill_once_checkpointed([*TINY, "--out", str(killed)], killed)
+    kill_when([*TINY, "--out", str(killed)], (killed / "checkpoint.npz").exists)
     assert not (killed / "summary.json").exists()
     stopped, _ = _read_checkpoint(killed / "checkpoint.npz")
     # Killed after its first step, long before its 13th record: mid-gradient.
