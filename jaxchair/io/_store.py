@@ -613,16 +613,37 @@ def checksum(identity_text: str, arrays: Mapping[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
-def write_chunk(path: Path, arrays: Mapping[str, np.ndarray], identity: Mapping[str, Any]) -> None:
-    """Write a chunk file (plain arrays, its identity and checksum as strings), atomically."""
+def write_checked_npz(path: Path, text: str, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write plain `arrays` with their identity `text` (JSON) and its checksum as strings,
+    atomically: the file format of chunks and of tune's checkpoints."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(dict(identity), sort_keys=True)
     with atomic_path(path, suffix=".npz") as tmp:
         np.savez(
             tmp,
             **{IDENTITY: np.asarray(text), CHECKSUM: np.asarray(checksum(text, arrays))},
             **arrays,
         )
+
+
+def checked_identity(
+    text: str, stored_sum: str, arrays: Mapping[str, np.ndarray], rejected: type[Exception]
+) -> dict[str, Any]:
+    """The identity document of a `write_checked_npz` file whose checksum matches its
+    `arrays`; else `rejected` saying how the file is damaged."""
+    if stored_sum != checksum(text, arrays):
+        raise rejected("is damaged (its checksum does not match its contents)")
+    try:
+        stored = json.loads(text)
+    except (ValueError, RecursionError):
+        raise rejected("is damaged (its identity is not JSON)") from None
+    if not isinstance(stored, dict):
+        raise rejected("is damaged (its identity is not a JSON object)")
+    return stored
+
+
+def write_chunk(path: Path, arrays: Mapping[str, np.ndarray], identity: Mapping[str, Any]) -> None:
+    """Write a chunk file (plain arrays, its identity and checksum as strings), atomically."""
+    write_checked_npz(path, json.dumps(dict(identity), sort_keys=True), arrays)
 
 
 def _mismatch(key: str, stored: Mapping[str, Any], expected: Mapping[str, Any]) -> str:
@@ -689,15 +710,7 @@ def read_chunk(
             raise ChunkRejected(f"is damaged ({name} is {a.dtype}{list(a.shape)})")
     if text.shape != () or text.dtype.kind != "U" or stored_sum.shape != ():
         raise ChunkRejected("is damaged (its identity is not a string)")
-    text = str(text)
-    if str(stored_sum) != checksum(text, loaded):
-        raise ChunkRejected("is damaged (its checksum does not match its contents)")
-    try:
-        stored = json.loads(text)
-    except (ValueError, RecursionError):
-        raise ChunkRejected("is damaged (its identity is not JSON)") from None
-    if not isinstance(stored, dict):
-        raise ChunkRejected("is damaged (its identity is not a JSON object)")
+    stored = checked_identity(str(text), str(stored_sum), loaded, ChunkRejected)
     if stored.get("format") != identity["format"]:
         raise ChunkRejected(f"has chunk format {stored.get('format')!r}, not {identity['format']}")
     for key in IDENTITY_KEYS:

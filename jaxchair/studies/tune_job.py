@@ -28,11 +28,12 @@ from jaxchair.io._files import (
     write_json,
 )
 from jaxchair.io._store import (
+    CHECKSUM,
+    IDENTITY,
     FolderError,
     FolderLock,
-    atomic_path,
     check_folder,
-    checksum,
+    checked_identity,
     clean,
     damaged,
     fingerprint,
@@ -40,6 +41,7 @@ from jaxchair.io._store import (
     read_json_file,
     tune_inventory,
     warn,
+    write_checked_npz,
 )
 from jaxchair.physics._registry import get_model
 from jaxchair.sim._config import SimConfig
@@ -500,8 +502,7 @@ def _save_checkpoint(run: _Run, prefix: str) -> Callable[[SearchState], None]:
         }
         text = json.dumps(doc, allow_nan=True, separators=(",", ":"))
         arrays = {f"state_{k}": np.asarray(v) for k, v in state.arrays.items()}
-        with atomic_path(run.out / CHECKPOINTS[prefix], ".npz") as tmp, open(tmp, "wb") as fh:
-            np.savez(fh, _identity=np.asarray(text), _checksum=checksum(text, arrays), **arrays)
+        write_checked_npz(run.out / CHECKPOINTS[prefix], text, arrays)
 
     return save
 
@@ -541,22 +542,15 @@ def _read_checkpoint(path: Path) -> tuple[SearchState, dict[str, Any]]:
 
     try:
         with np.load(path, allow_pickle=False) as data:
-            if not {"_identity", "_checksum"} <= set(data.files):
+            if not {IDENTITY, CHECKSUM} <= set(data.files):
                 raise _Rejected("is damaged (no identity)")
-            text, stored_sum = str(data["_identity"]), str(data["_checksum"])
+            text, stored_sum = str(data[IDENTITY]), str(data[CHECKSUM])
             arrays = {k: data[k] for k in data.files if k.startswith("state_")}
-            if set(data.files) != {"_identity", "_checksum", *arrays}:
+            if set(data.files) != {IDENTITY, CHECKSUM, *arrays}:
                 raise _Rejected("is damaged (it holds other arrays)")
     except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError, struct.error) as exc:
         raise _Rejected(f"is damaged ({type(exc).__name__})") from None
-    if stored_sum != checksum(text, arrays):
-        raise _Rejected("is damaged (its checksum does not match its contents)")
-    try:
-        doc = json.loads(text)
-    except (ValueError, RecursionError):
-        raise _Rejected("is damaged (its identity is not JSON)") from None
-    if not isinstance(doc, dict):
-        raise _Rejected("is damaged (its identity is not a JSON object)")
+    doc = checked_identity(text, stored_sum, arrays, _Rejected)
     history, best, stale = (doc.get(k) for k in ("history", "best", "stale"))
     if not (
         isinstance(history, list)
