@@ -7,8 +7,8 @@ known until the compiled run computes it. `input_validity` evaluates the same ru
 class's `RULES`, tested by `jaxchair._pytree.RULE_TESTS`) on the values themselves, and the
 run's metrics carry the answer as `invalid_input`, which voids every verdict
 (`jaxchair.sim._metrics.void_invalid`). Why a flag and not a raised error
-(`jax.experimental.checkify`, `equinox.error_if`): docs/getting-started.md, "Invalid inputs
-under jit and vmap".
+(`jax.experimental.checkify`, `equinox.error_if`): docs/simulation-and-realism.md, "Inputs
+that are not a chair, under jit and vmap".
 """
 
 from __future__ import annotations
