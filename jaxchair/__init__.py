@@ -18,6 +18,7 @@ from jaxchair import plotting as plotting
 from jaxchair import runtime as runtime
 from jaxchair import sim as sim
 from jaxchair import studies as studies
+from jaxchair._version import __version__ as __version__
 from jaxchair.control import (
     Controller,
     HSMCGains,
@@ -61,8 +62,6 @@ from jaxchair.studies.sensitivity import sensitivity
 from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec
 from jaxchair.studies.sweep import load_dataset, run_sweep, save_dataset
 from jaxchair.studies.tune import ScenarioBox, TuneObjective, TuneSettings, tune
-
-__version__ = "0.1.0"
 
 __all__ = [
     # physics

@@ -41,7 +41,7 @@ def flag_attrs(long_name: str, meanings: str) -> dict[str, Any]:
 def global_attrs(title: str, created: str, what: str) -> dict[str, str]:
     """`Conventions`, `title`, `source`, `history` (one line: `created` and `what` wrote it)
     and `references` of a file jaxchair writes."""
-    from jaxchair import __version__
+    from jaxchair._version import __version__
 
     return {
         "Conventions": CONVENTIONS,
@@ -54,7 +54,7 @@ def global_attrs(title: str, created: str, what: str) -> dict[str, str]:
 
 def append_history(attrs: Mapping[str, Any], created: str, what: str) -> str:
     """`attrs`'s `history` with one more line (CF: newest last)."""
-    from jaxchair import __version__
+    from jaxchair._version import __version__
 
     line = f"{created} {what} (jaxchair {__version__})"
     old = str(attrs.get("history", "")).rstrip("\n")

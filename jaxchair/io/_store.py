@@ -542,7 +542,7 @@ def read_run_file(path: Path, format_name: str, required: tuple[str, ...], hint:
 
 def run_file_body(format_name: str, body: Mapping[str, Any]) -> dict[str, Any]:
     """`body` with the format marker and the jaxchair version in front (a run file)."""
-    from jaxchair import __version__
+    from jaxchair._version import __version__
 
     return {
         "format": format_name,
@@ -586,7 +586,7 @@ def chunk_identity(
     import jax
     import jaxlib
 
-    from jaxchair import __version__
+    from jaxchair._version import __version__
 
     return {
         "format": FORMAT_VERSION,

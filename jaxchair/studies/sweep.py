@@ -666,7 +666,7 @@ def to_dataset(
     "auto"): which scenarios were re-run in float64, by controller."""
     import xarray as xr
 
-    from jaxchair import __version__
+    from jaxchair._version import __version__
 
     def axis_attrs(name: str) -> dict[str, str]:
         return {"units": UNITS.get(name, "1"), "long_name": LONG_NAMES.get(name, name)}
