@@ -478,7 +478,7 @@ def cli_sandbox(tmp_path, monkeypatch):
     (tmp_path / "spec.toml").write_text("T = 0.01\n[grid]\ntheta_b0 = [0, 0.1, 2]\n")
     (tmp_path / "bad.toml").write_text('motor_reaction = "no"\n[grid]\ntheta_b0 = [0, 1, 2]\n')
     reached = []
-    monkeypatch.setattr(cli, "_computing", lambda *a, **k: reached.append(a) or 0)
+    monkeypatch.setattr(cli._app, "computing", lambda *a, **k: reached.append(a) or 0)
     return reached
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -24,16 +24,16 @@ from jaxchair.bench._scenarios import (
     check_points,
     steps_for_batch,
 )
+from jaxchair.bench._settings import (
+    FLOAT32_RTOL,
+    FLOAT64_RTOL,
+    SCIPY_RTOL,
+    SCIPY_TOL,
+    BenchSettings,
+)
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import METRIC_NAMES
 
-if TYPE_CHECKING:
-    from jaxchair.bench._settings import BenchSettings
-
-FLOAT64_RTOL = 1e-9  # two float64 implementations of the same arithmetic (the peers too)
-FLOAT32_RTOL = 1e-3  # a float32 run against the float64 reference
-SCIPY_RTOL = 1e-5  # RK45 at rtol = atol = 1e-10 against fixed-step RK4
-SCIPY_TOL = 1e-10  # solve_ivp's rtol and atol
 SCIPY_CHECK_METRICS = (
     "fell",
     "max_abs_theta_b",

@@ -6,7 +6,6 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from jaxchair.bench._checks import FLOAT32_RTOL, FLOAT64_RTOL, SCIPY_RTOL, SCIPY_TOL
 from jaxchair.bench._peers import PEERS
 from jaxchair.bench._scenarios import (
     CONTROLLER,
@@ -18,6 +17,11 @@ from jaxchair.bench._scenarios import (
     OMEGA_D,
     THETA_B0_RANGE,
 )
+
+FLOAT64_RTOL = 1e-9  # two float64 implementations of the same arithmetic (the peers too)
+FLOAT32_RTOL = 1e-3  # a float32 run against the float64 reference
+SCIPY_RTOL = 1e-5  # RK45 at rtol = atol = 1e-10 against fixed-step RK4
+SCIPY_TOL = 1e-10  # solve_ivp's rtol and atol
 
 
 @dataclasses.dataclass(frozen=True)

@@ -31,9 +31,6 @@ from jaxchair.cli import (
 from jaxchair.cli._app import UsageError
 from jaxchair.cli._types import finite_float, name_value, positive_int, seed
 
-_computing = _app.computing
-"""The compute stage every command runs through (`_app.run_stage`); tests replace it here."""
-
 COMMANDS = (reproduce, simulate, sweep, bench, boundary, tune, sensitivity, plot)
 """The command modules, in the order `jaxchair --help` lists them."""
 

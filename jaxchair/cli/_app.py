@@ -98,11 +98,10 @@ def computing(
 def run_stage(
     compute: Callable[[], Any], finish: Callable[[Any], None], partial: str | None = None
 ) -> int:
-    """`computing`, looked up as `jaxchair.cli._computing`: the one seam where tests replace
-    the compute stage to check that every input is judged before it."""
-    from jaxchair import cli
-
-    return cli._computing(compute, finish, partial)
+    """`computing`, looked up here at call time: the one seam where tests replace the
+    compute stage (`jaxchair.cli._app.computing`) to check that every input is judged
+    before it."""
+    return computing(compute, finish, partial)
 
 
 def check_writable(path: Path, what: str, folder: bool = False) -> None:

@@ -26,7 +26,7 @@ def sandbox(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "q.json").write_text('{"controller": "qsmc", "gains": {"c1": 1.5}}')
     reached: list = []
-    monkeypatch.setattr(cli, "_computing", lambda *a, **k: reached.append(a) or 0)
+    monkeypatch.setattr(cli._app, "computing", lambda *a, **k: reached.append(a) or 0)
     return reached
 
 

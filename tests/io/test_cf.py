@@ -184,7 +184,7 @@ def test_simulate_nc_is_cf_and_equals_the_npz_bit_for_bit(tmp_path, capsys, argv
 def test_simulate_refuses_other_suffixes_before_compute(tmp_path, capsys, monkeypatch):
     import jaxchair.cli as cli
 
-    monkeypatch.setattr(cli, "_computing", lambda *a, **k: pytest.fail("computed"))
+    monkeypatch.setattr(cli._app, "computing", lambda *a, **k: pytest.fail("computed"))
     code = main(["simulate", "--T", str(T), "--out", str(tmp_path / "run.csv")])
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1

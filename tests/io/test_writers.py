@@ -262,7 +262,7 @@ def test_a_path_near_path_max_is_refused_and_one_within_it_written(tmp_path):
 def reached(monkeypatch) -> list:
     """Replaces the compute stage: a command that gets there has judged all its input."""
     calls: list = []
-    monkeypatch.setattr(cli, "_computing", lambda *a, **k: calls.append(a) or 0)
+    monkeypatch.setattr(cli._app, "computing", lambda *a, **k: calls.append(a) or 0)
     return calls
 
 

@@ -81,7 +81,7 @@ def no_compute(monkeypatch):
     def refuse(*_args, **_kwargs):
         raise AssertionError("the command reached its compute stage")
 
-    monkeypatch.setattr(cli_module, "_computing", refuse)
+    monkeypatch.setattr(cli_module._app, "computing", refuse)
 
 
 def test_resume_is_refused_for_other_arguments_or_nothing(tmp_path, capsys, no_compute):
