@@ -39,7 +39,6 @@ import dataclasses
 import functools
 import json
 import resource
-import textwrap
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -69,8 +68,9 @@ from jaxchair.io._store import (
     probe_lock,
     sweep_inventory,
 )
+from jaxchair.plotting import plot_indices
 from jaxchair.sim._metrics import METRIC_NAMES
-from jaxchair.studies.spec import LONG_NAMES, MAX_POINT_VALUES, UNITS, SweepSpec, known_inputs
+from jaxchair.studies.spec import MAX_POINT_VALUES, SweepSpec, known_inputs
 
 DEFAULT_OUTPUTS = ("balanced", "max_abs_theta_b", "energy_w", "peak_abs_power_w")
 CONDITIONS = ("balanced", "tracking")
@@ -611,84 +611,6 @@ def write_results(result: SensitivityResult, out: Path) -> None:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-
-
-# -- the figure -------------------------------------------------------------------------
-
-
-def _input_label(name: str) -> str:
-    long = LONG_NAMES.get(name, name)
-    unit = UNITS.get(name, "1")
-    return f"{long} [{unit}]" if unit != "1" else long
-
-
-def plot_indices(result: SensitivityResult, controller: str, path: str | Path | None = None) -> Any:
-    """Total (light) and first-order (dark) indices of each input with their confidence
-    intervals, one panel per output, side by side; returns the figure.
-
-    Arguments:
-    - `result`: the analysis.
-    - `controller`: whose indices.
-    - `path`: where to save it (PNG), if given.
-    """
-    import matplotlib.pyplot as plt
-
-    from jaxchair.plotting import CONTROLLER_TITLES
-
-    spec = result.spec
-    names = list(spec.names)
-    outputs = spec.outputs
-    fig, axes = plt.subplots(
-        1,
-        len(outputs),
-        figsize=(2.0 + 2.9 * len(outputs), 1.6 + 0.42 * max(len(names), 3)),
-        squeeze=False,
-        sharey=True,
-    )
-    y = np.arange(len(names))
-    for ax, output in zip(axes[0], outputs, strict=True):
-        values = result.indices[controller][output]
-        info = result.outputs[controller][output]
-        for key, colour, offset in (("ST", "#9ecae1", 0.19), ("S1", "#08519c", -0.19)):
-            est = np.array([values[n][key] for n in names])
-            conf = np.array([values[n][f"{key}_conf"] for n in names])
-            ax.barh(
-                y + offset,
-                np.nan_to_num(est),
-                height=0.36,
-                xerr=np.nan_to_num(conf),
-                color=colour,
-                ecolor="#444444",
-                capsize=2,
-                label={"ST": "total ST", "S1": "first-order S1"}[key],
-            )
-        ax.axvline(0.0, color="#555555", linewidth=0.6)
-        ax.set_xlim(-0.1, 1.1)
-        title = output + (f" | {spec.condition}" if spec.condition else "")
-        ax.set_title(f"{title}\n{info['blocks']} of {spec.samples} blocks", fontsize=9)
-        if info["note"]:
-            note = "undefined:\n" + textwrap.fill(info["note"], 28)
-            ax.text(0.5, 0.5, note, transform=ax.transAxes, ha="center", va="center", fontsize=7)
-        ax.set_xlabel("Sobol' index")
-        ax.grid(True, axis="x", alpha=0.3)
-    axes[0][0].set_yticks(y, [_input_label(n) for n in names], fontsize=8)
-    axes[0][0].invert_yaxis()
-    axes[0][-1].legend(fontsize=7, loc="lower right")
-    runs = result.dataset.sel(controller=controller)
-    fraction = float(np.mean(runs["balanced"].values))
-    tracking = (
-        f", {float(np.mean(runs['tracking'].values)):.1%} tracking" if "tracking" in runs else ""
-    )
-    fig.suptitle(
-        f"{CONTROLLER_TITLES.get(controller, controller)}: Sobol' indices over "
-        f"{spec.n_runs} runs ({fraction:.1%} balanced{tracking}; bars: "
-        f"{spec.conf_level:.0%} bootstrap CI)",
-        fontsize=10,
-    )
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
 
 
 def load_indices(out: str | Path) -> dict[str, Any]:
