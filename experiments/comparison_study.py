@@ -44,6 +44,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run from a checkout without installing
 
+from jaxchair.plotting import plot_outcome_grid  # noqa: E402
 from jaxchair.runtime import enable_compilation_cache, use_cpu_cores  # noqa: E402
 from jaxchair.studies.variants import VARIANTS  # noqa: E402
 
@@ -263,9 +264,7 @@ def write_maps(
 ) -> list[str]:
     """`maps.png` (rows controller × gains, columns conditions) and one `maps_{condition}.png`
     per condition (rows gain sets, columns controllers); returns the file names."""
-    import matplotlib.pyplot as plt
-
-    from jaxchair.plotting import plot_outcome_grid
+    import matplotlib.pyplot as plt  # here: only drawing needs it (and it closes the figures)
 
     def draw(panels: dict[str, dict[str, Any]], name: str, title: str) -> str:
         fig = plot_outcome_grid(

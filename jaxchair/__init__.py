@@ -8,7 +8,8 @@ The top level holds what a study needs; the layers are subpackages:
 `jaxchair.physics` (models, Table 2), `jaxchair.control` (controllers), `jaxchair.sim`
 (closed loop, metrics, realism), `jaxchair.studies` (engine, sweep, boundary, tune,
 reproduce), `jaxchair.io`, `jaxchair.plotting` and `jaxchair.runtime` (XLA settings).
-Importing jaxchair changes no process-wide setting.
+Importing jaxchair changes no process-wide setting and loads no matplotlib: pyplot waits
+for the first figure drawn for display.
 """
 
 from jaxchair import control as control

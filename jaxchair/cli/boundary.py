@@ -12,6 +12,7 @@ from jaxchair.cli import _app, _options
 from jaxchair.cli._app import UsageError
 from jaxchair.cli._types import finite_float
 from jaxchair.cli.sweep import add_spec_options, build_sweep_spec
+from jaxchair.plotting import plot_boundary_map
 
 DEFAULT_BOUNDARY_DIR = Path("jaxchair-results") / "boundary"
 
@@ -63,7 +64,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _compute(args: argparse.Namespace, spec: Any) -> Any:
     from jaxchair.io._store import FolderLock, boundary_inventory, clean
-    from jaxchair.plotting import plot_boundary_map
     from jaxchair.studies.boundary import find_boundary
     from jaxchair.studies.sweep import save_dataset
 

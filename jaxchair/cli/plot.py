@@ -19,6 +19,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+# Through the module, where the folder tests stand in its pictures and its writer.
+from jaxchair import plotting
 from jaxchair.cli import _app, _options
 from jaxchair.cli._app import UsageError
 from jaxchair.cli.sweep import check_map_axes
@@ -47,8 +49,6 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from jaxchair.plotting import render_sweep_figures, sweep_summary_lines
-
     ds, spec = load_sweep(args.folder)
     check_map_axes(args, spec)
     source = args.folder if args.folder.is_dir() else args.folder.parent
@@ -58,11 +58,13 @@ def run(args: argparse.Namespace) -> int:
 
     def finish(files: dict[str, bytes]) -> None:
         write_plot_folder(out, source, files)
-        for line in sweep_summary_lines(ds):
+        for line in plotting.sweep_summary_lines(ds):
             print(line)
         print(f"wrote {', '.join(files)} in {out}/")
 
-    return _app.run_stage(lambda: quietly(render_sweep_figures, ds, args.x, args.y), finish)
+    return _app.run_stage(
+        lambda: quietly(plotting.render_sweep_figures, ds, args.x, args.y), finish
+    )
 
 
 def quietly(draw: Any, *args: Any) -> Any:
@@ -130,7 +132,6 @@ def check_plot_folder(out: Path, source: Path, locked: bool = False) -> None:
         plot_inventory,
         probe_lock,
     )
-    from jaxchair.plotting import SWEEP_FIGURE_FILES
 
     if not out.exists() and not out.is_symlink():
         return
@@ -138,7 +139,7 @@ def check_plot_folder(out: Path, source: Path, locked: bool = False) -> None:
         raise FolderError(f"output {str(out)!r} exists and is not a folder")
     if not locked:
         probe_lock(out)  # a sweep (or another plot) writing there now
-    for name in (*SWEEP_FIGURE_FILES, PLOT_RECORD):
+    for name in (*plotting.SWEEP_FIGURE_FILES, PLOT_RECORD):
         target = out / name
         if target.is_symlink() or (target.exists() and not target.is_file()):
             what = "a link" if target.is_symlink() else "not a regular file"
@@ -160,7 +161,7 @@ def check_plot_folder(out: Path, source: Path, locked: bool = False) -> None:
     changed, foreign = [], []
     for path in contents.results:
         name = path.name
-        if name in SWEEP_FIGURE_FILES and _sha256(path) not in record.get(name, []):
+        if name in plotting.SWEEP_FIGURE_FILES and _sha256(path) not in record.get(name, []):
             (changed if name in record else foreign).append(name)
     for names, what in (
         (foreign, "files jaxchair plot did not write"),
@@ -181,12 +182,11 @@ def write_plot_folder(out: Path, source: Path, files: dict[str, bytes]) -> None:
     """
     from jaxchair.io._files import write_json
     from jaxchair.io._store import PLOT_RECORD, FolderLock, run_file_body
-    from jaxchair.plotting import write_files
 
     with FolderLock(out, "jaxchair plot"):
         check_plot_folder(out, source, locked=True)
         if _is_sweep_folder(out, source):
-            write_files(out, files)
+            plotting.write_files(out, files)
             return
         new = {name: hashlib.sha256(content).hexdigest() for name, content in files.items()}
         old = {name: _sha256(out / name) for name in files if (out / name).is_file()}
@@ -196,7 +196,7 @@ def write_plot_folder(out: Path, source: Path, files: dict[str, bytes]) -> None:
             write_json(out / PLOT_RECORD, run_file_body(PLOT_FORMAT, {**body, "files": names}))
 
         record({n: sorted({new[n], old.get(n, new[n])}) for n in files})
-        write_files(out, files)
+        plotting.write_files(out, files)
         record({n: [new[n]] for n in files})
 
 

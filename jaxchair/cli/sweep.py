@@ -21,6 +21,7 @@ from jaxchair.cli._types import (
     pair_type,
     positive_int,
 )
+from jaxchair.plotting import default_map_axes, sweep_summary_lines, write_sweep_figures
 
 DEFAULT_SWEEP_DIR = Path("jaxchair-results") / "sweep"
 
@@ -178,8 +179,6 @@ def check_map_axes(args: argparse.Namespace, spec: Any) -> None:
         name = getattr(args, flag)
         if name is not None and name not in spec.axes:
             raise UsageError(f"--{flag} {name!r} is not a swept axis; axes: {', '.join(spec.axes)}")
-    from jaxchair.plotting import default_map_axes
-
     x, y = default_map_axes(spec.axes, args.x, args.y)
     if x == y:
         raise UsageError(f"--x and --y are both {x!r}: a map needs two different axes")
@@ -217,7 +216,6 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _compute(args: argparse.Namespace, spec: Any) -> Any:
-    from jaxchair.plotting import sweep_summary_lines, write_sweep_figures
     from jaxchair.studies.sweep import run_sweep
 
     kwargs = _distributed(args)

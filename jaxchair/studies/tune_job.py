@@ -44,6 +44,7 @@ from jaxchair.io._store import (
     write_checked_npz,
 )
 from jaxchair.physics._registry import get_model
+from jaxchair.plotting import plot_tuning_history, plot_tuning_maps
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._realism import Realism, check_push_timing, realism_objects
 from jaxchair.studies.tune import (
@@ -411,8 +412,6 @@ def _run_tune_job(
         methods["baseline"], histories["CMA-ES"] = _baseline(run, result.scenario_steps)
     if all(job.heldout):
         _heldout(run, methods, progress)
-    from jaxchair.plotting import plot_tuning_history
-
     plot_tuning_history(histories, out / "objective.png")
     summary = {
         "controller": job.controller,
@@ -652,7 +651,6 @@ def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
 
 def _heldout(run: _Run, methods: dict[str, dict[str, Any]], progress: bool) -> None:
     """Each method's gains on the held-out grid: its fraction within limits, and the maps."""
-    from jaxchair.plotting import plot_tuning_maps
     from jaxchair.studies.sweep import prepare_folder_check, run_sweep
 
     job, datasets = run.job, {}
