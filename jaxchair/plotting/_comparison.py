@@ -8,7 +8,14 @@ from typing import Any
 
 import numpy as np
 
-from jaxchair.plotting._outcomes import TUNING_COLORS, TUNING_OUTCOMES, limit_outcome_codes
+from jaxchair.plotting._outcomes import (
+    TUNING_COLORS,
+    TUNING_OUTCOMES,
+    TUNING_TRACKING_COLORS,
+    TUNING_TRACKING_OUTCOMES,
+    has_tracking,
+    limit_outcome_codes,
+)
 from jaxchair.plotting._style import axis_label, new_figure, save_figure
 
 
@@ -34,7 +41,10 @@ def plot_outcome_grid(
     - `panel_size`: inches per panel (width, height).
     - `axis_labels`: (x, y) axis labels; default the inputs' long names and units.
 
-    Each panel's title gives its balanced and balanced-within-limits fractions.
+    Each panel's title gives its balanced and balanced-within-limits fractions. With the
+    `tracking` verdict in every sweep, balanced runs within limits are split into tracking
+    and balanced, not tracking (`TUNING_TRACKING_OUTCOMES`), and the titles give the
+    tracking fraction too, as the stability map does.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
@@ -43,8 +53,16 @@ def plot_outcome_grid(
     columns = list(dict.fromkeys(c for r in rows for c in panels[r]))
     fig = new_figure((panel_size[0] * len(columns) + 0.8, panel_size[1] * len(rows) + 1.0))
     axes = fig.subplots(len(rows), len(columns), squeeze=False, sharex=True, sharey=True)
-    cmap = ListedColormap(TUNING_COLORS)
-    norm = BoundaryNorm(np.arange(-0.5, len(TUNING_OUTCOMES)), cmap.N)
+    tracking = all(
+        has_tracking(ds) for row in panels.values() for ds in row.values() if ds is not None
+    )
+    names, colors = (
+        (TUNING_TRACKING_OUTCOMES, TUNING_TRACKING_COLORS)
+        if tracking
+        else (TUNING_OUTCOMES, TUNING_COLORS)
+    )
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm(np.arange(-0.5, len(names)), cmap.N)
     labels = axis_labels
     for i, row in enumerate(rows):
         for j, column in enumerate(columns):
@@ -60,15 +78,16 @@ def plot_outcome_grid(
             x, y = [d for d in ds["balanced"].dims if ds.sizes[d] > 1][:2]
             extra = {d: 0 for d in ds["balanced"].dims if d not in (x, y)}
             ds = ds.isel(extra)
-            codes = limit_outcome_codes(ds, tau_w_max, tau_p_max)
+            codes = limit_outcome_codes(ds, tau_w_max, tau_p_max, tracking)
             field = (ds[x].values, ds[y].values, codes.transpose(y, x).values)
             ax.pcolormesh(*field, cmap=cmap, norm=norm, shading="nearest")
             balanced = float(ds["balanced"].mean())
-            within = float((codes == 0).mean())
+            within = float((codes <= int(tracking)).mean())
+            tracks = f"{float(ds['tracking'].mean()):.0%} tracking, " if tracking else ""
             ax.text(
                 0.5,
                 1.02,
-                f"{balanced:.0%} balanced, {within:.0%} within limits",
+                f"{balanced:.0%} balanced, {tracks}{within:.0%} within limits",
                 transform=ax.transAxes,
                 ha="center",
                 va="bottom",
@@ -80,8 +99,7 @@ def plot_outcome_grid(
     for j in range(len(columns)):
         axes[-1, j].set_xlabel(labels[0] if labels else "", fontsize=8)
     handles = [
-        Patch(facecolor=c, edgecolor="0.5", label=n)
-        for c, n in zip(TUNING_COLORS, TUNING_OUTCOMES, strict=True)
+        Patch(facecolor=c, edgecolor="0.5", label=n) for c, n in zip(colors, names, strict=True)
     ]
     ncol = len(handles) if len(columns) >= 4 else 3
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
@@ -92,7 +110,8 @@ def plot_outcome_grid(
     height = fig.get_size_inches()[1]
     fig.text(0.5, 1 - 0.08 / height, heading, ha="center", va="top", fontsize=10)
     top = 1 - (0.15 + 0.19 * (heading.count("\n") + 1)) / height
-    bottom = (0.45 if ncol == len(handles) else 0.65) / height
+    rows_of_legend = -(-len(handles) // ncol)
+    bottom = (0.25 + 0.2 * rows_of_legend) / height
     fig.tight_layout(rect=(0, bottom, 1, top))
     if path is not None:
         save_figure(fig, path, dpi=110)

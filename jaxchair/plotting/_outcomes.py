@@ -13,6 +13,14 @@ TRACKING_OUTCOMES = ("tracking", "balanced, not tracking", *OUTCOMES[1:])
 TRACKING_COLORS = ("#f7f7f7", "#d9e9f5", *OUTCOME_COLORS[1:])
 TUNING_OUTCOMES = ("balanced within limits", "balanced, over a torque limit", *OUTCOMES[1:])
 TUNING_COLORS = ("#f7f7f7", "#abd9e9", *OUTCOME_COLORS[1:])
+TUNING_TRACKING_OUTCOMES = (
+    "tracking within limits",
+    "balanced, not tracking",
+    *TUNING_OUTCOMES[1:],
+)
+"""The tuning maps' categories of a dataset with the `tracking` verdict: balanced within
+limits split as the stability map splits balanced (`TRACKING_OUTCOMES`)."""
+TUNING_TRACKING_COLORS = ("#f7f7f7", "#d9e9f5", *TUNING_COLORS[1:])
 
 
 def has_tracking(ds: Any) -> bool:
@@ -41,10 +49,20 @@ def outcome_codes(ds: Any, tracking: bool | None = None) -> Any:
     return code.where(~ds["diverged"], base + 4)
 
 
-def limit_outcome_codes(ds: Any, tau_w_max: float, tau_p_max: float) -> Any:
+def limit_outcome_codes(ds: Any, tau_w_max: float, tau_p_max: float, tracking: bool = False) -> Any:
     """`TUNING_OUTCOMES` codes per scenario: 0 balanced within the torque limits (peak
     |τ_w| ≤ `tau_w_max`, |τ_p| ≤ `tau_p_max`), 1 balanced over a limit, then
-    `outcome_codes` + 1 (upright not settled, pendulum overrun, fell, diverged)."""
+    `outcome_codes` + 1 (upright not settled, pendulum overrun, fell, diverged).
+
+    Arguments:
+    - `ds`: a sweep dataset; `tau_w_max`, `tau_p_max`: the limits (N·m).
+    - `tracking`: split balanced within limits into tracking (0) and balanced, not
+      tracking (1), every later code one up, so the codes index `TUNING_TRACKING_OUTCOMES`
+      (`ds` must hold the verdict).
+    """
     over = (ds["peak_abs_tau_w"] > tau_w_max) | (ds["peak_abs_tau_p"] > tau_p_max)
     codes = outcome_codes(ds, tracking=False) + 1
-    return codes.where(~(ds["balanced"] & ~over), 0)
+    codes = codes.where(~(ds["balanced"] & ~over), 0)
+    if tracking:
+        codes = (codes + 1).where(~(ds["tracking"] & (codes == 0)), 0)
+    return codes

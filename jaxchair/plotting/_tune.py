@@ -7,7 +7,15 @@ from typing import Any
 
 import numpy as np
 
-from jaxchair.plotting._outcomes import TUNING_COLORS, TUNING_OUTCOMES, limit_outcome_codes
+from jaxchair.plotting._maps import frame_figure
+from jaxchair.plotting._outcomes import (
+    TUNING_COLORS,
+    TUNING_OUTCOMES,
+    TUNING_TRACKING_COLORS,
+    TUNING_TRACKING_OUTCOMES,
+    has_tracking,
+    limit_outcome_codes,
+)
 from jaxchair.plotting._style import axis_label, map_axes, new_figure, save_figure
 
 
@@ -19,19 +27,28 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
     - `objective`: anything with `tau_w_max` and `tau_p_max` (a `TuneObjective`): a run is
       only "balanced within limits" if its peak torques stay within them.
     - `path`: where to save the PNG.
+
+    With the `tracking` verdict in every dataset, balanced runs within limits are split
+    into tracking and balanced, not tracking (`TUNING_TRACKING_OUTCOMES`), and each panel's
+    title gives both fractions within limits, as the stability map does.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
+    tracking = all(has_tracking(ds) for ds in datasets.values())
+    names, colors = (
+        (TUNING_TRACKING_OUTCOMES, TUNING_TRACKING_COLORS)
+        if tracking
+        else (TUNING_OUTCOMES, TUNING_COLORS)
+    )
     fig = new_figure((4.6 * len(datasets), 4.4))
     axes = fig.subplots(1, len(datasets), squeeze=False, sharey=True)
-    cmap = ListedColormap(TUNING_COLORS)
-    norm = BoundaryNorm(np.arange(-0.5, len(TUNING_OUTCOMES)), cmap.N)
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm(np.arange(-0.5, len(names)), cmap.N)
     for ax, (label, ds) in zip(axes[0], datasets.items(), strict=True):
         ds = ds.isel(controller=0)
         x, y = map_axes(ds, None, None)
-        codes = limit_outcome_codes(ds, objective.tau_w_max, objective.tau_p_max)
-        within = float((codes == 0).mean())
+        codes = limit_outcome_codes(ds, objective.tau_w_max, objective.tau_p_max, tracking)
         ax.pcolormesh(
             ds[x].values,
             ds[y].values,
@@ -40,20 +57,23 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
             norm=norm,
             shading="nearest",
         )
-        ax.set_title(f"{label}: {100 * within:.1f} % balanced within limits", fontsize=10)
+        within = float((codes <= int(tracking)).mean())
+        heading = f"{label}: {100 * within:.1f} % balanced within limits"
+        if tracking:
+            heading += f",\n{100 * float((codes == 0).mean()):.1f} % tracking within limits"
+        ax.set_title(heading, fontsize=10)
         ax.set_xlabel(axis_label(ds, x))
     axes[0][0].set_ylabel(axis_label(next(iter(datasets.values())), y))
     handles = [
-        Patch(facecolor=c, edgecolor="0.5", label=n)
-        for c, n in zip(TUNING_COLORS, TUNING_OUTCOMES, strict=True)
+        Patch(facecolor=c, edgecolor="0.5", label=n) for c, n in zip(colors, names, strict=True)
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
-    fig.suptitle(
+    # The legend in as many columns as fit, and the title wrapped, both inside the figure.
+    frame_figure(
+        fig,
+        handles,
         f"Held-out grid, limits |τ_w| ≤ {objective.tau_w_max:g} N·m, |τ_p| ≤ "
         f"{objective.tau_p_max:g} N·m",
-        fontsize=11,
     )
-    fig.tight_layout(rect=(0, 0.07, 1, 0.95))
     if path is not None:
         save_figure(fig, path, dpi=120)
     return fig
