@@ -13,6 +13,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import jaxchair
 
 ROOT = Path(jaxchair.__file__).resolve().parents[1]
@@ -36,3 +38,30 @@ def test_import_jaxchair_loads_no_pyplot():
     loaded = json.loads(done.stdout.strip().splitlines()[-1])
     assert "matplotlib.pyplot" not in loaded["jaxchair"], loaded
     assert loaded["jaxchair.cli"] == [], loaded
+
+
+DRAW = """
+import sys
+import numpy as np
+import jaxchair as jc
+from jaxchair.plotting import render_sweep_figures
+from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS, METRIC_NAMES
+from jaxchair.studies.sweep import sample_points, to_dataset
+
+spec = jc.SweepSpec(controllers=("qsmc",), grid=(jc.GridAxis("theta_b0", -0.2, 0.2, 3),
+                    jc.GridAxis("delta_m_b", -10.0, 10.0, 2)), config=jc.SimConfig(T=0.05))
+n = spec.n_points
+metrics = {k: np.linspace(0.0, 1.0, n) for k in METRIC_NAMES if k not in METRIC_FLAG_MEANINGS}
+metrics.update({k: np.arange(n) % 2 == 0 for k in METRIC_FLAG_MEANINGS})
+files = render_sweep_figures(to_dataset(spec, sample_points(spec), {"qsmc": metrics}, {}))
+print(sorted(files), "matplotlib.pyplot" in sys.modules)
+"""
+
+
+@pytest.mark.slow
+def test_pictures_for_files_load_no_pyplot():
+    # `jaxchair sweep` and `jaxchair plot` draw into files only: bare Figures, no pyplot.
+    done = subprocess.run(
+        [sys.executable, "-c", DRAW], cwd=ROOT, capture_output=True, text=True, check=True
+    )
+    assert done.stdout.strip().endswith("False"), done.stdout
