@@ -46,6 +46,7 @@ def plot_outcome_grid(
     and balanced, not tracking (`TUNING_TRACKING_OUTCOMES`), and the titles give the
     tracking fraction too, as the stability map does.
     """
+    # matplotlib when drawing: `import jaxchair` stays free of it.
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 

@@ -65,6 +65,7 @@ def plot_stability_map(
 
 
 def _stability_map(ds: Any, x: str | None, y: str | None, min_width: float, shown: bool) -> Any:
+    # matplotlib when drawing: `import jaxchair` stays free of it.
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
@@ -184,7 +185,7 @@ def _panel_norm(values: np.ndarray) -> tuple[Any, np.ndarray]:
     """Colour scale of one panel (log when the values span more than three decades) and the
     values to draw: on a log scale zeros are lifted to the smallest positive value, so that
     blank keeps meaning "fell" only."""
-    from matplotlib.colors import LogNorm, Normalize
+    from matplotlib.colors import LogNorm, Normalize  # when drawing, as above
 
     finite = values[np.isfinite(values)]
     positive = finite[finite > 0]

@@ -41,7 +41,7 @@ def new_figure(figsize: tuple[float, float], shown: bool = True) -> Figure:
         import matplotlib.pyplot as plt
 
         return plt.figure(figsize=figsize)
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # matplotlib itself only when drawing, too
 
     return Figure(figsize=figsize)
 

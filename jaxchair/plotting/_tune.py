@@ -32,6 +32,7 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
     into tracking and balanced, not tracking (`TUNING_TRACKING_OUTCOMES`), and each panel's
     title gives both fractions within limits, as the stability map does.
     """
+    # matplotlib when drawing: `import jaxchair` stays free of it.
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.patches import Patch
 
