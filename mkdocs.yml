@@ -88,4 +88,5 @@ nav:
       - jaxchair.sim: api/sim.md
       - jaxchair.studies: api/studies.md
       - io, plotting, runtime: api/io-plotting-runtime.md
+      - cli, bench: api/cli-bench.md
   - Changelog: changelog.md

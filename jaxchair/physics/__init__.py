@@ -4,6 +4,8 @@
 - `pendulum()`: the 3-DOF chair with the pendulum-like mass, Section 3.2 and Appendix A
   (`physics/pendulum.py`).
 - `Model`, `ChairState`: the protocol both follow, and their state (`physics/_model.py`).
+- `register_model`, `get_model`, `MODELS`: the models by name; each model module registers
+  its factory with the decorator, as the controllers do (`physics/_registry.py`).
 - Beyond the paper (SPEC): `slope` and `lean` parameters, world-frame `positions`, and
   `push_force`, a push's generalized forces (`physics/_world.py`).
 """
@@ -29,7 +31,7 @@ from jaxchair.physics._params import (
     desired_at,
     perturbed,
 )
-from jaxchair.physics._registry import MODELS, get_model
+from jaxchair.physics._registry import MODELS, get_model, register_model
 from jaxchair.physics.conventional import conventional, conventional_terms
 from jaxchair.physics.pendulum import pendulum, pendulum_terms
 
@@ -56,5 +58,6 @@ __all__ = [
     "pendulum_terms",
     "perturbed",
     "push_force",
+    "register_model",
     "total_energy",
 ]

@@ -17,6 +17,7 @@ from jaxchair._xla.sincos import sincos
 from jaxchair.physics._forces import _axle_friction, _wheel_force
 from jaxchair.physics._model import Model, RigidBody
 from jaxchair.physics._params import PhysicalParams
+from jaxchair.physics._registry import register_model
 from jaxchair.physics._world import add_forces, angle_trig, offset_trig
 
 
@@ -113,6 +114,7 @@ def conventional_friction(dq: Array, p: PhysicalParams) -> Array:
     return jnp.stack(_axle_friction(dq, p)).astype(dq.dtype)
 
 
+@register_model("conventional")
 def conventional(motor_reaction: bool = False) -> Model:
     """The conventional 2-DOF wheelchair (Section 3.1), driven by the wheel torque τ_w.
 

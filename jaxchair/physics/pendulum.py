@@ -17,6 +17,7 @@ from jaxchair._xla.sincos import sincos
 from jaxchair.physics._forces import _axle_friction, _wheel_force
 from jaxchair.physics._model import Model, RigidBody
 from jaxchair.physics._params import PhysicalParams
+from jaxchair.physics._registry import register_model
 from jaxchair.physics._world import add_forces, angle_trig, offset_trig
 from jaxchair.physics.conventional import (
     CONVENTIONAL_BODIES,
@@ -162,6 +163,7 @@ def pendulum_friction(dq: Array, p: PhysicalParams) -> Array:
     return jnp.stack([*_axle_friction(dq, p), -product(p.b_p, dq[2])]).astype(dq.dtype)
 
 
+@register_model("pendulum")
 def pendulum(motor_reaction: bool = False) -> Model:
     """The proposed 3-DOF wheelchair with the pendulum-like mass (Section 3.2, Appendix A).
 
