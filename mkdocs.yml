@@ -77,6 +77,12 @@ nav:
       - Boundaries: boundaries.md
       - Sensitivity: sensitivity.md
       - Command line: cli.md
+  - How-tos:
+      - Extending jaxchair: how-to/index.md
+      - Adding a model: how-to/add-a-model.md
+      - Adding a controller: how-to/add-a-controller.md
+      - Adding a metric: how-to/add-a-metric.md
+      - Adding a study: how-to/add-a-study.md
   - Results:
       - Findings: findings.md
       - Ramps, lean, pushes: world.md
