@@ -87,6 +87,7 @@ nav:
       - Findings: findings.md
       - Ramps, lean, pushes: world.md
       - Benchmarks: benchmarks.md
+      - Figure gallery: gallery.md
   - API reference:
       - Top level: api/jaxchair.md
       - jaxchair.physics: api/physics.md
