@@ -40,6 +40,13 @@ markdown_extensions:
 
 plugins:
   - search
+  # The notebooks (docs/notebooks links to the repository's notebooks/) as pages, with the
+  # outputs stored in them: nothing is executed at build time (the tests execute them).
+  - mkdocs-jupyter:
+      execute: false
+      cache: false  # the build writes nothing into the tree
+      include: ["notebooks/*.ipynb"]
+      include_source: true
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -83,6 +90,10 @@ nav:
       - Adding a controller: how-to/add-a-controller.md
       - Adding a metric: how-to/add-a-metric.md
       - Adding a study: how-to/add-a-study.md
+  - Notebooks:
+      - Stability regions: notebooks/stability_regions.ipynb
+      - Gain refinement: notebooks/gain_refinement.ipynb
+      - Sensitivity: notebooks/sensitivity.ipynb
   - Results:
       - Findings: findings.md
       - Ramps, lean, pushes: world.md
