@@ -16,9 +16,9 @@ def register_model(name: str) -> Callable[[Callable[..., Model]], Callable[..., 
     """Decorator: register a model factory under `name`.
 
     The factory takes the keyword `motor_reaction` (as `get_model` passes it) and returns
-    a `Model` whose `name` is `name`. A name can be registered once: a second model under
-    a name already taken is refused (a `ValueError` naming both factories), so one model
-    never silently replaces another.
+    a `Model` whose `name` is `name` (`get_model` checks). A name can be registered once:
+    a second model under a name already taken is refused (a `ValueError` naming both
+    factories), so one model never silently replaces another.
 
     Arguments:
     - `name`: the registry name, what `get_model`, a controller's `model` and the command
@@ -44,4 +44,10 @@ def get_model(name: str, motor_reaction: bool = False) -> Model:
     `register_model`)."""
     if name not in MODELS:
         raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODELS)}")
-    return MODELS[name](motor_reaction=motor_reaction)
+    model = MODELS[name](motor_reaction=motor_reaction)
+    if model.name != name:  # controllers pair with a model by this name (`Controller.model`)
+        raise ValueError(
+            f"the model factory registered as {name!r} returned a Model named "
+            f"{model.name!r}; a model's name must be its registry name"
+        )
+    return model

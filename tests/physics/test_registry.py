@@ -38,3 +38,12 @@ def test_register_model_refuses_a_duplicate_name(registry):
             return jc.conventional(motor_reaction=motor_reaction)
 
     assert registry["pendulum"] is jc.pendulum  # the first registration stands
+
+
+def test_get_model_refuses_a_model_not_named_as_registered(registry):
+    @register_model("renamed")
+    def renamed(motor_reaction: bool = False):
+        return jc.conventional(motor_reaction=motor_reaction)  # still named "conventional"
+
+    with pytest.raises(ValueError, match=r"registered as 'renamed' returned a Model named"):
+        jc.get_model("renamed")
