@@ -40,6 +40,13 @@ markdown_extensions:
 
 plugins:
   - search
+  # The notebooks (docs/notebooks links to the repository's notebooks/) as pages, with the
+  # outputs stored in them: nothing is executed at build time (the tests execute them).
+  - mkdocs-jupyter:
+      execute: false
+      cache: false  # the build writes nothing into the tree
+      include: ["notebooks/*.ipynb"]
+      include_source: true
   - mkdocstrings:
       default_handler: python
       handlers:
@@ -77,10 +84,21 @@ nav:
       - Boundaries: boundaries.md
       - Sensitivity: sensitivity.md
       - Command line: cli.md
+  - How-tos:
+      - Extending jaxchair: how-to/index.md
+      - Adding a model: how-to/add-a-model.md
+      - Adding a controller: how-to/add-a-controller.md
+      - Adding a metric: how-to/add-a-metric.md
+      - Adding a study: how-to/add-a-study.md
+  - Notebooks:
+      - Stability regions: notebooks/stability_regions.ipynb
+      - Gain refinement: notebooks/gain_refinement.ipynb
+      - Sensitivity: notebooks/sensitivity.ipynb
   - Results:
       - Findings: findings.md
       - Ramps, lean, pushes: world.md
       - Benchmarks: benchmarks.md
+      - Figure gallery: gallery.md
   - API reference:
       - Top level: api/jaxchair.md
       - jaxchair.physics: api/physics.md
@@ -88,4 +106,5 @@ nav:
       - jaxchair.sim: api/sim.md
       - jaxchair.studies: api/studies.md
       - io, plotting, runtime: api/io-plotting-runtime.md
+      - cli, bench: api/cli-bench.md
   - Changelog: changelog.md
