@@ -6,27 +6,30 @@ passes when the harness judges the outcome correct (ok-refused, ok-failed, ok-ac
 the refusals in the quick loop (milliseconds each), the cases that compute under `slow`,
 and the `COSTLY` ones (a tuning each) only with HOSTILE_AUDIT=all. The cases that need a
 process of their own (background writers, timeouts, sizes guarded by the RSS watchdog,
-backend start-up) are run by the script; one per reason runs here, under `slow`. The
-fixtures the harness builds once per audit (tiny sweeps, a boundary run, damaged NetCDF
-files) are built once per module (per xdist worker), on first use.
+backend start-up) are run by the script; one per reason runs here, under `slow`. Every
+case the suite does not run itself has its defect kept by a regression test named by its
+case id (`tests/regressions/`) or by another test file (`ELSEWHERE` there): a test here
+checks that none is left out. The fixtures the harness builds once per audit (tiny
+sweeps, a boundary run, damaged NetCDF files) are built once per module (per xdist
+worker), on first use.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import os
+import re
 import sys
 from pathlib import Path
 
 import pytest
 
+from .regressions import test_hostile_findings as findings
+from .regressions._harness import load_audit
+
 pytestmark = pytest.mark.cli
 
-_PATH = Path(__file__).resolve().parents[1] / "tools" / "hostile_audit.py"
-_spec = importlib.util.spec_from_file_location("hostile_audit", _PATH)
-audit = importlib.util.module_from_spec(_spec)
-sys.modules["hostile_audit"] = audit  # dataclasses resolve the module's annotations there
-_spec.loader.exec_module(audit)
+audit = load_audit()
+ROOT = Path(__file__).resolve().parents[1]
 
 CASES = audit.build_cases()
 # HOSTILE_AUDIT=all runs every case here: the costly ones and every process-needing one.
@@ -93,6 +96,23 @@ def test_the_catalogue_is_consistent():
     assert {c.process for c in NEEDS_PROCESS} == set(PROCESS_SAMPLE) <= set(audit.PROCESS_REASONS)
     for reason, case_id in PROCESS_SAMPLE.items():
         assert next(c for c in CASES if c.id == case_id).process == reason
+
+
+def test_every_case_the_suite_does_not_run_has_a_regression_test():
+    """A case run only by the script (a process of its own, or COSTLY) keeps its defect in
+    CI through a test named by its id in tests/regressions/, or through the test ELSEWHERE
+    names (which must exist). A new such case needs one of the two."""
+    sampled = set(PROCESS_SAMPLE.values())
+    script_only = COSTLY | ({c.id for c in NEEDS_PROCESS} - sampled)
+    missing = sorted(script_only - findings.REGRESSIONS - set(findings.ELSEWHERE))
+    assert not missing, f"audit cases with no regression test in the suite: {missing}"
+    ids = {c.id for c in CASES}
+    stale = sorted((findings.REGRESSIONS | set(findings.ELSEWHERE)) - ids)
+    assert not stale, f"regression tests named after no audit case: {stale}"
+    for case_id, where in findings.ELSEWHERE.items():
+        path, name = where.split("::")
+        text = (ROOT / path).read_text(encoding="utf-8")
+        assert re.search(rf"^def {name}\(", text, re.M), f"{case_id}: no {where}"
 
 
 def test_a_case_that_needs_a_process_says_why():

@@ -1,6 +1,8 @@
 #!/usr/bin/env python3
 """Hostile-user audit harness for a jaxchair installation.
 
+Over 600 lines because it is a catalogue: `build_cases` is data, one entry per case.
+
 Runs a catalogue of CLI cases (`PYTHON -m jaxchair ...`) and a few Python-API snippets
 against the interpreter given with --python, each in a fresh temporary working directory
 (timeout per case, JAX_PLATFORMS=cpu, stdin from /dev/null, its own process group, an RSS
@@ -31,7 +33,9 @@ With --in-process (run it with the installation's own interpreter), the cases th
 process of their own (`Case.process` is None) run in the audit's process through
 `jaxchair.cli.main` / `exec`, serially: minutes faster, as tests/test_hostile.py runs them
 in CI. The others (`PROCESS_REASONS`: background writers, timeouts, memory-guarded sizes,
-backend start-up, environment) always run as subprocesses.
+backend start-up, environment) always run as subprocesses; in CI, their defects (and the
+costly tuning cases') are kept by regression tests named by case id in tests/regressions/
+(tools/README.md says how a finding becomes one).
 
 Writes the JSON results and prints a Markdown summary (per class: cases and counts per
 outcome; then every defective case with one line of evidence). The harness itself never
