@@ -216,8 +216,8 @@ DAMAGED_JOB_JSON = [
 
 @pytest.mark.parametrize("content", DAMAGED_JOB_JSON)
 def test_overwrite_replaces_a_damaged_job_json_without_reading_it(capsys, tmp_path, stage, content):
-    """--overwrite replaces the folder's tuning run, so a damaged job.json is not read (a
-    deep one once recursed): the command goes on to its compute stage, which cleans the
+    """--overwrite replaces the folder's tuning run, so a damaged job.json is not read (nor
+    refused, nor a traceback): the command goes on to its compute stage, which cleans the
     folder under its lock (`tests/io/test_store.py` checks that a tuning run's files,
     whatever their content, are what that clean removes)."""
     (tmp_path / "o").mkdir()
