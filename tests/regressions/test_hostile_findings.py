@@ -5,7 +5,7 @@ audit runs these cases as processes of their own: a size or horizon refused only
 check on the counts (a lost check would allocate it all, so the audit guards it with an
 RSS watchdog), a run of years (judged at a timeout), a multi-process start, a bench that
 computes before it writes; or it needs a 30 s tuning run as its fixture. Here every one runs
-in this process in milliseconds: the compute stage (`jaxchair.cli._computing`, the CLI's
+in this process in milliseconds: the compute stage (`jaxchair.cli._app.computing`, the CLI's
 one seam for it) is replaced by a recorder, so a lost check fails the test instead of
 starting the run, and a tuning run's folder is laid out from the files such a run writes.
 
@@ -46,7 +46,7 @@ def stage(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(validate, "physical_memory_bytes", lambda: 16 * 2**30)
     reached: list[tuple] = []
-    monkeypatch.setattr(cli, "_computing", lambda *a, **k: reached.append(a) or 0)
+    monkeypatch.setattr(cli._app, "computing", lambda *a, **k: reached.append(a) or 0)
     return reached
 
 
