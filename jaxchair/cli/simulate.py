@@ -97,7 +97,7 @@ def _prepare(args: argparse.Namespace) -> _Run:
     precision = config.pop("precision", "float64")
     noise_seed = 0 if args.noise_seed is None else args.noise_seed
     config = SimConfig(**config)
-    realism, (actuators, sensing, push) = _realism(args, noise_seed, config.dt)
+    realism, options = _realism(args, noise_seed, config.dt, deltas)
     _check_outputs(args)
     call = dict(
         model=model,
@@ -105,14 +105,10 @@ def _prepare(args: argparse.Namespace) -> _Run:
         **inputs,
         gains=_gains(args, controller),
         nominal=nominal,
-        plant_deltas=deltas,
         config=config,
-        motor_reaction=bool(args.motor_reaction),
         dtype=jnp.float64 if precision == "float64" else jnp.float32,
         record=args.out is not None,
-        actuators=actuators,
-        sensing=sensing,
-        push=push,
+        realism=options,
     )
     _check_run_memory(call)
     plant = _options.plant_values(args)
@@ -157,26 +153,23 @@ def _check_outputs(args: argparse.Namespace) -> None:
         )
 
 
-def _realism(args: argparse.Namespace, noise_seed: int, dt: float) -> tuple[dict[str, float], Any]:
-    """The realism flags by name, and the `Actuators`, `Sensing` and `Push` they make (or
-    None)."""
-    from jaxchair.sim._realism import (
-        ACTUATOR_NAMES,
-        NOISE_NAMES,
-        check_push_timing,
-        realism_objects,
-    )
+def _realism(
+    args: argparse.Namespace, noise_seed: int, dt: float, plant_deltas: dict[str, float]
+) -> tuple[dict[str, float], Any]:
+    """The realism flags by name, and the `Realism` they make with the noise seed, the
+    motor-reaction option and the plant's changes (`build_run` decides its stages)."""
+    from jaxchair.sim import Realism
+    from jaxchair.sim._realism import check_push_timing
 
     realism = _options.realism_values(args)
     check_push_timing(realism, dt)
-    objects = realism_objects(
-        realism,
-        actuators=any(k in realism for k in ACTUATOR_NAMES),
-        noise=any(realism.get(k, 0) != 0 for k in NOISE_NAMES),
-        key=noise_seed,  # a seed: the key is made only if there is noise
-        push="push_force" in realism,
+    options = Realism(
+        **realism,
+        noise_seed=noise_seed,
+        motor_reaction=bool(args.motor_reaction),
+        plant_deltas=plant_deltas,
     )
-    return realism, objects
+    return realism, options
 
 
 def _check_run_memory(call: dict[str, Any]) -> None:
@@ -190,7 +183,7 @@ def _check_run_memory(call: dict[str, Any]) -> None:
     rough = config.n_steps * 1024 * record + config.delay_buffer_bytes(3, 8)
     if rough < 0.1 * MEMORY_FRACTION * (physical_memory_bytes() or 0):
         return
-    keys = ("dtype", "motor_reaction", "actuators", "sensing")
+    keys = ("dtype", "realism")
     needed = run_memory_bytes(
         call["model"], call["controller"], config, record=record, **{k: call[k] for k in keys}
     )
@@ -234,11 +227,11 @@ def _document(prepared: _Run, result: Any) -> dict[str, Any]:
             "delay_periods": config.delay_periods,
             "theta_fall": config.theta_fall,
             "theta_p_max": config.theta_p_max,
-            "motor_reaction": call["motor_reaction"],
+            "motor_reaction": call["realism"].motor_reaction,
             "precision": prepared.precision,
             **prepared.realism,
             # The noise seed; named "seed" as in the golden outputs recorded before it moved.
-            **({"seed": prepared.noise_seed} if call["sensing"] is not None else {}),
+            **({"seed": prepared.noise_seed} if call["realism"].has_noise else {}),
         },
         "metrics": result.metrics,
     }

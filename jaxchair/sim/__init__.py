@@ -2,6 +2,9 @@
 
 - `closed_loop`, `simulate`, `Scenario`, `make_scenario` (`sim/_loop.py`).
 - `rk4_step`, `plant_step` (`sim/_rk4.py`).
+- `build_run`: the one scenario builder, from options by name to a run's scenario, gains
+  and `Stages`; `stages_of`: the one rule for which realism stages a run compiles in
+  (`sim/_build.py`).
 - `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
 - `Metrics`: what a run reports (`sim/_metrics.py`); `input_validity`: whether a run's
   inputs, traced or not, are a physical chair, its `invalid_input` (`sim/_validity.py`).
@@ -10,6 +13,14 @@
   make are chains of small stages (`sim/_paths.py`).
 """
 
+from jaxchair.sim._build import (
+    SCENARIO_INPUTS,
+    STAGE_NAMES,
+    BuiltRun,
+    Stages,
+    build_run,
+    stages_of,
+)
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import (
     PAPER_CASES,
@@ -18,6 +29,7 @@ from jaxchair.sim._loop import (
     SimResult,
     Simulator,
     cast_floats,
+    check_pairing,
     closed_loop,
     make_scenario,
     simulate,
@@ -55,9 +67,12 @@ __all__ = [
     "PAPER_CASES",
     "PUSH_NAMES",
     "REALISM_FIELDS",
+    "SCENARIO_INPUTS",
+    "STAGE_NAMES",
     "TRACKING_ABS",
     "TRACKING_REL",
     "Actuators",
+    "BuiltRun",
     "Metrics",
     "Push",
     "Realism",
@@ -68,7 +83,10 @@ __all__ = [
     "SimConfig",
     "SimResult",
     "Simulator",
+    "Stages",
+    "build_run",
     "cast_floats",
+    "check_pairing",
     "closed_loop",
     "input_validity",
     "make_scenario",
@@ -79,6 +97,7 @@ __all__ = [
     "rk4_step",
     "sensing_key",
     "simulate",
+    "stages_of",
     "verdict_margins",
     "void_invalid",
 ]

@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -18,13 +17,11 @@ import numpy as np
 from jaxchair._validate import check_memory
 from jaxchair.control import DEFAULT_MODEL, get_controller
 from jaxchair.io._files import gains_to_dict
-from jaxchair.physics._params import PARAM_NAMES, TABLE_2
-from jaxchair.physics._registry import get_model
-from jaxchair.sim._loop import cast_floats, closed_loop, make_scenario, simulate
-from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS, METRIC_NAMES
-from jaxchair.sim._realism import realism_objects, sensing_key
+from jaxchair.physics import TABLE_2, get_model
+from jaxchair.sim import METRIC_NAMES, Stages, build_run, closed_loop, simulate, stages_of
+from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS
 from jaxchair.studies._lanes import LaneQueue, lane_fns, run_lanes, segment_steps
-from jaxchair.studies.spec import SweepSpec
+from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec
 
 # Memory budgeted per scenario of a chunk. XLA's temporaries are only ~150 B per scenario;
 # the margin covers the inputs, the 20 result arrays, their host copies and the chunk file
@@ -50,6 +47,12 @@ def _dtype(spec: SweepSpec) -> Any:
     return jnp.float64 if spec.precision == "float64" else jnp.float32
 
 
+def spec_stages(spec: SweepSpec) -> Stages:
+    """The realism stages every scenario of `spec` compiles in (`jaxchair.sim.stages_of`
+    of its realism, config and axes)."""
+    return stages_of(spec.realism, spec.config, spec.axes)
+
+
 def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Any, Callable[[dict], tuple]]:
     """`(model, controller, point -> (scenario, gains))` of one lane of `controller_name`'s
     batch.
@@ -65,40 +68,24 @@ def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Any, Callable[
     nominal = TABLE_2.replace(**spec.params)
     base_gains = {**gains_to_dict(controller.default_gains), **spec.gains.get(controller_name, {})}
     dtype = _dtype(spec)
-    fixed = spec.scenario_values
-    plant_deltas = spec.realism.plant_deltas or None
-    has_actuators, has_noise, has_push = spec.has_actuators, spec.has_noise, spec.has_push
+    fixed = {**SCENARIO_DEFAULTS, **spec.fixed}
+    stages = spec_stages(spec)  # one program for every lane, whatever its point
 
     def scenario_of(point: dict[str, Any]) -> tuple[Any, Any]:
-        values = {**fixed, **point}
-        key = sensing_key(spec.realism.noise_seed, point[INDEX]) if has_noise else None
-        actuators, sensing, push = realism_objects(
-            values, has_actuators, has_noise, key, push=has_push
-        )
-        scenario = make_scenario(
+        inputs = {k: v for k, v in {**fixed, **point}.items() if k != INDEX}
+        built = build_run(
             model,
-            theta_b0=values["theta_b0"],
-            omega_d=values["omega_d"],
-            delta_m_b=values["delta_m_b"],
+            controller,
+            inputs,
+            spec.realism,
+            spec.config,
             nominal=nominal,
-            plant_deltas=plant_deltas,
+            gains=base_gains,
+            stages=stages,
+            index=point[INDEX] if stages.noise else 0,
             dtype=dtype,
-            actuators=actuators,
-            sensing=sensing,
-            push=push,
         )
-        plant = {k: values[k] for k in PARAM_NAMES if k in values}
-        if "m_b" in plant:  # an absolute plant mass, plus any Δm_b
-            plant["m_b"] = plant["m_b"] + values["delta_m_b"]
-        if plant:
-            plant = {k: jnp.asarray(v, dtype) for k, v in plant.items()}
-            scenario = dataclasses.replace(
-                scenario, plant=dataclasses.replace(scenario.plant, **plant)
-            )
-        gains = controller.gains_type(
-            **{**base_gains, **{k: values[k] for k in controller.gain_names if k in values}}
-        )
-        return scenario, cast_floats(gains, dtype)
+        return built.scenario, built.gains
 
     return model, controller, scenario_of
 
@@ -394,7 +381,7 @@ class Engine:
     def _example(self, n: int) -> dict[str, Any]:
         """The shapes of a batch of `n` scenarios' inputs (`put` casts to these dtypes)."""
         example = {k: jax.ShapeDtypeStruct((n,), _dtype(self.spec)) for k in self.spec.axes}
-        if self.spec.has_noise:
+        if spec_stages(self.spec).noise:
             example[INDEX] = jax.ShapeDtypeStruct((n,), jnp.int32)
         return example
 
@@ -422,7 +409,7 @@ class Engine:
             return
         fns = self.compile_lanes(controller)
         sharding = self.sharding_of(controller)
-        queue = LaneQueue(jobs, INDEX if self.spec.has_noise else None)
+        queue = LaneQueue(jobs, INDEX if spec_stages(self.spec).noise else None)
         t0 = time.perf_counter()
         lanes = self.lanes_of(controller)
 
@@ -466,7 +453,7 @@ class Engine:
         pad = self.chunk_size - n
         sharding = self.sharding_of(controller)
         points = dict(points)
-        if self.spec.has_noise and INDEX not in points:
+        if spec_stages(self.spec).noise and INDEX not in points:
             points[INDEX] = np.arange(start, start + n)
         batch = {
             k: self._put(k, np.pad(np.asarray(v), (0, pad), mode="edge"), sharding)

@@ -11,12 +11,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.physics._params import TABLE_2, PhysicalParams, flat_world, is_flat
-from jaxchair.physics._registry import get_model
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._loop import check_pairing, make_scenario, simulate
-from jaxchair.sim._metrics import metrics_to_python
-from jaxchair.sim._realism import Actuators, Push, Sensing
+from jaxchair.physics import TABLE_2, PhysicalParams, get_model
+from jaxchair.physics._params import flat_world, is_flat
+from jaxchair.sim import (
+    Actuators,
+    Push,
+    Realism,
+    Sensing,
+    SimConfig,
+    build_run,
+    check_pairing,
+    make_scenario,
+    metrics_to_python,
+    simulate,
+)
 
 
 @dataclasses.dataclass
@@ -76,18 +84,57 @@ def _prepared(
     gains: Any,
     options: dict[str, Any],
     config: SimConfig,
-    motor_reaction: bool,
+    realism: Realism,
     dtype: Any,
     record: bool,
 ) -> tuple[Any, Any, Any]:
-    """The compiled run, its scenario and its gains (default the paper's)."""
-    model_fn = get_model(model, motor_reaction=motor_reaction)
-    scenario = make_scenario(model_fn, **inputs, dtype=dtype, **options)
+    """The compiled run, its scenario and its gains (default the paper's).
+
+    The scenario is `build_run`'s of `realism`, unless `options` hold a caller's own
+    `actuators`, `sensing` or `push` objects: those are its choice of stages, taken as
+    given (`make_scenario`)."""
+    model_fn = get_model(model, motor_reaction=realism.motor_reaction)
+    controller_fn = get_controller(controller)
+    objects = {k: v for k, v in options.items() if k in _OBJECTS and v is not None}
+    if objects:
+        nominal = options.get("nominal", TABLE_2)
+        deltas = dict(realism.plant_deltas) or None
+        scenario = make_scenario(
+            model_fn, **inputs, nominal=nominal, plant_deltas=deltas, dtype=dtype, **objects
+        )
+        gains = controller_fn.default_gains if gains is None else gains
+    else:
+        scenario, gains, _ = build_run(
+            model_fn,
+            controller_fn,
+            inputs,
+            realism,
+            config,
+            nominal=options.get("nominal", TABLE_2),
+            gains=gains,
+            dtype=dtype,
+        )
     flat = is_flat(scenario.plant) and is_flat(scenario.nominal)
     model_fn, controller_fn, run = _compiled(
-        model, controller, motor_reaction, config, record, flat
+        model, controller, realism.motor_reaction, config, record, flat
     )
-    return run, scenario, controller_fn.default_gains if gains is None else gains
+    return run, scenario, gains
+
+
+_OBJECTS = ("actuators", "sensing", "push")
+
+
+def _realism(
+    realism: Realism | None, plant_deltas: dict[str, float] | None, motor_reaction: bool
+) -> Realism:
+    """`realism`, or the one the older keywords make (plant changes, motor reaction)."""
+    if realism is None:
+        return Realism(plant_deltas=dict(plant_deltas or {}), motor_reaction=motor_reaction)
+    if plant_deltas or motor_reaction:
+        raise ValueError(
+            "run_scenario: give plant_deltas and motor_reaction in realism, not beside it"
+        )
+    return realism
 
 
 def run_memory_bytes(
@@ -100,6 +147,7 @@ def run_memory_bytes(
     motor_reaction: bool = False,
     actuators: Actuators | None = None,
     sensing: Sensing | None = None,
+    realism: Realism | None = None,
 ) -> int:
     """Bytes a `run_scenario` call holds at once, found by tracing it (`jax.eval_shape`:
     nothing is allocated or compiled): the trajectory if recorded, and the buffer of
@@ -111,7 +159,7 @@ def run_memory_bytes(
         None,
         dict(actuators=actuators, sensing=sensing),
         config,
-        motor_reaction,
+        _realism(realism, None, motor_reaction),
         dtype,
         record,
     )
@@ -138,6 +186,7 @@ def run_scenario(
     actuators: Actuators | None = None,
     sensing: Sensing | None = None,
     push: Push | None = None,
+    realism: Realism | None = None,
 ) -> RunResult:
     """Simulate one scenario by names and numbers; compiled once per (model, controller, config).
 
@@ -146,23 +195,22 @@ def run_scenario(
     parameters, plant-only perturbations, static config (control period, delay), the
     motor-reaction option, dtype, and the realism options `actuators` (torque limits, motor
     lag), `sensing` (measurement noise) and `push` (pushes on the body), all off by
-    default.
+    default. Or, instead of these objects, `plant_deltas` and `motor_reaction`, the
+    options by name: `realism` (`Realism`), which `jaxchair.sim.build_run` turns into
+    the scenario and its stages, as the sweep engine does.
     """
     model, controller = resolve_pairing(model, controller)
+    if realism is not None and any(v is not None for v in (actuators, sensing, push)):
+        raise ValueError("run_scenario: give the realism options by name or as objects, not both")
+    realism = _realism(realism, plant_deltas, motor_reaction)
     run, scenario, gains = _prepared(
         model,
         controller,
         dict(theta_b0=theta_b0, omega_d=omega_d, delta_m_b=delta_m_b),
         gains,
-        dict(
-            nominal=nominal,
-            plant_deltas=plant_deltas,
-            actuators=actuators,
-            sensing=sensing,
-            push=push,
-        ),
+        dict(nominal=nominal, actuators=actuators, sensing=sensing, push=push),
         config,
-        motor_reaction,
+        realism,
         dtype,
         record,
     )
