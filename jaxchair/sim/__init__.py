@@ -9,8 +9,12 @@
 - `Metrics`: what a run reports (`sim/_metrics.py`); `input_validity`: whether a run's
   inputs, traced or not, are a physical chair, its `invalid_input` (`sim/_validity.py`).
 - `Realism`: every option beyond the paper, by name, and the one codec from those names
-  to `Actuators`, `Sensing` and `Push` (`sim/_realism.py`); the sensor and actuator paths they
-  make are chains of small stages (`sim/_paths.py`).
+  to `Actuators`, `Sensing` and `Push` (`sim/_realism.py`).
+- The sensor and actuator paths as chains of small stages, optax-style `(init, apply)`
+  pairs: `Stage`, `Tick`, `chain`, `stateless`, and the factories `noise`, `delay`,
+  `saturation`, `lag` (its output a `Drive`); `sensor_path`, `actuator_path` are a
+  scenario's own chains, and `closed_loop(..., sensor=, actuator=)` takes a user's
+  (`sim/_paths.py`).
 """
 
 from jaxchair.sim._build import (
@@ -43,6 +47,19 @@ from jaxchair.sim._metrics import (
     verdict_margins,
     void_invalid,
 )
+from jaxchair.sim._paths import (
+    Drive,
+    Stage,
+    Tick,
+    actuator_path,
+    chain,
+    delay,
+    lag,
+    noise,
+    saturation,
+    sensor_path,
+    stateless,
+)
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
@@ -73,6 +90,7 @@ __all__ = [
     "TRACKING_REL",
     "Actuators",
     "BuiltRun",
+    "Drive",
     "Metrics",
     "Push",
     "Realism",
@@ -83,21 +101,31 @@ __all__ = [
     "SimConfig",
     "SimResult",
     "Simulator",
+    "Stage",
     "Stages",
+    "Tick",
+    "actuator_path",
     "build_run",
     "cast_floats",
+    "chain",
     "check_pairing",
     "closed_loop",
+    "delay",
     "input_validity",
+    "lag",
     "make_scenario",
     "metrics_to_python",
+    "noise",
     "plant_step",
     "push_at",
     "realism_objects",
     "rk4_step",
+    "saturation",
     "sensing_key",
+    "sensor_path",
     "simulate",
     "stages_of",
+    "stateless",
     "verdict_margins",
     "void_invalid",
 ]

@@ -32,7 +32,7 @@ from jaxchair.sim._metrics import (
     metrics_init,
     metrics_update,
 )
-from jaxchair.sim._paths import Stage, Tick, actuator_path, sensor_path
+from jaxchair.sim._paths import Drive, Stage, Tick, actuator_path, sensor_path
 from jaxchair.sim._realism import Actuators, Push, Sensing, check_push_timing, push_at
 from jaxchair.sim._rk4 import plant_step
 from jaxchair.sim._validity import input_validity
@@ -272,7 +272,7 @@ class SimCarry:
     `control_gains` holds what the controller's `prepare` made of the gains at `init`
     (`None` for controllers without one, which read the gains passed to `step`).
     `torques` are the commanded torques held since the last control instant. Where the
-    scenario has a sensor or actuator path (`jaxchair.sim._paths`), `seen` is the reading
+    run has a sensor or actuator path (chains of `jaxchair.sim.Stage`), `seen` is the reading
     the held command was computed from and `sensor_state`, `actuator_state` are the
     paths' states; each is `None` where its path is empty.
     """
@@ -352,7 +352,18 @@ def check_run_inputs(model: Model, controller: Controller, scenario: Any, gains:
     )
 
 
-def closed_loop(model: Model, controller: Controller, config: SimConfig = SimConfig()) -> Simulator:
+PathChoice = Stage | Callable[["Scenario"], Stage | None] | None
+"""A `closed_loop` path: `None` (the scenario's own), a `Stage`, or `scenario -> Stage`."""
+
+
+def closed_loop(
+    model: Model,
+    controller: Controller,
+    config: SimConfig = SimConfig(),
+    *,
+    sensor: PathChoice = None,
+    actuator: PathChoice = None,
+) -> Simulator:
     """Build the `(init, step)` pair of `controller` driving `model` (SPEC, "Simulation").
 
     The controller runs at the start of every `config.control_every`-th step on what the
@@ -360,14 +371,47 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
     the config's `delay_periods`, the reading of that many control instants earlier). Its
     torques are held until it runs again (zero-order hold) and pass the actuator path (the
     scenario's `actuators`: saturation, then lag) before they reach the plant.
+
+    Arguments:
+    - `model`, `controller`: the plant and the controller (written for that model).
+    - `config`: horizon, step, control period, delay, thresholds (static).
+    - `sensor`: the sensor path, a `Stage` from the plant's `ChairState` to the
+      `ChairState` the controller reads (e.g. `chain(noise(sensing), my_stage,
+      delay(2))`), run at control instants; or a function `scenario -> Stage` (under
+      `vmap`, where a stage takes a scenario's own values). Default `None`: the scenario's
+      (`sensor_path(scenario.sensing, config.delay_periods)`). A `Stage` replaces that
+      path, so the scenario must then have no `sensing` and the config no delay (put
+      `noise` and `delay` in the chain).
+    - `actuator`: the actuator path, a `Stage` (or `scenario -> Stage`) from the held
+      command to what drives the plant: a torque array (held over the step) or a `Drive`
+      (e.g. `chain(my_stage, saturation(a), lag(a, dt))`), run every step. Default
+      `None`: the scenario's (`actuator_path(scenario.actuators, config.dt)`). A `Stage`
+      replaces it: the scenario must then have no `actuators`. A run counts its
+      `saturated_fraction` where the scenario has `actuators` and the path ends in a
+      `Drive`.
     """
     check_pairing(model, controller)
     every = config.control_every
+    given_sensor, given_actuator = sensor, actuator  # `sensor`, `actuator` below: the paths run
 
     def paths(scenario: Scenario):  # static: which stages this scenario compiles in
         return (
-            sensor_path(scenario.sensing, config.delay_periods),
-            actuator_path(scenario.actuators, config.dt),
+            _path(
+                given_sensor,
+                scenario,
+                "sensor",
+                sensor_path(scenario.sensing, config.delay_periods),
+                scenario.sensing is not None or config.delay_periods > 0,
+                "sensing or delay",
+            ),
+            _path(
+                given_actuator,
+                scenario,
+                "actuator",
+                actuator_path(scenario.actuators, config.dt),
+                scenario.actuators is not None,
+                "actuators",
+            ),
         )
 
     def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
@@ -429,6 +473,10 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
         if actuator is None:
             return torques, torques, None, None
         out, actuator_state = actuator.apply(torques, carry.actuator_state, tick)
+        if not isinstance(out, Drive):  # a user's path: one torque, held over the step
+            return out, out, None, actuator_state
+        if scenario.actuators is None:  # a user's limits: exceeded, by a ratio unknown
+            return out.stages, out.stages[0], None, actuator_state
         limits = scenario.actuators.limits(torques.shape[-1], torques.dtype)
         ratio = jnp.max(jnp.abs(torques) / limits)  # 0 where the limits are inf
         # Counted at control instants only (a held command is not a new sample).
@@ -493,13 +541,32 @@ def closed_loop(model: Model, controller: Controller, config: SimConfig = SimCon
             sensor_state=sensor_state,
             actuator_state=actuator_state,
         )
-        commanded = None if saturated is None else torques
+        commanded = None if actuator is None else torques
         record = _sample(t, carry, sampled, diagnostics, commanded, seen)
         if pushes is not None:
             record["push"] = pushes[0]
         return new_carry, record
 
     return Simulator(init=init, step=step)
+
+
+def _path(
+    given: PathChoice, scenario: Scenario, name: str, own: Stage | None, has: bool, what: str
+) -> Stage | None:
+    """The path `closed_loop` runs: the scenario's `own`, or the one `given`; a `Stage`
+    given beside the scenario's own options (`has`, named `what`) is refused, since it
+    would drop them silently."""
+    if given is None:
+        return own
+    if isinstance(given, Stage):
+        if has:
+            raise ValueError(
+                f"closed_loop: the {name} chain given replaces the scenario's {name} path, "
+                f"but the run has {what}: put their stages in the chain (or pass a "
+                f"function scenario -> Stage) and leave them out of the scenario and config"
+            )
+        return given
+    return given(scenario)
 
 
 def _sample(
@@ -551,6 +618,9 @@ def simulate(
     gains: Any = None,
     config: SimConfig = SimConfig(),
     record: bool = True,
+    *,
+    sensor: PathChoice = None,
+    actuator: PathChoice = None,
 ) -> SimResult:
     """Simulate one closed-loop run (pure; wrap in `jax.jit` / `jax.vmap` as needed).
 
@@ -563,6 +633,8 @@ def simulate(
     - `config`: horizon, step, control period, measurement delay and outcome thresholds
       (static).
     - `record`: keep the trajectory (True) or only the metrics (False: no per-step storage).
+    - `sensor`, `actuator`: a user's own sensor and actuator paths (chains of stages), in
+      place of the scenario's (`closed_loop`).
 
     Concrete inputs that are not a physical chair are refused (`ValueError` naming the
     field). Traced ones (under `jit` / `vmap`) cannot be: the metrics then say
@@ -582,7 +654,7 @@ def simulate(
             config.dt,
         )
     gains = cast_floats(gains, scenario.initial.q.dtype)
-    sim = closed_loop(model, controller, config)
+    sim = closed_loop(model, controller, config, sensor=sensor, actuator=actuator)
 
     def body(carry: SimCarry, _: None) -> tuple[SimCarry, dict | None]:
         carry, rec = sim.step(carry, scenario, gains)

@@ -3,15 +3,18 @@
 A `Stage` is a pair of pure functions: `init(x, tick) -> (y, state)` at t = 0 and
 `apply(x, state, tick) -> (y, state)` afterwards, `tick` the step index and the control
 instant. `chain(*stages)` runs them in order and carries a tuple of their states, so the
-closed loop holds one path state per path and knows nothing of the options in it.
+closed loop holds one path state per path and knows nothing of the options in it;
+`stateless(fn)` makes a stage of a function `fn(x, tick) -> y`.
 
-- Sensor path (run at control instants, from the plant's state to what the controller
-  reads): `noise(sensing)`, then `delay(periods)`.
+- Sensor path (run at control instants, from the plant's `ChairState` to what the
+  controller reads): `noise(sensing)`, then `delay(periods)`.
 - Actuator path (run every step, from the held command to the torque the plant sees):
-  `saturation(actuators)`, then `lag(actuators, dt)`; its output is the torque at RK4's
-  stage instants (start, midpoint, end) and whether a limit was exceeded.
+  `saturation(actuators)`, then `lag(actuators, dt)`; its output is a `Drive`, the torque
+  at RK4's stage instants (start, midpoint, end) and whether a limit was exceeded.
 
-The paper's loop is the empty chain on both paths.
+The paper's loop is the empty chain on both paths. `closed_loop(..., sensor=...,
+actuator=...)` takes a user's own chains in place of a scenario's (`sensor_path`,
+`actuator_path`). The stages' arithmetic is here too: `measure`, `saturate`, `lag_path`.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxchair.physics import ChairState
-from jaxchair.sim._realism import Actuators, Sensing, lag_path, measure, saturate
+from jaxchair.sim._realism import NOISE_NAMES, Actuators, Sensing
 
 
 class Tick(NamedTuple):
@@ -35,7 +38,12 @@ class Tick(NamedTuple):
 
 
 class Stage(NamedTuple):
-    """One stage of a signal path: `init(x, tick) -> (y, state)`, `apply(x, state, tick)`."""
+    """One stage of a signal path: `init(x, tick) -> (y, state)`, `apply(x, state, tick)`.
+
+    Both are pure and traceable; `state` is a pytree of arrays (the scan carries it), or
+    `None` for a stage without state. `init` runs at t = 0, `apply` at every later run of
+    its path (a sensor stage at control instants, an actuator stage every step).
+    """
 
     init: Callable[[Any, Tick], tuple[Any, Any]]
     apply: Callable[[Any, Any, Tick], tuple[Any, Any]]
@@ -61,13 +69,23 @@ def chain(*stages: Stage) -> Stage:
     return Stage(init=init, apply=apply)
 
 
-def noise(sensing: Sensing) -> Stage:
-    """Gaussian measurement noise, a fresh draw per control instant from `sensing.key`."""
+def stateless(fn: Callable[[Any, Tick], Any]) -> Stage:
+    """A stage without state: `fn(x, tick) -> y` at t = 0 and at every later run.
 
-    def apply(x: ChairState, state: None, tick: Tick) -> tuple[ChairState, None]:
-        return measure(x, sensing, tick.step), None
+    Arguments:
+    - `fn`: a pure, traceable function of the path's signal and the `Tick`.
+    """
+
+    def apply(x: Any, state: None, tick: Tick) -> tuple[Any, None]:
+        return fn(x, tick), None
 
     return Stage(init=lambda x, tick: apply(x, None, tick), apply=apply)
+
+
+def noise(sensing: Sensing) -> Stage:
+    """Gaussian measurement noise, a fresh draw per control instant from `sensing.key`
+    (`measure`)."""
+    return stateless(lambda x, tick: measure(x, sensing, tick.step))
 
 
 def delay(periods: int) -> Stage:
@@ -86,8 +104,9 @@ def delay(periods: int) -> Stage:
 
 
 def sensor_path(sensing: Sensing | None, delay_periods: int) -> Stage | None:
-    """The chain from the plant's state to the controller's reading; `None`: it reads the
-    state itself (the paper)."""
+    """A scenario's chain from the plant's state to the controller's reading: `noise`
+    where `sensing`, then `delay` where `delay_periods` > 0; `None`: it reads the state
+    itself (the paper)."""
     stages = ([noise(sensing)] if sensing is not None else []) + (
         [delay(delay_periods)] if delay_periods > 0 else []
     )
@@ -103,17 +122,15 @@ class Drive(NamedTuple):
 
 
 def saturation(actuators: Actuators) -> Stage:
-    """The command clipped to |τ| ≤ the limits (`Actuators.tau_w_max`, `tau_p_max`)."""
-
-    def apply(command: Array, state: None, tick: Tick) -> tuple[tuple[Array, Array], None]:
-        return saturate(command, actuators), None
-
-    return Stage(init=lambda command, tick: apply(command, None, tick), apply=apply)
+    """The command clipped to |τ| ≤ the limits (`Actuators.tau_w_max`, `tau_p_max`); its
+    output is `(clipped, exceeded)`, what `lag` takes (`saturate`)."""
+    return stateless(lambda command, tick: saturate(command, actuators))
 
 
 def lag(actuators: Actuators, dt: Any) -> Stage:
-    """First-order motor lag towards the clipped command, solved exactly over the step;
-    the state is the torque applied at the step's start (zero at t = 0)."""
+    """First-order motor lag towards the clipped command (`saturation`'s output), solved
+    exactly over the step (`lag_path`); its output is a `Drive`, its state the torque
+    applied at the step's start (zero at t = 0)."""
 
     def init(clipped: tuple[Array, Array], tick: Tick) -> tuple[Drive, Array]:
         zero = jnp.zeros_like(clipped[0])  # the motors start at rest
@@ -130,8 +147,55 @@ def lag(actuators: Actuators, dt: Any) -> Stage:
 
 
 def actuator_path(actuators: Actuators | None, dt: Any) -> Stage | None:
-    """The chain from the held command to the plant's torque; `None`: the command itself
-    (the paper's unlimited, instant torque)."""
+    """A scenario's chain from the held command to the plant's torque: `saturation`, then
+    `lag`, where `actuators`; `None`: the command itself (the paper's unlimited, instant
+    torque)."""
     if actuators is None:
         return None
     return chain(saturation(actuators), lag(actuators, dt))
+
+
+def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:
+    """What the controller reads at step index `step`: `state`, plus noise if `sensing`."""
+    if sensing is None:
+        return state
+    n = state.q.shape[-1]
+    dtype = state.q.dtype
+    # Drawn at the widest float JAX has, then rounded: a float32 run sees the float64
+    # run's noise (to rounding), so the two differ by precision, not by realisation.
+    wide = jnp.result_type(float)
+    z = jax.random.normal(jax.random.fold_in(sensing.key, step), (6,), dtype=wide).astype(dtype)
+    stds = [jnp.asarray(getattr(sensing, name), dtype) for name in NOISE_NAMES]
+
+    def noisy(x: Array, std: list[Array], draw: Array) -> Array:
+        std_ = jnp.stack(std[:n])
+        return jnp.where(std_ == 0, x, x + std_ * draw[:n])  # σ = 0: exactly x
+
+    return ChairState(q=noisy(state.q, stds[:3], z[:3]), dq=noisy(state.dq, stds[3:], z[3:]))
+
+
+def saturate(command: Array, actuators: Actuators) -> tuple[Array, Array]:
+    """The command clipped to the limits, and whether any entry exceeded its limit."""
+    limits = actuators.limits(command.shape[-1], command.dtype)
+    return jnp.clip(command, -limits, limits), jnp.any(jnp.abs(command) > limits)
+
+
+def lag_path(
+    target: Array, applied: Array, actuators: Actuators, dt: Array
+) -> tuple[Array, Array, Array]:
+    """The applied torque at a step's start, midpoint and end (RK4's stage instants).
+
+    Exact solution of τ̇ = (target − τ) / T_m from τ(0) = `applied` with `target` held:
+    τ(s) = target + (applied − target) e^(−s/T_m); T_m = 0 gives `target` throughout.
+    """
+    lag = jnp.asarray(actuators.lag, target.dtype)
+    on = lag > 0
+    safe = jnp.where(on, lag, 1.0)
+    limits = actuators.limits(target.shape[-1], target.dtype)
+
+    def at(s: Array) -> Array:
+        lagged = target + (applied - target) * jnp.exp(-s / safe)
+        # Clipped again so that rounding can never leave the limits.
+        return jnp.where(on, jnp.clip(lagged, -limits, limits), target)
+
+    return jnp.where(on, applied, target), at(dt / 2), at(dt)

@@ -29,7 +29,6 @@ from jax import Array
 
 from jaxchair._pytree import check_fields, pytree_dataclass
 from jaxchair._validate import MAX_SEED, boolean, integer, number, numbers, table
-from jaxchair.physics._model import ChairState
 
 ACTUATOR_NAMES: tuple[str, ...] = ("tau_w_max", "tau_p_max", "motor_lag")
 """Sweep / CLI names of the `Actuators` fields (`motor_lag` is `Actuators.lag`)."""
@@ -399,49 +398,3 @@ def _pulses(name: str, value: Any) -> float | tuple[float, ...]:
             raise ValueError(f"realism: {name}: an empty list of pulses")
         return tuple(number(f"realism: {name}[{i}]", v, low=low) for i, v in enumerate(value))
     return number(f"realism: {name}", value, low=low)
-
-
-def measure(state: ChairState, sensing: Sensing | None, step: Array) -> ChairState:
-    """What the controller reads at step index `step`: `state`, plus noise if `sensing`."""
-    if sensing is None:
-        return state
-    n = state.q.shape[-1]
-    dtype = state.q.dtype
-    # Drawn at the widest float JAX has, then rounded: a float32 run sees the float64
-    # run's noise (to rounding), so the two differ by precision, not by realisation.
-    wide = jnp.result_type(float)
-    z = jax.random.normal(jax.random.fold_in(sensing.key, step), (6,), dtype=wide).astype(dtype)
-    stds = [jnp.asarray(getattr(sensing, name), dtype) for name in NOISE_NAMES]
-
-    def noisy(x: Array, std: list[Array], draw: Array) -> Array:
-        std_ = jnp.stack(std[:n])
-        return jnp.where(std_ == 0, x, x + std_ * draw[:n])  # σ = 0: exactly x
-
-    return ChairState(q=noisy(state.q, stds[:3], z[:3]), dq=noisy(state.dq, stds[3:], z[3:]))
-
-
-def saturate(command: Array, actuators: Actuators) -> tuple[Array, Array]:
-    """The command clipped to the limits, and whether any entry exceeded its limit."""
-    limits = actuators.limits(command.shape[-1], command.dtype)
-    return jnp.clip(command, -limits, limits), jnp.any(jnp.abs(command) > limits)
-
-
-def lag_path(
-    target: Array, applied: Array, actuators: Actuators, dt: Array
-) -> tuple[Array, Array, Array]:
-    """The applied torque at a step's start, midpoint and end (RK4's stage instants).
-
-    Exact solution of τ̇ = (target − τ) / T_m from τ(0) = `applied` with `target` held:
-    τ(s) = target + (applied − target) e^(−s/T_m); T_m = 0 gives `target` throughout.
-    """
-    lag = jnp.asarray(actuators.lag, target.dtype)
-    on = lag > 0
-    safe = jnp.where(on, lag, 1.0)
-    limits = actuators.limits(target.shape[-1], target.dtype)
-
-    def at(s: Array) -> Array:
-        lagged = target + (applied - target) * jnp.exp(-s / safe)
-        # Clipped again so that rounding can never leave the limits.
-        return jnp.where(on, jnp.clip(lagged, -limits, limits), target)
-
-    return jnp.where(on, applied, target), at(dt / 2), at(dt)

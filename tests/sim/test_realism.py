@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 import jaxchair as jc
 from jaxchair.cli import main
-from jaxchair.sim._realism import measure
+from jaxchair.sim._paths import measure
 from jaxchair.studies.runner import run_scenario
 
 from ..helpers import PAIRS, metrics_dict

@@ -317,7 +317,8 @@ def test_float32_and_float64_runs_draw_the_same_noise():
     import jax.numpy as jnp
 
     from jaxchair.physics._model import ChairState
-    from jaxchair.sim._realism import Sensing, measure
+    from jaxchair.sim._paths import measure
+    from jaxchair.sim._realism import Sensing
 
     sensing = Sensing(noise_theta_b=0.01, noise_dtheta_w=0.1, key=7)
     reads = []
