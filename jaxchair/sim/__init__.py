@@ -8,8 +8,12 @@
 - `SimConfig`: how a run is integrated and judged (`sim/_config.py`).
 - `Metrics`: what a run reports (`sim/_metrics.py`); `input_validity`: whether a run's
   inputs, traced or not, are a physical chair, its `invalid_input` (`sim/_validity.py`).
-- `Realism`: every option beyond the paper, by name, and the one codec from those names
-  to `Actuators`, `Sensing` and `Push` (`sim/_realism.py`).
+- The realism options, one role a module: `Realism`, every option beyond the paper by
+  its one name, the codec to and from tables (`sim/_realism.py`); the names and units
+  (`sim/_names.py`); their rules and checks, `REALISM_RULES`, `check_realism`,
+  `check_push_timing` (`sim/_checks.py`); the objects the loop runs, `Actuators`,
+  `Sensing`, `Push`, and `realism_objects`, the factory from names to them
+  (`sim/_objects.py`).
 - The sensor and actuator paths as chains of small stages, optax-style `(init, apply)`
   pairs: `Stage`, `Tick`, `chain`, `stateless`, and the factories `noise`, `delay`,
   `saturation`, `lag` (its output a `Drive`); `sensor_path`, `actuator_path` are a
@@ -25,6 +29,7 @@ from jaxchair.sim._build import (
     build_run,
     stages_of,
 )
+from jaxchair.sim._checks import REALISM_RULES, check_push_timing, check_realism, short_pushes
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import (
     PAPER_CASES,
@@ -47,6 +52,23 @@ from jaxchair.sim._metrics import (
     verdict_margins,
     void_invalid,
 )
+from jaxchair.sim._names import (
+    ACTUATOR_NAMES,
+    NOISE_NAMES,
+    PUSH_NAMES,
+    REALISM_FIELDS,
+    REALISM_LONG_NAMES,
+    REALISM_UNITS,
+)
+from jaxchair.sim._objects import (
+    Actuators,
+    Push,
+    RealismObjects,
+    Sensing,
+    push_at,
+    realism_objects,
+    sensing_key,
+)
 from jaxchair.sim._paths import (
     Drive,
     Stage,
@@ -60,20 +82,7 @@ from jaxchair.sim._paths import (
     sensor_path,
     stateless,
 )
-from jaxchair.sim._realism import (
-    ACTUATOR_NAMES,
-    NOISE_NAMES,
-    PUSH_NAMES,
-    REALISM_FIELDS,
-    Actuators,
-    Push,
-    Realism,
-    RealismObjects,
-    Sensing,
-    push_at,
-    realism_objects,
-    sensing_key,
-)
+from jaxchair.sim._realism import Realism
 from jaxchair.sim._rk4 import plant_step, rk4_step
 from jaxchair.sim._validity import input_validity
 
@@ -84,6 +93,9 @@ __all__ = [
     "PAPER_CASES",
     "PUSH_NAMES",
     "REALISM_FIELDS",
+    "REALISM_LONG_NAMES",
+    "REALISM_RULES",
+    "REALISM_UNITS",
     "SCENARIO_INPUTS",
     "STAGE_NAMES",
     "TRACKING_ABS",
@@ -109,6 +121,8 @@ __all__ = [
     "cast_floats",
     "chain",
     "check_pairing",
+    "check_push_timing",
+    "check_realism",
     "closed_loop",
     "delay",
     "input_validity",
@@ -123,6 +137,7 @@ __all__ = [
     "saturation",
     "sensing_key",
     "sensor_path",
+    "short_pushes",
     "simulate",
     "stages_of",
     "stateless",

@@ -20,14 +20,9 @@ from jaxchair.control import Controller
 from jaxchair.physics import PARAM_NAMES, TABLE_2, Model, PhysicalParams
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import PAPER_CASES, Scenario, cast_floats, make_scenario, run_dtype
-from jaxchair.sim._realism import (
-    ACTUATOR_NAMES,
-    NOISE_NAMES,
-    REALISM_FIELDS,
-    Realism,
-    realism_objects,
-    sensing_key,
-)
+from jaxchair.sim._names import ACTUATOR_NAMES, NOISE_NAMES, REALISM_FIELDS
+from jaxchair.sim._objects import realism_objects, sensing_key
+from jaxchair.sim._realism import Realism
 
 SCENARIO_INPUTS: tuple[str, ...] = ("theta_b0", "omega_d", "delta_m_b")
 """The paper's scenario inputs: initial pitch, desired wheel speed, body-mass error."""

@@ -24,6 +24,7 @@ from jaxchair._pytree import as_dict, check_values, is_concrete, pytree_dataclas
 from jaxchair.control import Controller
 from jaxchair.physics._model import ChairState, Model
 from jaxchair.physics._params import TABLE_2, PhysicalParams, Reference, perturbed
+from jaxchair.sim._checks import check_push_timing
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import (
     Metrics,
@@ -32,8 +33,8 @@ from jaxchair.sim._metrics import (
     metrics_init,
     metrics_update,
 )
+from jaxchair.sim._objects import Actuators, Push, Sensing, push_at
 from jaxchair.sim._paths import Drive, Stage, Tick, actuator_path, sensor_path
-from jaxchair.sim._realism import Actuators, Push, Sensing, check_push_timing, push_at
 from jaxchair.sim._rk4 import plant_step
 from jaxchair.sim._validity import input_validity
 

@@ -27,7 +27,8 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxchair.physics import ChairState
-from jaxchair.sim._realism import NOISE_NAMES, Actuators, Sensing
+from jaxchair.sim._names import NOISE_NAMES
+from jaxchair.sim._objects import Actuators, Sensing
 
 
 class Tick(NamedTuple):

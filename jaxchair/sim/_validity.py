@@ -20,8 +20,9 @@ from jax import Array
 
 from jaxchair._pytree import RULE_TESTS
 from jaxchair.physics._params import PhysicalParams, Reference
+from jaxchair.sim._checks import short_pushes
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._realism import Actuators, Push, Sensing, short_pushes
+from jaxchair.sim._objects import Actuators, Push, Sensing
 
 
 def fields_hold(obj: Any, rules: dict[str, str]) -> Array:
