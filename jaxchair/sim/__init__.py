@@ -1,6 +1,7 @@
 """The closed loop: RK4 with a zero-order-hold digital controller, metrics, realism options.
 
-- `closed_loop`, `simulate`, `Scenario`, `make_scenario` (`sim/_loop.py`).
+- `closed_loop`, `simulate` (`sim/_loop.py`); `Scenario`, `make_scenario`, `PAPER_CASES`,
+  `cast_floats`, `check_pairing` (`sim/_scenario.py`).
 - `rk4_step`, `plant_step` (`sim/_rk4.py`).
 - `build_run`: the one scenario builder, from options by name to a run's scenario, gains
   and `Stages`; `stages_of`: the one rule for which realism stages a run compiles in
@@ -31,18 +32,7 @@ from jaxchair.sim._build import (
 )
 from jaxchair.sim._checks import REALISM_RULES, check_push_timing, check_realism, short_pushes
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._loop import (
-    PAPER_CASES,
-    Scenario,
-    SimCarry,
-    SimResult,
-    Simulator,
-    cast_floats,
-    check_pairing,
-    closed_loop,
-    make_scenario,
-    simulate,
-)
+from jaxchair.sim._loop import SimCarry, SimResult, Simulator, closed_loop, simulate
 from jaxchair.sim._metrics import (
     METRIC_NAMES,
     TRACKING_ABS,
@@ -84,6 +74,7 @@ from jaxchair.sim._paths import (
 )
 from jaxchair.sim._realism import Realism
 from jaxchair.sim._rk4 import plant_step, rk4_step
+from jaxchair.sim._scenario import PAPER_CASES, Scenario, cast_floats, check_pairing, make_scenario
 from jaxchair.sim._validity import input_validity
 
 __all__ = [

@@ -19,10 +19,10 @@ from jaxchair._pytree import as_dict
 from jaxchair.control import Controller
 from jaxchair.physics import PARAM_NAMES, TABLE_2, Model, PhysicalParams
 from jaxchair.sim._config import SimConfig
-from jaxchair.sim._loop import PAPER_CASES, Scenario, cast_floats, make_scenario, run_dtype
 from jaxchair.sim._names import ACTUATOR_NAMES, NOISE_NAMES, REALISM_FIELDS
 from jaxchair.sim._objects import realism_objects, sensing_key
 from jaxchair.sim._realism import Realism
+from jaxchair.sim._scenario import PAPER_CASES, Scenario, cast_floats, make_scenario, run_dtype
 
 SCENARIO_INPUTS: tuple[str, ...] = ("theta_b0", "omega_d", "delta_m_b")
 """The paper's scenario inputs: initial pitch, desired wheel speed, body-mass error."""
@@ -136,6 +136,13 @@ def build_run(
     - The gains are `gains` (a gains pytree, or a table of names over the paper's;
       default the paper's), with each gain named in `inputs` at that value, cast to the
       run's dtype as `simulate` casts them.
+
+    The tuner (`studies/tune`) calls it as the engine does: per scenario, inside `vmap`,
+    with `inputs` a row of `sample_box`'s columns (its noise index taken out and passed as
+    `index`), `realism` the box's fixed options and `stages` the
+    `stages_of(realism, config, box ranges)` of the whole batch. A box's plant values
+    are the plant's own here, where `scenarios_from_inputs` passed v − nominal as a
+    change (nominal + (v − nominal) may differ from v in its last bit).
 
     Arguments:
     - `model`, `controller`: the plant model and the controller driving it.
