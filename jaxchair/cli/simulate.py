@@ -86,8 +86,7 @@ def _prepare(args: argparse.Namespace) -> _Run:
     """Everything the run needs, validated (exit 2 here, before any compute)."""
     import jax.numpy as jnp
 
-    from jaxchair.sim._config import SimConfig
-    from jaxchair.sim._loop import PAPER_CASES
+    from jaxchair.sim import PAPER_CASES, SimConfig
     from jaxchair.studies.runner import resolve_pairing
 
     model, controller = resolve_pairing(args.model, args.controller)
@@ -118,7 +117,7 @@ def _prepare(args: argparse.Namespace) -> _Run:
 def _gains(args: argparse.Namespace, name: str) -> Any:
     """The paper's gains, or the `--gains` file's, with the `--gain` values over them."""
     from jaxchair.control import get_controller
-    from jaxchair.io._files import gains_to_dict
+    from jaxchair.io import gains_to_dict
 
     controller = get_controller(name)
     gains = _options.one_gains_file(args.gains, controller) or controller.default_gains
@@ -131,7 +130,7 @@ def _gains(args: argparse.Namespace, name: str) -> Any:
 
 def _plant(args: argparse.Namespace, delta_m_b: float) -> tuple[Any, dict[str, float]]:
     """The nominal parameters (`--param`) and the plant's changes to them (`--plant`)."""
-    from jaxchair.physics._params import TABLE_2, perturbed
+    from jaxchair.physics import TABLE_2, perturbed
 
     nominal = TABLE_2.replace(**_options.nominal_values(args))
     # The run takes the plant as changes to the nominal model, as tune builds its plant.
@@ -158,8 +157,7 @@ def _realism(
 ) -> tuple[dict[str, float], Any]:
     """The realism flags by name, and the `Realism` they make with the noise seed, the
     motor-reaction option and the plant's changes (`build_run` decides its stages)."""
-    from jaxchair.sim import Realism
-    from jaxchair.sim._realism import check_push_timing
+    from jaxchair.sim import Realism, check_push_timing
 
     realism = _options.realism_values(args)
     check_push_timing(realism, dt)
@@ -209,8 +207,8 @@ def _report(args: argparse.Namespace, prepared: _Run, result: Any) -> None:
 
 def _document(prepared: _Run, result: Any) -> dict[str, Any]:
     """The metrics JSON: the run's inputs, settings and SPEC metrics."""
-    from jaxchair.io._files import gains_to_dict
-    from jaxchair.physics._params import PARAM_NAMES
+    from jaxchair.io import gains_to_dict
+    from jaxchair.physics import PARAM_NAMES
 
     call, config = prepared.call, prepared.call["config"]
     return {

@@ -34,10 +34,12 @@ from jaxchair.sim._checks import REALISM_RULES, check_push_timing, check_realism
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import SimCarry, SimResult, Simulator, closed_loop, simulate
 from jaxchair.sim._metrics import (
+    METRIC_FLAG_MEANINGS,
     METRIC_NAMES,
     TRACKING_ABS,
     TRACKING_REL,
     Metrics,
+    metrics_finalize,
     metrics_to_python,
     verdict_margins,
     void_invalid,
@@ -79,6 +81,7 @@ from jaxchair.sim._validity import input_validity
 
 __all__ = [
     "ACTUATOR_NAMES",
+    "METRIC_FLAG_MEANINGS",
     "METRIC_NAMES",
     "NOISE_NAMES",
     "PAPER_CASES",
@@ -119,6 +122,7 @@ __all__ = [
     "input_validity",
     "lag",
     "make_scenario",
+    "metrics_finalize",
     "metrics_to_python",
     "noise",
     "plant_step",

@@ -46,6 +46,8 @@ REALISM_UNITS = {
     "push_start": "s",
     "push_duration": "s",
 }
+"""Each magnitude's unit (the dataset's `units`, the flags' help)."""
+
 REALISM_LONG_NAMES = {
     "tau_w_max": "wheel torque limit τ_w,max",
     "tau_p_max": "pendulum torque limit τ_p,max",
@@ -55,3 +57,4 @@ REALISM_LONG_NAMES = {
     "push_start": "push: start time",
     "push_duration": "push: duration",
 }
+"""Each magnitude's description (the dataset's `long_name`, the flags' help)."""

@@ -21,8 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxchair._xla.barriers import shared_predicate
-from jaxchair.sim._metrics import METRIC_NAMES, metrics_finalize
-from jaxchair.sim._validity import input_validity
+from jaxchair.sim import METRIC_NAMES, input_validity, metrics_finalize
 
 SEGMENT_STEPS = 1000
 """Steps per segment at most: a lane that is decided mid-segment idles to its end, on

@@ -16,10 +16,17 @@ import numpy as np
 
 from jaxchair._validate import check_memory
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.io._files import gains_to_dict
+from jaxchair.io import gains_to_dict
 from jaxchair.physics import TABLE_2, get_model
-from jaxchair.sim import METRIC_NAMES, Stages, build_run, closed_loop, simulate, stages_of
-from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS
+from jaxchair.sim import (
+    METRIC_FLAG_MEANINGS,
+    METRIC_NAMES,
+    Stages,
+    build_run,
+    closed_loop,
+    simulate,
+    stages_of,
+)
 from jaxchair.studies._lanes import LaneQueue, lane_fns, run_lanes, segment_steps
 from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec
 

@@ -11,8 +11,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._realism import Realism
+from jaxchair.sim import Realism, SimConfig
 
 
 @dataclasses.dataclass(frozen=True)
