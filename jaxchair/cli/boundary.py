@@ -37,9 +37,8 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from jaxchair.io._store import boundary_inventory, check_folder, probe_lock
     from jaxchair.runtime import use_cpu_cores
-    from jaxchair.studies.boundary import check_boundary
+    from jaxchair.studies.boundary import check_boundary, check_boundary_folder
 
     spec = build_sweep_spec(args)
     if args.search not in spec.axes:
@@ -50,10 +49,7 @@ def run(args: argparse.Namespace) -> int:
     # Its two files are recomputed whole: a folder holding them is rewritten with
     # --overwrite; one holding anything else, or in use by another run, is refused.
     _app.check_writable(args.out, "--out", folder=True)
-    if args.out.is_dir():
-        probe_lock(args.out)
-    check_folder(args.out, boundary_inventory())
-    if (args.out / "boundary.nc").exists() and not args.overwrite:
+    if check_boundary_folder(args.out) and not args.overwrite:
         raise UsageError(
             f"--out {str(args.out)!r} already holds a boundary; use --overwrite to replace it"
         )
@@ -62,27 +58,25 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _compute(args: argparse.Namespace, spec: Any) -> Any:
-    from jaxchair.io._store import FolderLock, boundary_inventory, clean
+    from jaxchair.io import save_dataset
     from jaxchair.plotting import plot_boundary_map
-    from jaxchair.studies.boundary import find_boundary
-    from jaxchair.studies.sweep import save_dataset
+    from jaxchair.studies.boundary import BOUNDARY_FILE, MAP_FILE, boundary_folder, find_boundary
 
     start = time.perf_counter()
-    with FolderLock(args.out, "jaxchair boundary"):
-        clean(args.out, boundary_inventory(), results=False)  # a killed run's temp files
+    with boundary_folder(args.out):
         ds = find_boundary(
             spec, search=args.search, tol=args.tol, verdict=args.verdict, progress=not args.quiet
         )
-        save_dataset(ds, args.out / "boundary.nc")
+        save_dataset(ds, args.out / BOUNDARY_FILE)
         lines = [d for d in spec.axes if d != args.search]
         if len(lines) == 1:
-            plot_boundary_map(ds, path=args.out / "boundary_map.png")
+            plot_boundary_map(ds, path=args.out / MAP_FILE)
         else:  # an earlier run's map would sit beside this boundary
-            (args.out / "boundary_map.png").unlink(missing_ok=True)
+            (args.out / MAP_FILE).unlink(missing_ok=True)
     used, grid = ds.attrs["n_simulations"], ds.attrs["grid_equivalent_simulations"]
     print(
         f"{used} simulations instead of {grid} for a grid of spacing {args.tol:g} "
-        f"({grid / used:.1f}x fewer); wrote {args.out / 'boundary.nc'} "
+        f"({grid / used:.1f}x fewer); wrote {args.out / BOUNDARY_FILE} "
         f"({time.perf_counter() - start:.1f} s)"
     )
     return ds

@@ -1,22 +1,134 @@
-"""Files in and out: gains (JSON), trajectories (NPZ or CF NetCDF), durable result folders.
+"""Files in and out: gains (JSON), trajectories (NPZ or CF NetCDF), durable result folders,
+study datasets.
 
 Nothing here loads a pickle: results are NetCDF, NPZ (`allow_pickle=False`) or JSON.
+
+- `_atomic`: files written whole (`atomic_path`) and one writer per folder (`FolderLock`).
+- `_folders`: what a folder may hold (`Inventory`, `check_folder`, `clean`), run files,
+  `fingerprint`.
+- `_chunks`: chunk files that know whose they are, with a checksum.
+- `_datasets`: every study's dataset, built, written (one CF writer) and read.
+- `_files`: gains, trajectories, JSON; `_cf`: the CF conventions; `_space`: disk-full errors.
 """
 
+from jaxchair.io._atomic import (
+    LOCK_FILE,
+    FolderError,
+    FolderLock,
+    TargetError,
+    atomic_path,
+    probe_lock,
+    target_kind,
+    temp_path,
+    temp_target,
+    warn,
+    warn_all,
+)
+from jaxchair.io._cf import append_history, flag_attrs, global_attrs
+from jaxchair.io._chunks import (
+    CHECKSUM,
+    IDENTITY,
+    IDENTITY_KEYS,
+    ChunkRejected,
+    checked_identity,
+    checksum,
+    chunk_identity,
+    chunk_name,
+    chunk_pattern,
+    read_chunk,
+    write_checked_npz,
+    write_chunk,
+)
+from jaxchair.io._datasets import (
+    CONFIRMED,
+    NAN_MISSING,
+    TRANSITION_DIM,
+    add_transitions,
+    indices_dataset,
+    label_design,
+    metric_attrs,
+    read_dataset,
+    save_dataset,
+    sweep_dataset,
+)
 from jaxchair.io._files import (
+    atomic_write_text,
     gains_to_dict,
     load_gains,
     load_trajectory_npz,
     save_gains,
     save_trajectory,
+    to_jsonable,
     trajectory_dataset,
+    write_json,
+)
+from jaxchair.io._folders import (
+    FORMAT_VERSION,
+    Contents,
+    Inventory,
+    check_folder,
+    clean,
+    damaged,
+    fingerprint,
+    read_json_file,
+    read_run_file,
+    run_file_body,
 )
 
 __all__ = [
+    "CHECKSUM",
+    "CONFIRMED",
+    "FORMAT_VERSION",
+    "IDENTITY",
+    "IDENTITY_KEYS",
+    "LOCK_FILE",
+    "NAN_MISSING",
+    "TRANSITION_DIM",
+    "ChunkRejected",
+    "Contents",
+    "FolderError",
+    "FolderLock",
+    "Inventory",
+    "TargetError",
+    "add_transitions",
+    "append_history",
+    "atomic_path",
+    "atomic_write_text",
+    "check_folder",
+    "checked_identity",
+    "checksum",
+    "chunk_identity",
+    "chunk_name",
+    "chunk_pattern",
+    "clean",
+    "damaged",
+    "fingerprint",
+    "flag_attrs",
     "gains_to_dict",
+    "global_attrs",
+    "indices_dataset",
+    "label_design",
     "load_gains",
     "load_trajectory_npz",
+    "metric_attrs",
+    "probe_lock",
+    "read_chunk",
+    "read_dataset",
+    "read_json_file",
+    "read_run_file",
+    "run_file_body",
+    "save_dataset",
     "save_gains",
     "save_trajectory",
+    "sweep_dataset",
+    "target_kind",
+    "temp_path",
+    "temp_target",
+    "to_jsonable",
     "trajectory_dataset",
+    "warn",
+    "warn_all",
+    "write_checked_npz",
+    "write_chunk",
+    "write_json",
 ]

@@ -18,7 +18,7 @@ import numpy as np
 from jaxchair._pytree import as_dict
 from jaxchair._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
 from jaxchair.control import Controller
-from jaxchair.io._store import TargetError, atomic_path, target_kind
+from jaxchair.io._atomic import TargetError, atomic_path, target_kind
 
 
 def to_jsonable(value: Any) -> Any:

@@ -1,4 +1,4 @@
-"""Durable result folders (`jaxchair.io._store`): damaged, foreign, hostile and contended
+"""Durable result folders (`jaxchair.io` and the durable-run layer): damaged, foreign, hostile and contended
 folders end in the undamaged result, a one-line warning or a one-line refusal.
 
 Every damaged-folder test copies one small finished sweep (6 points, chunks of 2, both
@@ -24,13 +24,20 @@ import pytest
 import xarray as xr
 
 import jaxchair as jc
+import jaxchair.io as store
 from jaxchair.cli import main
-from jaxchair.io import _store
-from jaxchair.io._store import FolderError, FolderLock, chunk_identity, fingerprint, write_chunk
+from jaxchair.io import (
+    FolderError,
+    FolderLock,
+    chunk_identity,
+    fingerprint,
+    save_dataset,
+    write_chunk,
+)
 from jaxchair.plotting import write_sweep_figures
 from jaxchair.runtime import enable_compilation_cache
 from jaxchair.studies.engine import default_chunk_size
-from jaxchair.studies.sweep import SweepFolderError, save_dataset
+from jaxchair.studies.sweep import HELDOUT_LABELS, SweepFolderError, sweep_inventory, tune_inventory
 
 from ..helpers import hold_lock
 
@@ -141,8 +148,8 @@ def _arrays(path: Path) -> dict[str, np.ndarray]:
 def _rewrite(path: Path, **identity_changes) -> None:
     """Rewrite a chunk with a changed identity and a checksum that matches it."""
     arrays = _arrays(path)
-    identity = json.loads(str(arrays.pop(_store.IDENTITY)))
-    arrays.pop(_store.CHECKSUM)
+    identity = json.loads(str(arrays.pop(store.IDENTITY)))
+    arrays.pop(store.CHECKSUM)
     write_chunk(path, arrays, {**identity, **identity_changes})
 
 
@@ -178,8 +185,8 @@ def array_missing(path: Path, other: Path) -> None:
 
 def wrong_dtype(path: Path, other: Path) -> None:
     arrays = _arrays(path)
-    identity = str(arrays.pop(_store.IDENTITY))
-    arrays.pop(_store.CHECKSUM)
+    identity = str(arrays.pop(store.IDENTITY))
+    arrays.pop(store.CHECKSUM)
     arrays["energy_w"] = arrays["energy_w"].astype(np.float32)
     write_chunk(path, arrays, json.loads(identity))  # consistent checksum: the dtype check
 
@@ -206,7 +213,7 @@ def other_layout(path: Path, other: Path) -> None:
 
 def no_identity(path: Path, other: Path) -> None:
     arrays = _arrays(path)  # a chunk as the first versions wrote it
-    del arrays[_store.IDENTITY], arrays[_store.CHECKSUM]
+    del arrays[store.IDENTITY], arrays[store.CHECKSUM]
     np.savez(path, **arrays)
 
 
@@ -273,7 +280,7 @@ def test_many_rejected_chunks_are_counted_not_listed(copy, reference, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 6 and all("was computed by jax 0.0.1" in line for line in lines)
     assert_same(copy, reference)
-    _store.warn_all([f"message {i}" for i in range(13)], limit=10)
+    store.warn_all([f"message {i}" for i in range(13)], limit=10)
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 11 and "3 more" in lines[-1]
 
@@ -410,8 +417,8 @@ def test_overwrite_deletes_only_what_a_sweep_wrote(copy, tmp_path, reference, ca
     (copy / "chunks" / ".qsmc-000003.npz.4242.tmp.npz").write_bytes(b"half")
     (copy / ".sweep.nc.4242.tmp").write_bytes(b"half")
     (copy / ".run.json.k2j_x9.tmp").write_bytes(b"half")
-    (copy / _store.LOCK_FILE).write_text("left by a killed run")
-    _store.check_folder(copy, _store.sweep_inventory())  # every entry accounted for
+    (copy / store.LOCK_FILE).write_text("left by a killed run")
+    store.check_folder(copy, sweep_inventory())  # every entry accounted for
     jc.run_sweep(SPEC, copy, overwrite=True, progress=False)
     names = sorted(str(p.relative_to(copy)) for p in copy.rglob("*"))
     chunks = [f"chunks/{c}-{i:06d}.npz" for c in SPEC.controllers for i in range(3)]
@@ -452,22 +459,22 @@ def test_a_held_lock_refuses_every_writer_and_a_stale_one_blocks_none(tmp_path, 
     finally:
         child.kill()
         child.wait()
-    assert (folder / _store.LOCK_FILE).exists()  # left by the killed holder: stale
+    assert (folder / store.LOCK_FILE).exists()  # left by the killed holder: stale
     jc.run_sweep(SPEC, folder, progress=False)
-    assert not (folder / _store.LOCK_FILE).exists()
+    assert not (folder / store.LOCK_FILE).exists()
     assert_same(folder, reference)
 
 
 def test_the_lock_is_exclusive_within_a_process_too_and_reads_no_stale_content(tmp_path):
-    (tmp_path / _store.LOCK_FILE).write_bytes(b"\x00garbage, not ours")
+    (tmp_path / store.LOCK_FILE).write_bytes(b"\x00garbage, not ours")
     with FolderLock(tmp_path, "first"):
-        info = json.loads((tmp_path / _store.LOCK_FILE).read_text())
+        info = json.loads((tmp_path / store.LOCK_FILE).read_text())
         assert info["pid"] == os.getpid() and info["command"] == "first"
         with pytest.raises(FolderError, match=f"pid {os.getpid()} on host"):
             FolderLock(tmp_path, "second").acquire()
         with pytest.raises(FolderError, match="in use"):
-            _store.probe_lock(tmp_path)
-    _store.probe_lock(tmp_path)
+            store.probe_lock(tmp_path)
+    store.probe_lock(tmp_path)
     with FolderLock(tmp_path, "third"):
         pass
     assert list(tmp_path.iterdir()) == []
@@ -542,7 +549,7 @@ def test_kill_9_while_sweep_nc_is_written_then_resume(tmp_path, reference, capsy
     assert [p.name for p in folder.glob(".sweep.nc.*.tmp")], "the half-written file"
     jc.run_sweep(SPEC, folder, resume=True, progress=False)
     assert capsys.readouterr().err == ""  # every chunk kept: same layout, same identity
-    assert not list(folder.glob(".*.tmp")) and not (folder / _store.LOCK_FILE).exists()
+    assert not list(folder.glob(".*.tmp")) and not (folder / store.LOCK_FILE).exists()
     assert_same(folder, reference)
 
 
@@ -606,20 +613,20 @@ def test_tune_refuses_foreign_content_even_with_overwrite(tmp_path, capsys):
 
 
 def test_clean_removes_every_file_a_tuning_run_writes_and_nothing_else(tmp_path):
-    inventory = _store.tune_inventory()
+    inventory = tune_inventory()
     for name in inventory.files:
         (tmp_path / name).write_text("x")
     (tmp_path / ".history.json.abc123.tmp").write_text("half")
-    for label in _store.HELDOUT_LABELS:
+    for label in HELDOUT_LABELS:
         sweep = tmp_path / "heldout" / label
         (sweep / "chunks").mkdir(parents=True)
         for name in ("run.json", "sweep.nc", "stability_map.png", "map_energy_w.png"):
             (sweep / name).write_text("x")
         (sweep / "chunks" / "qsmc-000000.npz").write_text("x")
-    (tmp_path / "heldout" / "paper" / _store.LOCK_FILE).write_text("")
-    _store.clean(tmp_path, inventory)
+    (tmp_path / "heldout" / "paper" / store.LOCK_FILE).write_text("")
+    store.clean(tmp_path, inventory)
     left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
-    assert left == ["heldout", "heldout/paper", f"heldout/paper/{_store.LOCK_FILE}"]
+    assert left == ["heldout", "heldout/paper", f"heldout/paper/{store.LOCK_FILE}"]
 
 
 # -- boundary folders ------------------------------------------------------------------------
@@ -677,11 +684,11 @@ def test_boundary_leaves_no_temporary_file_when_writing_fails(tmp_path, capsys, 
     ],
 )
 def test_temporary_names(name, target):
-    assert _store.temp_target(name) == target
+    assert store.temp_target(name) == target
 
 
 def test_chunk_identity_names_everything_that_changes_the_numbers():
     identity = chunk_identity("r", "qsmc", 3, 6, 8, "float64", "1 x cpu")
-    assert tuple(identity) == _store.IDENTITY_KEYS
+    assert tuple(identity) == store.IDENTITY_KEYS
     assert identity["jaxchair"] == jc.__version__ and identity["jax"] == jax.__version__
     assert fingerprint({"b": 1, "a": [1.0]}) == fingerprint({"a": [1.0], "b": 1})

@@ -17,10 +17,17 @@ import pytest
 import xarray as xr
 
 from jaxchair.cli import main
-from jaxchair.io import _space, _store
+from jaxchair.io import (
+    LOCK_FILE,
+    FolderError,
+    FolderLock,
+    _atomic,
+    _space,
+    probe_lock,
+    save_dataset,
+    write_chunk,
+)
 from jaxchair.io._files import save_trajectory_netcdf
-from jaxchair.io._store import LOCK_FILE, FolderError, FolderLock, probe_lock
-from jaxchair.studies.sweep import save_dataset
 
 from ..helpers import hold_lock
 
@@ -70,7 +77,7 @@ def test_a_chunk_past_the_file_size_limit_says_efbig_itself(tmp_path):
     resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, hard))
     try:
         with pytest.raises(OSError) as failed:
-            _store.write_chunk(tmp_path / "c.npz", arrays, {"run": "r"})
+            write_chunk(tmp_path / "c.npz", arrays, {"run": "r"})
     finally:
         resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
     assert failed.value.errno == errno.EFBIG
@@ -128,7 +135,7 @@ def unwritable_lock(monkeypatch):
             raise PermissionError(errno.EACCES, "Permission denied", str(path))
         return real(path, flags, *args, **kwargs)
 
-    monkeypatch.setattr(_store.os, "open", fake)
+    monkeypatch.setattr(_atomic.os, "open", fake)
 
 
 def test_a_stale_lock_that_cannot_be_opened_says_whose_it_was(tmp_path, unwritable_lock):
@@ -174,7 +181,7 @@ def test_a_live_holder_is_named_even_when_its_file_cannot_be_opened(tmp_path, mo
                 raise PermissionError(errno.EACCES, "Permission denied", str(path))
             return real(path, flags, *args, **kwargs)
 
-        monkeypatch.setattr(_store.os, "open", fake)
+        monkeypatch.setattr(_atomic.os, "open", fake)
         with pytest.raises(FolderError) as refused:
             FolderLock(tmp_path, "me").acquire()
         text = str(refused.value)

@@ -24,6 +24,7 @@ from hypothesis import strategies as st
 
 from jaxchair import cli
 from jaxchair.cli import main
+from jaxchair.io import TargetError, atomic_path, save_dataset, target_kind, temp_path, write_chunk
 from jaxchair.io._files import (
     FOLDER_ROOM,
     NAME_ROOM,
@@ -33,9 +34,7 @@ from jaxchair.io._files import (
     save_trajectory_npz,
     write_json,
 )
-from jaxchair.io._store import TargetError, atomic_path, target_kind, temp_path, write_chunk
 from jaxchair.plotting import write_files
-from jaxchair.studies.sweep import save_dataset
 
 from ..cli.test_plot_cli import sweep_dataset
 
@@ -296,7 +295,7 @@ def test_simulate_refuses_a_linked_json_and_takes_a_fifo(capsys, tmp_path, reach
 
 
 def test_a_linked_lock_file_is_not_written_through(tmp_path):
-    from jaxchair.io._store import LOCK_FILE, FolderError, FolderLock
+    from jaxchair.io import LOCK_FILE, FolderError, FolderLock
 
     outside = tmp_path / "outside"
     outside.write_text("theirs")
