@@ -274,7 +274,7 @@ def run_sweep(
     - `spec`: the `SweepSpec` (validated on construction; swept values checked here).
     - `out`: folder for durable results: `run.json`, finished chunks, `sweep.nc`. Without it
       everything stays in memory. The run holds the folder's lock until `sweep.nc` is
-      written; each chunk carries its identity and a checksum (`jaxchair.io._store`).
+      written; each chunk carries its identity and a checksum (`jaxchair.io`).
     - `resume`: continue a run in `out` (same spec) from its finished chunks; a chunk that
       is damaged or not this run's is recomputed, with a warning line.
     - `overwrite`: replace whatever run `out` holds (deleting only files a sweep writes).

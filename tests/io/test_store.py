@@ -1,5 +1,6 @@
-"""Durable result folders (`jaxchair.io` and the durable-run layer): damaged, foreign, hostile and contended
-folders end in the undamaged result, a one-line warning or a one-line refusal.
+"""Durable result folders (`jaxchair.io`, `jaxchair.studies._durable`): damaged, foreign,
+hostile and contended folders end in the undamaged result, a one-line warning or a
+one-line refusal.
 
 Every damaged-folder test copies one small finished sweep (6 points, chunks of 2, both
 controllers), damages it and resumes; the result must be bitwise the undamaged dataset.
