@@ -108,7 +108,7 @@ def build_spec(args: argparse.Namespace) -> Any:
     if args.controllers is not None:
         settings["controllers"] = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     if args.gains:
-        from jaxchair.io._files import gains_to_dict
+        from jaxchair.io import gains_to_dict
 
         gains = _options.load_gains_files(args.gains)
         settings["gains"] = {c: gains_to_dict(g) for c, g in gains.items()}

@@ -134,7 +134,7 @@ def build_sweep_spec(args: argparse.Namespace) -> Any:
     if args.controllers is not None:
         d["controllers"] = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     if args.gains:
-        from jaxchair.io._files import gains_to_dict
+        from jaxchair.io import gains_to_dict
 
         gains = _options.load_gains_files(args.gains)
         d["gains"] = {**d.get("gains", {}), **{c: gains_to_dict(g) for c, g in gains.items()}}

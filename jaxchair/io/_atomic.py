@@ -15,6 +15,7 @@ import contextlib
 import fcntl
 import json
 import os
+import shlex
 import shutil
 import socket
 import stat
@@ -198,8 +199,6 @@ def _busy(folder: Path, fd: int) -> FolderError:
 def _unopenable(folder: Path, exc: OSError) -> FolderError:
     """Why `folder`'s lock file cannot be opened for writing (`exc`): held by a live run
     (named), or stale, naming whoever left it and how to clear it."""
-    import shlex
-
     path = folder / LOCK_FILE
     why = exc.strerror or str(exc)
     clear = f"if no jaxchair run uses the folder, remove it (rm -r {shlex.quote(str(path))})"

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxchair._version import __version__
+
 CONVENTIONS = "CF-1.10"
 REFERENCES = (
     'A JAX simulation of the chairs of "An Approach on Velocity and Stability Control of a '
@@ -41,8 +43,6 @@ def flag_attrs(long_name: str, meanings: str) -> dict[str, Any]:
 def global_attrs(title: str, created: str, what: str) -> dict[str, str]:
     """`Conventions`, `title`, `source`, `history` (one line: `created` and `what` wrote it)
     and `references` of a file jaxchair writes."""
-    from jaxchair._version import __version__
-
     return {
         "Conventions": CONVENTIONS,
         "title": title,
@@ -54,8 +54,6 @@ def global_attrs(title: str, created: str, what: str) -> dict[str, str]:
 
 def append_history(attrs: Mapping[str, Any], created: str, what: str) -> str:
     """`attrs`'s `history` with one more line (CF: newest last)."""
-    from jaxchair._version import __version__
-
     line = f"{created} {what} (jaxchair {__version__})"
     old = str(attrs.get("history", "")).rstrip("\n")
     return f"{old}\n{line}" if old else line

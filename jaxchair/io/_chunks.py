@@ -17,6 +17,8 @@ from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import Any
 
+import jax
+import jaxlib
 import numpy as np
 
 from jaxchair._version import __version__
@@ -64,11 +66,6 @@ def chunk_identity(
 
     The jaxchair, JAX and jaxlib versions are added: other code, other bits.
     """
-    # JAX only here: the lock and folder code (and the child that holds a lock in the
-    # tests) import this module without paying for JAX.
-    import jax
-    import jaxlib
-
     return {
         "format": FORMAT_VERSION,
         "run": run,

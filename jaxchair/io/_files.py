@@ -10,6 +10,7 @@ import json
 import math
 import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -17,8 +18,10 @@ import numpy as np
 
 from jaxchair._pytree import as_dict
 from jaxchair._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
-from jaxchair.control import Controller
+from jaxchair.control import Controller, get_controller
 from jaxchair.io._atomic import TargetError, atomic_path, target_kind
+from jaxchair.io._cf import encode, flag_attrs, global_attrs
+from jaxchair.io._space import named_write_errors
 
 
 def to_jsonable(value: Any) -> Any:
@@ -107,8 +110,6 @@ def parse_gains_document(data: Any) -> tuple[Controller, Any]:
     Strict: a table with exactly those keys, gains that are numbers (not booleans or
     strings) and names the controller knows. Missing gains take the paper's values.
     """
-    from jaxchair.control import get_controller
-
     data = table("gains document", data, known=("controller", "gains"))
     for key in ("controller", "gains"):
         if key not in data:
@@ -185,11 +186,7 @@ def trajectory_dataset(trajectory: dict, final_state: Any, info: dict[str, str])
     variables `final_theta_b`, `final_dtheta_b`, ...; `info` (model, controller, run) as
     global attributes. The values are the trajectory's own arrays, not recomputed.
     """
-    import time
-
-    import xarray as xr
-
-    from jaxchair.io._cf import flag_attrs, global_attrs
+    import xarray as xr  # heavy, and needed only when a trajectory is written
 
     arrays = {k: np.asarray(v) for k, v in trajectory.items()}
     t = arrays.pop("t")
@@ -248,9 +245,6 @@ def save_trajectory_netcdf(
 ) -> None:
     """Write a recorded trajectory as CF-1.10 NetCDF-4 (`trajectory_dataset`), atomically:
     for readers outside Python (MATLAB's `ncread`, Julia's NCDatasets)."""
-    from jaxchair.io._cf import encode
-    from jaxchair.io._space import named_write_errors
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     ds, encoding = encode(trajectory_dataset(trajectory, final_state, info))

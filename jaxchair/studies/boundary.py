@@ -333,7 +333,7 @@ def _bisect(
     verdict: str,
 ) -> Transitions:
     """One controller's transitions: the coarse sweep's brackets, bisected in batches."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # only searches that bisect pay for it
 
     inside = (
         coarse[verdict]

@@ -27,9 +27,9 @@ from jaxchair._validate import (
     table,
 )
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.io._files import read_document
-from jaxchair.physics._params import PARAM_NAMES, PARAM_UNITS, TABLE_2
-from jaxchair.sim._config import SimConfig
+from jaxchair.io import read_document
+from jaxchair.physics import PARAM_NAMES, PARAM_UNITS, TABLE_2
+from jaxchair.sim import SimConfig
 from jaxchair.sim._realism import (
     ACTUATOR_NAMES,
     NOISE_NAMES,

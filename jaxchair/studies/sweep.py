@@ -39,7 +39,7 @@ from jaxchair.io import (
     save_dataset,
     sweep_dataset,
 )
-from jaxchair.physics._params import PARAM_NAMES, TABLE_2
+from jaxchair.physics import PARAM_NAMES, TABLE_2
 from jaxchair.plotting import SWEEP_FIGURE_FILES, SWEEP_METRIC_MAPS
 from jaxchair.sim._realism import PUSH_NAMES, check_realism
 from jaxchair.studies import _durable
