@@ -489,6 +489,12 @@ def slow(self, *args, **kwargs):
     time.sleep(0.3)  # long enough for the second writer to try while this one holds the lock
     return run(self, *args, **kwargs)
 sweep.Engine.run = slow
+stream = sweep.Engine.stream
+def slow_stream(self, *args, **kwargs):  # early exit computes chunks here, not in `run`
+    for finished in stream(self, *args, **kwargs):
+        time.sleep(0.3)
+        yield finished
+sweep.Engine.stream = slow_stream
 from jaxchair.cli import main
 sys.exit(main(sys.argv[1:]))
 """
