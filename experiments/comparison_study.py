@@ -179,7 +179,7 @@ def row_metrics(ds: Any, condition: str) -> dict[str, Any]:
     import numpy as np
 
     import jaxchair as jc
-    from jaxchair.studies.tune_job import heldout_fraction
+    from jaxchair.studies.tune import heldout_fraction
 
     ds = ds.isel(controller=0)
     balanced = np.asarray(ds["balanced"]).astype(bool)

@@ -43,7 +43,7 @@ def measure(batch: int, T: float, checkpoint_every: int | None) -> dict:
             model, controller, scenario, gains, jc.TuneObjective(), config, checkpoint_every
         )[0]
 
-    draw = tune_lib._batch_sampler(model, box, batch, jc.TABLE_2, jnp.float64)
+    draw = tune_lib.batch_sampler(model, box, batch, jc.TABLE_2, jnp.float64)
     scenarios = draw(jax.random.PRNGKey(0))
     fn = jax.jit(
         jc.studies.tune.batch_value_and_grad(cost, jc.studies.tune.mean_risk(), scenario_clip=3.0)

@@ -26,8 +26,7 @@ def main() -> None:
     import jaxchair as jc
     from jaxchair.runtime import enable_compilation_cache
     from jaxchair.studies.sweep import run_sweep
-    from jaxchair.studies.tune import TuneObjective
-    from jaxchair.studies.tune_job import heldout_fraction
+    from jaxchair.studies.tune import TuneObjective, heldout_fraction
 
     enable_compilation_cache()
     table: dict[str, dict[str, dict]] = {}

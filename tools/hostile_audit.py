@@ -644,7 +644,7 @@ jax.config.update("jax_enable_x64", True)
 import jaxchair as jc
 from jaxchair import *
 from jaxchair.sim import metrics_to_python
-from jaxchair.studies.tune_job import TuneJob
+from jaxchair.studies.tune import TuneJob
 """
 
 

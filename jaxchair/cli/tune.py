@@ -141,8 +141,7 @@ def _add_optimiser_options(p: argparse.ArgumentParser) -> None:
 def build_tune_job(args: argparse.Namespace) -> Any:
     """The `TuneJob` a `jaxchair tune` command line asks for (validated)."""
     from jaxchair.sim import SimConfig
-    from jaxchair.studies.tune import ScenarioBox, TuneSettings
-    from jaxchair.studies.tune_job import TuneJob
+    from jaxchair.studies.tune import ScenarioBox, TuneJob, TuneSettings
 
     config = _options.config_values(args)
     objective = _objective(args, config.pop("theta_p_max", None))
@@ -202,8 +201,9 @@ def _objective(args: argparse.Namespace, theta_p_max: float | None) -> Any:
     return TuneObjective(**weights, verdict=args.verdict)
 
 
-def _realism(args: argparse.Namespace, objective: Any) -> dict[str, float]:
-    """`ScenarioBox.realism`: the realism flags; `--saturate` clips at the judged limits."""
+def _realism(args: argparse.Namespace, objective: Any) -> dict[str, Any]:
+    """`ScenarioBox.realism` as its table of names (`realism_table`): the realism flags, a
+    push flag's `LOW:HIGH` a range; `--saturate` clips at the judged limits."""
     realism = _options.realism_values(args)
     if args.saturate:
         for name in LIMIT_FLAGS:
@@ -213,7 +213,7 @@ def _realism(args: argparse.Namespace, objective: Any) -> dict[str, float]:
 
 def _start_gains(args: argparse.Namespace) -> dict[str, float] | None:
     from jaxchair.control import get_controller
-    from jaxchair.io._files import gains_to_dict
+    from jaxchair.io import gains_to_dict
 
     gains = _options.one_gains_file(args.gains, get_controller(args.controller))
     start = gains_to_dict(gains) if gains is not None else {}
@@ -232,7 +232,7 @@ def _heldout(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     from jaxchair.runtime import use_cpu_cores
-    from jaxchair.studies.tune_job import check_out_folder, check_tune_memory, run_tune_job
+    from jaxchair.studies.tune import check_out_folder, check_tune_memory, run_tune_job
 
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")

@@ -5,8 +5,8 @@
 - `jaxchair.studies.spec`: what a sweep computes (`SweepSpec`, `GridAxis`, `RandomAxis`).
 - `jaxchair.studies.sweep`: `run_sweep`, durable and resumable; datasets in and out.
 - `jaxchair.studies.boundary`: the stability boundary by bisection (`find_boundary`).
-- `jaxchair.studies.tune`, `jaxchair.studies.tune_job`: gain refinement by gradients
-  through the simulation, or CMA-ES.
+- `jaxchair.studies.tune`: gain refinement by gradients through the simulation, or
+  CMA-ES, and the `jaxchair tune` job (a package, one concern per module).
 - `jaxchair.studies.sensitivity`: Sobol' indices over input ranges (SALib on the sweep
   engine; `jc.sensitivity(ranges, ...)`).
 - `jaxchair.studies.reproduce`: the paper's Section 5 and its claims.
@@ -22,7 +22,6 @@ from jaxchair.studies import (
     spec,
     sweep,
     tune,
-    tune_job,
     variants,
 )
 
@@ -35,6 +34,5 @@ __all__ = [
     "spec",
     "sweep",
     "tune",
-    "tune_job",
     "variants",
 ]

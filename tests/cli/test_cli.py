@@ -415,7 +415,8 @@ def test_tune_clips_with_the_realism_flags_and_judges_with_the_limit_flags(extra
     from jaxchair.cli.tune import build_tune_job
 
     job = build_tune_job(build_parser().parse_args(["tune", *extra]))
-    assert {k: v for k, v in job.box.realism.items() if not k.startswith("noise")} == realism
+    magnitudes = job.box.realism.magnitudes
+    assert {k: v for k, v in magnitudes.items() if not k.startswith("noise")} == realism
     assert (job.objective.tau_w_max, job.objective.tau_p_max) == limits
 
 

@@ -337,3 +337,66 @@ def test_ramps_and_push_ranges_reach_every_training_scenario():
         tune_lib.ScenarioBox(realism={"push_force": 10.0, "push_duration": (-1.0, 1.0)})
     with pytest.raises(ValueError, match="slope"):
         tune_lib.ScenarioBox(params={"slope": (-2.0, 0.1)})
+
+
+def test_the_box_realism_is_a_realism_with_push_ranges():
+    """A box's realism is a `Realism` (the ranged push names at their midpoints) plus
+    `realism_ranges`; the table form of job.json and the command line reads into the same
+    box, and `to_dict` writes that table back."""
+    table = {"tau_w_max": 80.0, "push_force": (-20.0, 60.0), "push_duration": 0.05}
+    box = tune_lib.ScenarioBox(realism=table)
+    typed = tune_lib.ScenarioBox(
+        realism=jc.Realism(tau_w_max=80.0, push_duration=0.05),
+        realism_ranges={"push_force": (-20.0, 60.0)},
+    )
+    assert box == typed and isinstance(box.realism, jc.Realism)
+    assert box.realism.push_force == 20.0 and box.realism_ranges == {"push_force": (-20.0, 60.0)}
+    assert box.has_actuators and box.has_push and not box.has_noise
+    assert box.to_dict()["realism"] == table
+    assert tune_lib.ScenarioBox(realism=box.to_dict()["realism"]) == box
+    # Centred on zero, the push is still drawn (and compiled in).
+    assert tune_lib.ScenarioBox(realism={"push_force": (-5.0, 5.0), "push_duration": 0.05}).has_push
+    with pytest.raises(ValueError, match="one push pulse"):
+        tune_lib.ScenarioBox(realism=jc.Realism(push_force=(1.0, 2.0), push_duration=(0.1, 0.1)))
+    with pytest.raises(ValueError, match="motor_reaction"):
+        tune_lib.ScenarioBox(realism=jc.Realism(motor_reaction=True))
+    with pytest.raises(ValueError, match="only the push"):
+        tune_lib.ScenarioBox(realism_ranges={"motor_lag": (0.0, 0.1)})
+
+
+def test_an_invalid_scenario_costs_nan_and_is_dropped():
+    """A traced scenario that is not a physical chair (a negative body mass) is not
+    rewarded: its cost is NaN and its metrics say `invalid_input` (never balanced), so a
+    batch drops it (no gradient) and the valid scenario's cost and gradient are its own."""
+    model, controller = jc.pendulum(), jc.qsmc()
+    config = jc.SimConfig(T=0.05)
+    names = controller.gain_names
+    inputs = {
+        "theta_b0": jnp.asarray([0.1, 0.1]),
+        "omega_d": jnp.asarray([10.0, 10.0]),
+        "delta_m_b": jnp.asarray([0.0, -1000.0]),
+    }
+    scenarios = tune_lib.scenarios_from_inputs(model, inputs, dtype=jnp.float64)
+
+    def cost(log_values, scenario):
+        gains = tune_lib.gains_from_log(controller, controller.default_gains, names, log_values)
+        return tune_lib.scenario_cost(model, controller, scenario, gains, config=config)
+
+    x = tune_lib.log_gains(controller, controller.default_gains, names)
+    costs, metrics = jax.jit(jax.vmap(cost, in_axes=(None, 0)))(x, scenarios)
+    assert np.isfinite(costs[0]) and np.isnan(costs[1])
+    np.testing.assert_array_equal(metrics.invalid_input, [False, True])
+    assert not bool(metrics.balanced[1]) and not bool(metrics.tracking[1])
+    out = jax.jit(tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk()))(
+        x, scenarios
+    )
+    assert int(out.n_dropped) == 1 and np.all(np.isfinite(out.grad))
+    first = jax.tree_util.tree_map(lambda a: a[:1], scenarios)
+    alone = jax.jit(
+        tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk())
+    )(x, first)
+    # The dropped one takes the worst finite cost and no gradient: the mean's weight 1/2
+    # (to rounding: a batch of one compiles to another program).
+    np.testing.assert_allclose(out.costs[0], alone.costs[0], rtol=1e-12)
+    np.testing.assert_allclose(out.value, alone.value, rtol=1e-12)
+    np.testing.assert_allclose(out.grad, 0.5 * alone.grad, rtol=1e-10, atol=1e-14)

@@ -21,7 +21,8 @@ from jaxchair.io._files import write_json
 from jaxchair.runtime import enable_compilation_cache
 from jaxchair.sim._metrics import TRACKING_ABS, TRACKING_REL
 from jaxchair.studies import tune as tune_lib
-from jaxchair.studies.tune_job import _read_checkpoint, job_difference
+from jaxchair.studies.tune import job_difference
+from jaxchair.studies.tune._folder import _load_checkpoint, _read_checkpoint, _Run, _save_checkpoint
 from tests.studies.test_sweep import cli, kill_when
 
 BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
@@ -106,6 +107,39 @@ def test_resume_is_refused_for_other_arguments_or_nothing(tmp_path, capsys, no_c
     assert "settings.steps (stored 12, now 7)" in err
     assert "objective.verdict" in refused("--resume", "--verdict", "balanced")
     assert "objective.w_energy" in refused("--resume", "--weight", "w_energy=0.5")
+
+
+def test_a_folder_whose_realism_names_ideal_values_still_resumes(tmp_path, capsys, no_compute):
+    """A job.json whose box realism gives an option at its ideal value (`--motor-lag 0`:
+    no lag) or a range as a list reads as this version's table: --resume accepts it, and
+    the checkpoints keep the stored document's fingerprint."""
+    from jaxchair.cli.tune import build_tune_job
+    from jaxchair.io._store import fingerprint
+
+    out = tmp_path / "run"
+    out.mkdir()
+    extra = ["--motor-lag", "0", "--push-force", "0:50", "--push-start", "0.02"]
+    extra += ["--push-duration", "0.02"]
+    args = cli_module.build_parser().parse_args([*TINY, *extra, "--out", str(out)])
+    job = build_tune_job(args)
+    doc = job.to_dict()
+    assert doc["box"]["realism"] == {
+        "push_start": 0.02,
+        "push_duration": 0.02,
+        "push_force": [0.0, 50.0],
+    }
+    assert job.box.realism.push_force == 25.0 and not job.box.has_actuators
+    stored = json.loads(json.dumps(doc))
+    stored["box"]["realism"] = {"motor_lag": 0.0, **stored["box"]["realism"]}
+    write_json(out / "job.json", stored)
+    assert tune_lib.canonical_job(stored) == doc
+    tune_lib.check_out_folder(out, job, overwrite=False, resume=True)  # no refusal
+    assert tune_lib.job_fingerprint(out, job, resume=True) == fingerprint(stored)
+    assert tune_lib.job_fingerprint(out, job, resume=False) == fingerprint(doc)
+    stored["box"]["realism"]["motor_lag"] = 0.01  # a real difference is still named
+    write_json(out / "job.json", stored)
+    assert main([*TINY, *extra, "--out", str(out), "--resume"]) == 2
+    assert "box.realism.motor_lag (absent from this job)" in capsys.readouterr().err
 
 
 # -- resume equals the uninterrupted search ------------------------------------------------
@@ -216,12 +250,11 @@ def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_r
     tmp_path, capsys
 ):
     from jaxchair.io._store import FolderError
-    from jaxchair.studies import tune_job
 
-    job = tune_job.TuneJob(baseline="none", heldout=(0, 0))
+    job = tune_lib.TuneJob(baseline="none", heldout=(0, 0))
 
     def run_of(job, resume=True):
-        return tune_job._Run(job, tmp_path, None, None, None, {}, lambda msg: None, resume)
+        return _Run(job, tmp_path, None, None, None, {}, lambda msg: None, resume)
 
     state = tune_lib.SearchState(
         history=[{"step": 0, "val_objective": float("nan")}],
@@ -229,16 +262,16 @@ def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_r
         stale=0,
         arrays={"params": np.arange(3.0), "opt_000": np.int32(1)},
     )
-    tune_job._save_checkpoint(run_of(job), "")(state)
-    loaded = tune_job._load_checkpoint(run_of(job), "")
+    _save_checkpoint(run_of(job), "")(state)
+    loaded = _load_checkpoint(run_of(job), "")
     assert np.isnan(loaded.history[0]["val_objective"])  # NaN comes back as NaN
     assert loaded.best == 0 and loaded.arrays["opt_000"].dtype == np.int32
     np.testing.assert_array_equal(loaded.arrays["params"], state.arrays["params"])
-    assert tune_job._load_checkpoint(run_of(job, resume=False), "") is None
+    assert _load_checkpoint(run_of(job, resume=False), "") is None
     capsys.readouterr()
     # Another job's checkpoint: that search starts again, said in one warning line.
-    other = tune_job.TuneJob(baseline="none", heldout=(0, 0), risk="cvar:0.5")
-    assert tune_job._load_checkpoint(run_of(other), "") is None
+    other = tune_lib.TuneJob(baseline="none", heldout=(0, 0), risk="cvar:0.5")
+    assert _load_checkpoint(run_of(other), "") is None
     assert "its job is" in capsys.readouterr().err
     # Another device count: refused, since the batch would sum in another order.
     path = tmp_path / "checkpoint.npz"
@@ -256,10 +289,10 @@ def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_r
     with open(path, "wb") as fh:
         np.savez(fh, **arrays)
     with pytest.raises(FolderError, match="--host-devices"):
-        tune_job._load_checkpoint(run_of(job), "")
+        _load_checkpoint(run_of(job), "")
     # A flipped bit in the log-gains: damaged, a warning, and the search starts again.
     damaged = bytearray(good)
     damaged[good.index(np.arange(3.0).tobytes()) + 9] ^= 0x01
     path.write_bytes(bytes(damaged))
-    assert tune_job._load_checkpoint(run_of(job), "") is None
+    assert _load_checkpoint(run_of(job), "") is None
     assert "is damaged" in capsys.readouterr().err

@@ -1,0 +1,182 @@
+"""The gradient search: `tune` refines gains by an optimizer step (optax, Adam by default)
+on the batch gradient through the simulator, on fresh scenarios each step.
+
+A controller whose law is not differentiable (HSMC's sign) is trained through a smooth
+stand-in that the caller names (`train_controller`); validation and every reported number
+use the exact law.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from jaxchair.control import Controller
+from jaxchair.physics import TABLE_2, Model, PhysicalParams
+from jaxchair.sim import Scenario, SimConfig
+from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
+from jaxchair.studies.tune._gains import (
+    batch_value_and_grad,
+    default_optimizer,
+    gains_from_log,
+    log_gains,
+)
+from jaxchair.studies.tune._objective import TuneObjective, scenario_cost
+from jaxchair.studies.tune._search import (
+    ResumeError,
+    SearchState,
+    TuneResult,
+    TuneSettings,
+    _progress,
+    _run_search,
+    _Search,
+    _Steps,
+)
+
+
+def tune(
+    model: Model,
+    controller: Controller,
+    *,
+    box: ScenarioBox = ScenarioBox(),  # noqa: B008 - frozen dataclasses: safe defaults
+    objective: TuneObjective = TuneObjective(),  # noqa: B008
+    risk: Callable[[Array], Array] | None = None,
+    settings: TuneSettings = TuneSettings(),  # noqa: B008
+    optimizer: Any = None,
+    gains: Any = None,
+    names: tuple[str, ...] | None = None,
+    train_controller: Controller | None = None,
+    config: SimConfig = SimConfig(),
+    train_config: SimConfig | None = None,
+    nominal: PhysicalParams = TABLE_2,
+    dtype: Any = None,
+    progress: bool = False,
+    on_record: Callable[[dict, dict | None], None] | None = None,
+    resume: SearchState | None = None,
+    on_checkpoint: Callable[[SearchState], None] | None = None,
+) -> TuneResult:
+    """Refine `controller`'s gains by gradient descent through the simulator.
+
+    Arguments:
+    - `model`, `controller`: the plant and the exact law every validation uses.
+    - `box`: the scenario distribution; each step draws `settings.batch` fresh scenarios.
+    - `objective`, `risk`: the per-scenario cost and its aggregate (default `mean_risk()`).
+    - `settings`: steps, batch sizes, validation cadence, early stopping, seed.
+    - `optimizer`: an optax `GradientTransformation` on log-gains (default
+      `default_optimizer(steps=settings.steps)`: clipped Adam, cosine schedule).
+    - `gains`: the starting gains (default the paper's); `names`: those to tune (default all).
+    - `train_controller`: the law differentiated (default `controller`); for HSMC pass
+      `hsmc(switching=smooth_sign(w))`. It must take the same gains.
+    - `config`: horizon and step of validation (and of training unless `train_config`).
+    - `train_config`: a cheaper training horizon, e.g. `SimConfig(T=10)`; validation keeps
+      `config`, so what is reported is never judged on the shorter horizon.
+    - `nominal`, `dtype`: the controller's model parameters, float type.
+    - `progress`: a tqdm bar on stderr.
+    - `on_record(record, best)`: called after each step (e.g. to save the history).
+    - `on_checkpoint(state)`: called after each step with the `SearchState` (log-gains,
+      optimizer state, history) that `resume=` continues from: a search resumed with the
+      same arguments gives the gains and history (but `seconds`) of one never interrupted.
+    """
+    started = time.perf_counter()
+    s = _Search.of(
+        model,
+        controller,
+        box,
+        objective,
+        risk,
+        settings,
+        gains,
+        names,
+        config,
+        train_config,
+        nominal,
+        dtype,
+    )
+    train_controller = controller if train_controller is None else train_controller
+    if train_controller.gains_type is not controller.gains_type:
+        raise ValueError("train_controller must take the same gains type as controller")
+    optimizer = default_optimizer(steps=settings.steps) if optimizer is None else optimizer
+    steps = _gradient_steps(s, train_controller, optimizer)
+    bar = _progress(settings.steps, progress, f"tune {controller.name}")
+    return _run_search(
+        s,
+        steps,
+        bar=bar,
+        on_record=on_record,
+        started=started,
+        resume=resume,
+        on_checkpoint=on_checkpoint,
+    )
+
+
+def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) -> _Steps:
+    """`tune`'s moves: one optimizer step on the batch gradient of the law trained through,
+    on fresh scenarios each step."""
+
+    def cost(log_values: Array, scenario: Scenario):
+        g = gains_from_log(s.controller, s.gains, s.names, log_values)
+        c, _ = scenario_cost(
+            s.model,
+            train_controller,
+            scenario,
+            g,
+            s.objective,
+            s.train_config,
+            s.settings.checkpoint_every,
+        )
+        return c
+
+    value_and_grad = jax.jit(batch_value_and_grad(cost, s.risk, s.settings.scenario_clip))
+
+    draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype)
+
+    validate = s.validator()
+    state = {"params": log_gains(s.controller, s.gains, s.names).astype(s.dtype)}
+    state["opt"] = optimizer.init(state["params"])
+    train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 0)
+
+    def advance(step: int) -> dict[str, Any]:
+        out = value_and_grad(state["params"], draw(jax.random.fold_in(train_key, step)))
+        updates, state["opt"] = optimizer.update(out.grad, state["opt"], state["params"])
+        state["params"] = state["params"] + updates
+        return {
+            "objective": float(out.value),
+            "dropped": int(out.n_dropped),
+            "grad_norm": float(jnp.linalg.norm(out.grad)),
+        }
+
+    def snapshot() -> dict[str, np.ndarray]:
+        leaves = jax.tree_util.tree_leaves(state["opt"])
+        return {"params": np.asarray(state["params"])} | {
+            f"opt_{k:03d}": np.asarray(leaf) for k, leaf in enumerate(leaves)
+        }
+
+    def restore(arrays: dict[str, np.ndarray], done: int) -> None:
+        leaves, treedef = jax.tree_util.tree_flatten(state["opt"])
+        names = ["params", *(f"opt_{k:03d}" for k in range(len(leaves)))]
+        if sorted(arrays) != sorted(names):
+            raise ResumeError("the stored optimizer state is not this optimizer's")
+        for name, like in zip(names, [state["params"], *leaves], strict=True):
+            a = arrays[name]
+            if a.shape != like.shape or a.dtype != like.dtype:
+                raise ResumeError(f"the stored {name} is {a.dtype}{list(a.shape)}")
+        state["params"] = jnp.asarray(arrays["params"])
+        stored = [jnp.asarray(arrays[n]) for n in names[1:]]
+        state["opt"] = jax.tree_util.tree_unflatten(treedef, stored)
+
+    steps_per_iteration = s.settings.batch * s.train_config.n_steps
+    return _Steps(
+        s.settings.steps,
+        steps_per_iteration,
+        lambda: state["params"],
+        advance,
+        validate,
+        snapshot,
+        restore,
+    )
