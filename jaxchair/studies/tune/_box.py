@@ -6,7 +6,9 @@ function that turns its samples into scenarios.
   (`realism_ranges`).
 - `sample_box`: a batch of input columns, drawn with an explicit `jax.random` key.
 - `scenarios_from_inputs`: input columns + the box's realism -> the batch of scenarios and
-  the realism stages compiled into them. It is the only place tune builds scenarios.
+  the realism stages compiled into them. It is the only place tune builds scenarios
+  (`batch_sampler` draws and builds a batch, jitted; `central_objects` gives the check
+  run its stages from the same code).
 """
 
 from __future__ import annotations
@@ -46,18 +48,18 @@ def realism_table(
     (lists in JSON) as ranges, in the order given (`sample_box` draws them in that order).
 
     Arguments:
-    - `table`: names of `REALISM_FIELDS` -> a number, or for a push name `(low, high)`.
+    - `table`: names of `REALISM_FIELDS` (and `noise_seed`) -> a number, or for a push
+      name `(low, high)`.
     """
     if not isinstance(table, Mapping):
         raise ValueError(
             f"ScenarioBox.realism: expected a Realism or a table of option names, got "
             f"{type(table).__name__}"
         )
-    unknown = sorted(set(table) - set(REALISM_FIELDS))
+    known = [*REALISM_FIELDS, "noise_seed"]
+    unknown = sorted(set(table) - set(known))
     if unknown:
-        raise ValueError(
-            f"ScenarioBox.realism: unknown option(s) {unknown}; known: {list(REALISM_FIELDS)}"
-        )
+        raise ValueError(f"ScenarioBox.realism: unknown option(s) {unknown}; known: {known}")
     ranged = {k: v for k, v in table.items() if isinstance(v, (tuple, list))}
     if set(ranged) - set(PUSH_NAMES):
         raise ValueError(
