@@ -387,6 +387,11 @@ def test_an_invalid_scenario_costs_nan_and_is_dropped():
     assert np.isfinite(costs[0]) and np.isnan(costs[1])
     np.testing.assert_array_equal(metrics.invalid_input, [False, True])
     assert not bool(metrics.balanced[1]) and not bool(metrics.tracking[1])
+    # The searches judge the inputs in a program of their own, with the same verdict.
+    valid = jax.jit(tune_lib.batch_validity(controller, config))(
+        controller.default_gains, scenarios
+    )
+    np.testing.assert_array_equal(valid, [True, False])
     out = jax.jit(tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk()))(
         x, scenarios
     )

@@ -61,6 +61,7 @@ from jaxchair.studies.tune._job import TuneJob, check_tune_memory, heldout_fract
 from jaxchair.studies.tune._objective import (
     TUNE_VERDICTS,
     TuneObjective,
+    batch_validity,
     evaluate_fn,
     peak_torque_cost,
     running_cost,
@@ -96,6 +97,7 @@ __all__ = [
     "TuneResult",
     "TuneSettings",
     "batch_sampler",
+    "batch_validity",
     "batch_value_and_grad",
     "canonical_job",
     "central_objects",

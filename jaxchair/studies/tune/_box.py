@@ -93,8 +93,10 @@ class ScenarioBox:
     - `realism`: the realism every scenario runs with, a `Realism`: torque saturation
       (`tau_w_max`, `tau_p_max`), `motor_lag`, measurement noise (`noise_theta_b` …,
       drawn afresh for every scenario of every batch, from `noise_seed`), one push pulse;
-      default the paper's ideal chair. A table of option names is read by `realism_table`
-      (`{"tau_w_max": 150.0, "push_force": (0.0, 300.0)}`: a push name may be a range).
+      default the paper's ideal chair; an option at its ideal value (no limit, no lag, no
+      noise) is not compiled in, as in a sweep. A table of option names is read by
+      `realism_table` (`{"tau_w_max": 150.0, "push_force": (0.0, 300.0)}`: a push name
+      may be a range).
       The model's options are not the box's: `motor_reaction` is `get_model`'s, plant
       changes are `params`.
     - `realism_ranges`: push names (`push_force`, `push_start`, `push_duration`) ->

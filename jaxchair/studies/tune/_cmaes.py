@@ -19,7 +19,7 @@ from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
 from jaxchair.studies.tune._gains import gains_from_log, log_gains
-from jaxchair.studies.tune._objective import TuneObjective, scenario_cost
+from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -172,10 +172,18 @@ def _generation(
                 s.objective,
                 s.train_config,
                 s.settings.checkpoint_every,
+                check_inputs=False,  # judged apart (`batch_validity`): the same bits when valid
             )[0]
         )(scenarios)
 
     population_costs = jax.jit(jax.vmap(candidate_costs, in_axes=(0, None)))
+    valid_fn = batch_validity(s.controller, s.train_config)
+    population_valid = jax.jit(
+        jax.vmap(
+            lambda x, sc: valid_fn(gains_from_log(s.controller, s.gains, s.names, x), sc),
+            in_axes=(0, None),
+        )
+    )
 
     draw = batch_sampler(s.model, s.box, per_candidate, s.nominal, s.dtype)
 
@@ -184,7 +192,10 @@ def _generation(
     def advance(generation: int) -> dict[str, Any]:
         candidates = es.ask()
         scenarios = draw(jax.random.fold_in(train_key, generation))
-        costs = np.asarray(population_costs(jnp.asarray(np.stack(candidates), s.dtype), scenarios))
+        x = jnp.asarray(np.stack(candidates), s.dtype)
+        costs = np.asarray(population_costs(x, scenarios))
+        # An invalid scenario (`scenario_cost`) costs NaN: the worst, as a non-finite one.
+        costs = np.where(np.asarray(population_valid(x, scenarios)), costs, np.nan)
         finite = np.isfinite(costs)
         worst = np.max(costs[finite]) if finite.any() else 0.0
         values = [

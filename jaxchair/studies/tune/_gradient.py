@@ -27,7 +27,7 @@ from jaxchair.studies.tune._gains import (
     gains_from_log,
     log_gains,
 )
-from jaxchair.studies.tune._objective import TuneObjective, scenario_cost
+from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -129,10 +129,26 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
             s.objective,
             s.train_config,
             s.settings.checkpoint_every,
+            check_inputs=False,  # judged apart (`batch_validity`): the same bits when valid
         )
         return c
 
     value_and_grad = jax.jit(batch_value_and_grad(cost, s.risk, s.settings.scenario_clip))
+    valid_fn = batch_validity(s.controller, s.train_config)
+    validity = jax.jit(
+        lambda x, sc: valid_fn(gains_from_log(s.controller, s.gains, s.names, x), sc)
+    )
+    masked: list[Callable] = []  # compiled only for a batch that holds an invalid scenario
+
+    def masked_value_and_grad(log_values: Array, scenarios: Scenario, valid: Array) -> Any:
+        if not masked:
+
+            def checked(x: Array, pair: tuple[Scenario, Array]) -> Array:
+                return jnp.where(pair[1], cost(x, pair[0]), jnp.nan)
+
+            risk, clip = s.risk, s.settings.scenario_clip
+            masked.append(jax.jit(batch_value_and_grad(checked, risk, clip)))
+        return masked[0](log_values, (scenarios, valid))
 
     draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype)
 
@@ -142,7 +158,12 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
     train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 0)
 
     def advance(step: int) -> dict[str, Any]:
-        out = value_and_grad(state["params"], draw(jax.random.fold_in(train_key, step)))
+        scenarios = draw(jax.random.fold_in(train_key, step))
+        valid = validity(state["params"], scenarios)
+        if bool(jnp.all(valid)):
+            out = value_and_grad(state["params"], scenarios)
+        else:  # an invalid scenario is dropped, as a non-finite one is
+            out = masked_value_and_grad(state["params"], scenarios, valid)
         updates, state["opt"] = optimizer.update(out.grad, state["opt"], state["params"])
         state["params"] = state["params"] + updates
         return {

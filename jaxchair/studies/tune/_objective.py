@@ -157,6 +157,7 @@ def scenario_cost(
     objective: TuneObjective = TuneObjective(),
     config: SimConfig = SimConfig(),
     checkpoint_every: int | None = None,
+    check_inputs: bool = True,
 ) -> tuple[Array, Metrics]:
     """One run's cost under `objective` and its SPEC metrics (pure, differentiable in `gains`).
 
@@ -165,6 +166,8 @@ def scenario_cost(
     - `objective`: the cost's weights and limits.
     - `checkpoint_every`: steps per `jax.checkpoint` segment (default ≈ √N): reverse mode
       stores one carry per segment and recomputes a segment's steps while going back.
+    - `check_inputs`: judge the inputs here (below); False leaves that to the caller
+      (`batch_validity`), and `invalid_input` false.
 
     Returns `(cost, metrics)`; differentiate with `has_aux=True`. Where the inputs (traced
     under `jit` / `vmap`, so not refused up front) are not a physical chair
@@ -202,12 +205,30 @@ def scenario_cost(
     if objective.verdict == "tracking":  # a Python branch: balanced's graph is unchanged
         cost = cost + tracking_cost(final.dq[1] - omega_d, omega_d, objective)
     cost = cost + peak_torque_cost(raw, objective)
+    if not check_inputs:
+        return cost, raw
     # A run whose traced inputs are not a physical chair earns nothing: its cost is NaN, so a
     # batch drops it (counted, no gradient, the worst finite cost in the risk) and it is
     # never balanced (its metrics are voided, as `simulate`'s are).
     invalid = ~input_validity(controller, scenario, gains, config)
-    metrics = void_invalid(raw, invalid)
-    return jnp.where(invalid, jnp.nan, cost), metrics
+    return jnp.where(invalid, jnp.nan, cost), void_invalid(raw, invalid)
+
+
+def batch_validity(controller: Controller, config: SimConfig = SimConfig()) -> Callable:
+    """`(gains, scenarios) -> valid (n,)`: `input_validity` of each scenario of a batch with
+    `gains` (not jitted). The searches judge inputs in this program of its own and cost the
+    runs with `check_inputs=False`: in one program with the run, the check changes how XLA
+    compiles the cost, and a valid run's cost by a rounding.
+
+    Arguments:
+    - `controller`: its gains' rules; `config`: the step `dt` (the pushes' rule).
+    """
+
+    def one(gains: Any, scenario: Scenario) -> Array:
+        gains = cast_floats(gains, scenario.initial.q.dtype)
+        return input_validity(controller, scenario, gains, config)
+
+    return jax.vmap(one, in_axes=(None, 0))
 
 
 def tracking_cost(speed_error: Array, omega_d: Array, objective: TuneObjective) -> Array:
@@ -267,11 +288,15 @@ def evaluate_fn(
     controller: Controller,
     objective: TuneObjective = TuneObjective(),
     config: SimConfig = SimConfig(),
+    check_inputs: bool = True,
 ) -> Callable[[Any, Scenario], tuple[Array, Metrics, Array]]:
-    """`(gains, scenarios) -> (costs, metrics, within_limits)` over a batch (not jitted)."""
+    """`(gains, scenarios) -> (costs, metrics, within_limits)` over a batch (not jitted);
+    `check_inputs` as in `scenario_cost`."""
 
     def one(gains: Any, scenario: Scenario):
-        cost, metrics = scenario_cost(model, controller, scenario, gains, objective, config)
+        cost, metrics = scenario_cost(
+            model, controller, scenario, gains, objective, config, check_inputs=check_inputs
+        )
         return cost, metrics, within_limits(metrics, objective)
 
     return jax.vmap(one, in_axes=(None, 0))

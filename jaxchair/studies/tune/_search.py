@@ -26,7 +26,12 @@ from jaxchair.physics import Model, PhysicalParams
 from jaxchair.sim import SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
 from jaxchair.studies.tune._gains import gains_from_log
-from jaxchair.studies.tune._objective import TuneObjective, evaluate_fn, within_torque_limits
+from jaxchair.studies.tune._objective import (
+    TuneObjective,
+    batch_validity,
+    evaluate_fn,
+    within_torque_limits,
+)
 from jaxchair.studies.tune._risk import mean_risk
 
 
@@ -97,14 +102,19 @@ class _Validator:
         draw = batch_sampler(model, box, settings.validation, nominal, dtype)
         self.scenarios = draw(key)
         self.objective = objective
-        self.run = jax.jit(evaluate_fn(model, controller, objective, config))
+        self.run = jax.jit(evaluate_fn(model, controller, objective, config, check_inputs=False))
+        self.valid = jax.jit(batch_validity(controller, config))
 
     def __call__(self, gains: Any, risk: Callable[[Array], Array]) -> dict[str, float]:
         costs, metrics, _ = self.run(gains, self.scenarios)
-        finite = np.isfinite(np.asarray(costs))
-        filled = np.where(finite, np.asarray(costs), np.nanmax(np.where(finite, costs, -np.inf)))
+        # An invalid scenario (`scenario_cost`) costs NaN and passes no verdict.
+        valid = np.asarray(self.valid(gains, self.scenarios))
+        costs = np.where(valid, np.asarray(costs), np.nan)
+        finite = np.isfinite(costs)
+        filled = np.where(finite, costs, np.nanmax(np.where(finite, costs, -np.inf)))
         torque_ok = np.asarray(within_torque_limits(metrics, self.objective))
-        balanced, tracking = np.asarray(metrics.balanced), np.asarray(metrics.tracking)
+        balanced = np.asarray(metrics.balanced) & valid
+        tracking = np.asarray(metrics.tracking) & valid
         # Both verdicts whatever the target verdict: a report shows tracking beside balanced.
         return {
             "val_objective": float(risk(jnp.asarray(filled))),
@@ -112,7 +122,7 @@ class _Validator:
             "val_tracking_within_limits": float(np.mean(tracking & torque_ok)),
             "val_balanced": float(np.mean(balanced)),
             "val_tracking": float(np.mean(tracking)),
-            "val_fell": float(np.mean(np.asarray(metrics.fell))),
+            "val_fell": float(np.mean(np.asarray(metrics.fell) & valid)),
         }
 
 
