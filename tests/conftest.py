@@ -1,13 +1,14 @@
 """Shared test setup: float64 everywhere (SPEC: "float64 for reproduction")."""
 
 import os
+import shutil
 import tempfile
 
 import jax
 import pytest
 from hypothesis import HealthCheck, settings
 
-from jaxchair.runtime import use_wide_vectors
+from jaxchair.runtime import enable_compilation_cache, use_wide_vectors
 
 jax.config.update("jax_enable_x64", True)
 # The vector width the CLI compiles for (before JAX's backend starts; bits are the same).
@@ -17,8 +18,22 @@ _common = {"deadline": None, "suppress_health_check": [HealthCheck.function_scop
 settings.register_profile("ci", max_examples=60, **_common)
 settings.register_profile("long", max_examples=3000, **_common)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-# CLI runs (in-process and subprocesses) compile into a cache of this test session only.
-os.environ.setdefault("JAXCHAIR_CACHE_DIR", tempfile.mkdtemp(prefix="jaxchair-test-xla-"))
+# Every compile (tests, in-process CLI runs, subprocesses) goes through JAX's persistent
+# cache in a folder of this test session only: made by the first process (xdist's
+# controller, before its workers start, so they share it), removed by it at the end. Tests
+# rebuild the same programs under fresh `jax.jit`s and in both workers; on CPU a hit costs
+# about a fifth of the compile. Nothing is kept from one session to the next.
+_SESSION_CACHE = "JAXCHAIR_CACHE_DIR" not in os.environ
+if _SESSION_CACHE:
+    os.environ["JAXCHAIR_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxchair-test-xla-")
+    os.environ["JAXCHAIR_TEST_CACHE_OWNER"] = str(os.getpid())
+enable_compilation_cache()
+
+
+def pytest_unconfigure(config):
+    """The process that made the session's cache folder removes it (workers leave it)."""
+    if os.environ.get("JAXCHAIR_TEST_CACHE_OWNER") == str(os.getpid()):
+        shutil.rmtree(os.environ["JAXCHAIR_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(autouse=True)

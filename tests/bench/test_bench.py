@@ -24,8 +24,8 @@ from jaxchair.bench._timing import _EngineRunner, paired_ratio, repeat_spread
 from ..helpers import random_states
 from . import _library
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that run or compile the benchmark's implementations are `slow`; the verdict
+# logic, the model terms and the grid spec run in the quick loop.
 
 CONFIG = jc.SimConfig(T=0.3)
 # The third scenario falls (at t = 0.248 s); the fourth is Case 1's inputs.
@@ -43,6 +43,7 @@ def reference() -> dict[str, np.ndarray]:
     return library_metrics("qsmc")
 
 
+@pytest.mark.slow
 def test_numpy_baseline_gives_the_library_metrics(reference):
     got = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, config=CONFIG)
     assert set(got) == set(jc.sim.METRIC_NAMES)
@@ -58,6 +59,7 @@ def test_numpy_baseline_gives_the_library_metrics(reference):
     assert compare_metrics(got, reference, rtol=1e-9)["ok"]
 
 
+@pytest.mark.slow
 def test_numpy_hsmc_gives_the_library_metrics():
     ref = library_metrics("hsmc")
     got = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, controller="hsmc", config=CONFIG)
@@ -65,6 +67,7 @@ def test_numpy_hsmc_gives_the_library_metrics():
     assert report["ok"], report["failures"]
 
 
+@pytest.mark.slow
 def test_numpy_baseline_keeps_float32(reference):
     got = simulate_numpy(THETA_B0.astype(np.float32), DELTA_M_B, OMEGA_D, config=CONFIG)
     for name, value in got.items():
@@ -88,6 +91,7 @@ def test_numpy_terms_are_appendix_a():
         np.testing.assert_allclose(x, np.asarray(y), rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_scipy_loop_agrees_with_rk4(reference):
     config = jc.SimConfig(T=0.02)
     rk4 = simulate_numpy(THETA_B0[:2], DELTA_M_B[:2], OMEGA_D[:2], config=config)
@@ -102,6 +106,7 @@ def test_scipy_loop_agrees_with_rk4(reference):
     assert report["ok"], report["failures"]
 
 
+@pytest.mark.slow
 def test_agreement_check_catches_a_wrong_implementation(reference):
     # 1% heavier pendulum in the plant only: a plausible slip in a hand-written baseline.
     wrong = simulate_numpy(THETA_B0, DELTA_M_B, OMEGA_D, config=CONFIG, plant={"m_p": 15.6})
@@ -121,6 +126,7 @@ def _rows(result, impl):
     return [r for r in result["results"] if r["impl"] == impl]
 
 
+@pytest.mark.slow
 @pytest.mark.cli
 def test_run_bench_quick_is_json_and_all_agree(capsys, tmp_path):
     """The quick bench, once, from the command line (which computes `run_bench(quick=True)`
@@ -218,6 +224,7 @@ def test_run_bench_quick_is_json_and_all_agree(capsys, tmp_path):
     assert "smoke run: judged at batch 4" in table
 
 
+@pytest.mark.slow
 def test_run_bench_refuses_to_time_a_wrong_implementation():
     result = run_bench(quick=True, implementations=("numpy",), numpy_plant={"m_p": 15.6})
     json.dumps(result, allow_nan=False)
@@ -280,6 +287,7 @@ def _split_fusions(precision: str) -> int:
     return text.count("outer_dimension_partitions")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_no_fusion_of_the_engine_is_split_into_parallel_tasks(precision):
     """XLA:CPU splits a fused loop it calls compute-bound (flops > bytes) into tasks for its
@@ -288,6 +296,7 @@ def test_no_fusion_of_the_engine_is_split_into_parallel_tasks(precision):
     assert _split_fusions(precision) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="XLA:CPU splits nothing on one core")
 def test_split_fusions_are_detected(monkeypatch):
     """The check above can fail: with every zero term kept, float32 loops are split."""

@@ -90,6 +90,7 @@ def peers_missing(monkeypatch):
         monkeypatch.setitem(sys.modules, name, None)
 
 
+@pytest.mark.slow
 def test_a_missing_peer_is_reported_as_skipped(peers_missing):
     assert all(peer.version() is None for peer in PEERS.values())
     result = run_bench(quick=True, implementations=("numpy", *PEERS), grid=None, memory_sweep=None)

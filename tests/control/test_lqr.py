@@ -21,8 +21,8 @@ from jaxchair.io._files import load_gains, save_gains
 
 from ..helpers import random_params
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that linearize the chair, differentiate or simulate are `slow`; the Riccati
+# solver on small random systems, the registry and the gains files run in the quick loop.
 
 LQR = [("lqr_cm", "conventional"), ("lqr_pm", "pendulum")]
 IDS = ["lqr_cm", "lqr_pm"]
@@ -81,6 +81,7 @@ def care_residual(a, b, q, r, p):
 # --- the Riccati solver ----------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
 def test_care_matches_scipy_on_the_chair(controller_name, model_name, seed):
@@ -100,7 +101,12 @@ def test_care_matches_scipy_on_the_chair(controller_name, model_name, seed):
     assert np.max(np.abs(care_residual(a, b, q, r, p))) < 1e-9 * scale * np.linalg.norm(a)
 
 
-@pytest.mark.parametrize(("n", "m"), [(1, 1), (2, 1), (4, 2), (6, 2), (6, 3)])
+# Two sizes in the quick loop; each further size compiles the solver again (`slow`).
+@pytest.mark.parametrize(
+    ("n", "m"),
+    [(1, 1), pytest.param(2, 1, marks=pytest.mark.slow), (4, 2)]
+    + [pytest.param(6, m, marks=pytest.mark.slow) for m in (2, 3)],
+)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_care_matches_scipy_on_random_systems(n, m, seed):
     a, b, q, r = random_system(np.random.default_rng(100 * n + 10 * m + seed), n, m)
@@ -111,6 +117,7 @@ def test_care_matches_scipy_on_random_systems(n, m, seed):
     assert np.all(np.linalg.eigvals(a - b @ k).real < 0)
 
 
+@pytest.mark.slow
 def test_care_keeps_the_callers_dtype():
     a, b, q, r = random_system(np.random.default_rng(7), 4, 2)
     args = [jnp.asarray(x, dtype=jnp.float32) for x in (a, b, q, r)]
@@ -121,6 +128,7 @@ def test_care_keeps_the_callers_dtype():
     np.testing.assert_allclose(p, expected, rtol=0, atol=1e-4 * np.max(np.abs(expected)))
 
 
+@pytest.mark.slow
 def test_care_under_vmap_matches_one_by_one():
     systems = [random_system(np.random.default_rng(s), 4, 2) for s in range(5)]
     stacked = [np.stack(x) for x in zip(*systems, strict=True)]
@@ -140,6 +148,7 @@ def test_lyapunov_solve():
     np.testing.assert_allclose(x, scipy.linalg.solve_continuous_lyapunov(a.T, -c), atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 def test_gain_gradient_matches_finite_differences(controller_name, model_name):
     """jax.grad of a scalar of K w.r.t. the Q and R weights vs central differences."""
@@ -170,6 +179,7 @@ def test_gain_gradient_matches_finite_differences(controller_name, model_name):
     )
 
 
+@pytest.mark.slow
 def test_care_derivatives_in_every_argument_match_finite_differences():
     """Forward mode (the custom JVP) vs central differences of scipy; reverse mode its transpose."""
     rng = np.random.default_rng(11)
@@ -202,6 +212,7 @@ def test_care_derivatives_in_every_argument_match_finite_differences():
 # --- linearization and the control law ---------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 @pytest.mark.parametrize("variant", ["table2", "random", "motor_reaction"])
 def test_linearization_matches_finite_differences(controller_name, model_name, variant):
@@ -233,6 +244,7 @@ def test_linearization_matches_finite_differences(controller_name, model_name, v
     assert (variant == "motor_reaction") == (not np.allclose(b, plain_b))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 @pytest.mark.parametrize("seed", [None, 0, 1, 2])
 def test_closed_loop_linearization_is_stable(controller_name, model_name, seed):
@@ -251,6 +263,7 @@ def test_closed_loop_linearization_is_stable(controller_name, model_name, seed):
     np.testing.assert_allclose(policy.trim_acceleration, 0.0, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif("b_w" not in jc.physics.PARAM_NAMES, reason="the model has no axle friction")
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 def test_feedforward_holds_the_speed_against_axle_friction(controller_name, model_name):
@@ -267,6 +280,7 @@ def test_feedforward_holds_the_speed_against_axle_friction(controller_name, mode
     assert np.max(np.abs(np.asarray(without.trim_acceleration))) > 1.0  # flagged, not hidden
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 def test_control_law_is_affine_state_feedback(controller_name, model_name):
     controller, model = setup(controller_name, model_name)
@@ -303,6 +317,7 @@ def paper_case_runs(request):
     return controller_name, metrics, results[1].trajectory
 
 
+@pytest.mark.slow
 def test_lqr_balances_case_1(paper_case_runs):
     name, metrics, _ = paper_case_runs
     m = metrics[1]
@@ -318,6 +333,7 @@ def test_lqr_balances_case_1(paper_case_runs):
         assert m["max_abs_theta_p"] == 0.0
 
 
+@pytest.mark.slow
 def test_lqr_balances_case_2(paper_case_runs):
     """+20 kg the controller does not know about (where HSMC and QSMC fall; SPEC)."""
     _, metrics, _ = paper_case_runs
@@ -326,6 +342,7 @@ def test_lqr_balances_case_2(paper_case_runs):
     assert m["max_abs_theta_b"] < 0.2
 
 
+@pytest.mark.slow
 def test_simulation_applies_the_prepared_policy(paper_case_runs):
     """The first held torque is u0 − K x̃(0) of `prepare`'s policy (Case 1's x̃(0))."""
     name, _, trajectory = paper_case_runs
@@ -342,6 +359,7 @@ def test_simulation_applies_the_prepared_policy(paper_case_runs):
     assert np.all(np.diff(np.asarray(trajectory["cost_to_go"])[::1000]) < 0)  # decays (1 s)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("controller_name", "model_name"), LQR, ids=IDS)
 def test_rollout_gradient_matches_finite_differences(controller_name, model_name):
     """d(short-horizon cost)/d(weights) through prepare, the Riccati solve and the scan."""

@@ -27,8 +27,8 @@ from jaxchair.sim._metrics import (
 
 from ..cf_checker import assert_cf_file
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that compute a run or a sweep are `slow`; the names and the refusal before
+# compute run in the quick loop.
 
 T = 0.05
 GRID = jc.SweepSpec(
@@ -60,6 +60,7 @@ def grid_sweep(tmp_path_factory):
     return jc.run_sweep(GRID, out=out, progress=False), out / "sweep.nc"
 
 
+@pytest.mark.slow
 def test_grid_sweep_file_is_cf_and_reads_back_identical(grid_sweep):
     ds, path = grid_sweep
     assert_cf_file(path)
@@ -82,6 +83,7 @@ def test_grid_sweep_file_is_cf_and_reads_back_identical(grid_sweep):
         assert "_FillValue" not in nc["peak_abs_tau_w"].ncattrs()
 
 
+@pytest.mark.slow
 def test_plot_reads_a_cf_sweep_back(grid_sweep, tmp_path, capsys):
     _, path = grid_sweep
     assert main(["plot", str(path.parent), "--out", str(tmp_path)]) == 0
@@ -89,12 +91,14 @@ def test_plot_reads_a_cf_sweep_back(grid_sweep, tmp_path, capsys):
     assert (tmp_path / "stability_map.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_random_design_file_is_cf_and_reads_back_identical(tmp_path):
     ds = jc.run_sweep(RANDOM, out=tmp_path, progress=False)
     assert_cf_file(tmp_path / "sweep.nc")
     xr.testing.assert_identical(jc.load_dataset(tmp_path), ds)
 
 
+@pytest.mark.slow
 def test_boundary_file_is_cf_and_reads_back_identical(tmp_path):
     spec = jc.SweepSpec(
         grid=(jc.GridAxis("theta_b0", 0.0, 0.2, 2), jc.GridAxis("delta_m_b", -10.0, 10.0, 3)),
@@ -112,6 +116,7 @@ def test_boundary_file_is_cf_and_reads_back_identical(tmp_path):
     assert "find_boundary" in back.attrs["history"].splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_an_old_file_without_labels_still_loads(grid_sweep, tmp_path):
     ds, _ = grid_sweep
     ds.to_netcdf(tmp_path / "old.nc")  # plain xarray: a string `controller` coordinate
@@ -130,6 +135,7 @@ def _same_bits(a: np.ndarray, b: np.ndarray, name: str) -> None:
     assert a.tobytes() == b.tobytes(), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [

@@ -34,8 +34,8 @@ from jaxchair.studies.sweep import SweepFolderError, save_dataset
 
 from ..helpers import hold_lock
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that compute a sweep (or start from the finished one) are `slow`; the
+# refusals of hostile folders and files, the lock and the names run in the quick loop.
 
 SPEC = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
@@ -219,6 +219,7 @@ def pickled(path: Path, other: Path) -> None:
     path.with_suffix(".npy").replace(path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "damage, reason",
     [
@@ -252,6 +253,7 @@ def test_a_damaged_or_foreign_chunk_is_recomputed_with_one_warning(
     assert capsys.readouterr().err == ""
 
 
+@pytest.mark.slow
 def test_cli_resume_warns_in_one_line_and_ends_in_the_undamaged_dataset(
     copy, other_dir, reference, capsys
 ):
@@ -266,6 +268,7 @@ def test_cli_resume_warns_in_one_line_and_ends_in_the_undamaged_dataset(
     assert_same(copy, reference)
 
 
+@pytest.mark.slow
 def test_many_rejected_chunks_are_counted_not_listed(copy, reference, capsys):
     for path in sorted((copy / "chunks").iterdir()):
         _rewrite(path, jax="0.0.1")
@@ -278,6 +281,7 @@ def test_many_rejected_chunks_are_counted_not_listed(copy, reference, capsys):
     assert len(lines) == 11 and "3 more" in lines[-1]
 
 
+@pytest.mark.slow
 def test_chunks_other_processes_wrote_are_checked_at_assembly(
     tmp_path, ref_dir, other_dir, reference, capsys
 ):
@@ -350,6 +354,7 @@ def test_a_hostile_run_json_is_one_line(tmp_path, capsys, content, needle, mode)
         jc.run_sweep(SPEC, folder, resume=True, progress=False)
 
 
+@pytest.mark.slow
 def test_a_run_json_without_format_marker_still_resumes(copy, reference, capsys):
     """The first versions wrote `{"spec", "chunk_size"}` only."""
     run = json.loads((copy / "run.json").read_text())
@@ -382,6 +387,7 @@ def test_overwrite_refuses_a_folder_with_files_jaxchair_did_not_write(tmp_path, 
     assert (folder / "chunks" / "mine.npz").read_bytes() == b"the user's data"
 
 
+@pytest.mark.slow
 def test_a_finished_sweep_with_a_foreign_file_is_refused(copy, capsys):
     (copy / "notes.txt").write_text("mine")
     (copy / "chunks" / "extra").mkdir()
@@ -391,6 +397,7 @@ def test_a_finished_sweep_with_a_foreign_file_is_refused(copy, capsys):
     assert (copy / "sweep.nc").exists() and (copy / CHUNK).exists()
 
 
+@pytest.mark.slow
 def test_a_symlink_is_never_followed(copy, tmp_path, capsys):
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -402,6 +409,7 @@ def test_a_symlink_is_never_followed(copy, tmp_path, capsys):
     assert (elsewhere / "qsmc-000001.npz").read_bytes() == b"not in the sweep"
 
 
+@pytest.mark.slow
 def test_overwrite_deletes_only_what_a_sweep_wrote(copy, tmp_path, reference, capsys):
     """A sweep folder holding every file a sweep and its maps write, stale chunks of a longer
     sweep and a killed run's temporary files: --overwrite clears it and starts again."""
@@ -419,6 +427,7 @@ def test_overwrite_deletes_only_what_a_sweep_wrote(copy, tmp_path, reference, ca
     assert_same(copy, reference)
 
 
+@pytest.mark.slow
 def test_an_empty_folder_is_fine_and_sweep_files_without_run_json_need_overwrite(tmp_path, capsys):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -433,6 +442,7 @@ def test_an_empty_folder_is_fine_and_sweep_files_without_run_json_need_overwrite
 # -- the lock ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_held_lock_refuses_every_writer_and_a_stale_one_blocks_none(tmp_path, reference, capsys):
     folder = tmp_path / "busy"
     child = hold_lock(folder)
@@ -486,6 +496,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow
 def test_a_second_writer_is_refused_while_the_first_runs(tmp_path, reference, capsys):
     folder = tmp_path / "shared"
     first = subprocess.Popen(
@@ -527,6 +538,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow
 def test_kill_9_while_sweep_nc_is_written_then_resume(tmp_path, reference, capsys):
     folder = tmp_path / "killed"
     r = subprocess.run(
@@ -546,6 +558,7 @@ def test_kill_9_while_sweep_nc_is_written_then_resume(tmp_path, reference, capsy
     assert_same(folder, reference)
 
 
+@pytest.mark.slow
 def test_save_dataset_leaves_no_temporary_file_on_failure(tmp_path, reference, monkeypatch):
     def failing(self, path, *args, **kwargs):
         Path(path).write_bytes(b"CDF\x01 half")
@@ -557,6 +570,7 @@ def test_save_dataset_leaves_no_temporary_file_on_failure(tmp_path, reference, m
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_chunk_size_is_capped_at_the_scenario_count():
     spec = dataclasses.replace(
         SPEC,
@@ -634,6 +648,7 @@ def test_boundary_refuses_foreign_content(tmp_path, capsys):
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_boundary_leaves_no_temporary_file_when_writing_fails(tmp_path, capsys, monkeypatch):
     folder = tmp_path / "boundary"
     real = xr.Dataset.to_netcdf

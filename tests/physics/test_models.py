@@ -70,6 +70,7 @@ def test_lagrangian_matches_closed_form(name):
     assert np.median(np.max(np.abs(np.asarray(coriolis_el)), axis=1)) > 1e-2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_lagrangian_detects_a_wrong_term(name):
     """The comparison above is sharp: a 1e-6 change of one parameter in one place shows."""
@@ -205,6 +206,7 @@ def test_generalized_force(name, motor_reaction):
     np.testing.assert_array_equal(force, expected)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 @pytest.mark.parametrize("motor_reaction", [False, True])
 def test_forward_dynamics_matches_solve(name, motor_reaction):

@@ -28,6 +28,7 @@ def body_x_by_hand(name, q, p):
     return jnp.stack(grad)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_push_force_equals_its_generalized_forces_by_hand(name):
     model = jc.get_model(name)
@@ -66,6 +67,7 @@ def pushed_trace(model, x0, torques, params, force, dt, n):
     return energy, states
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_work_energy_balance_with_slope_and_push(name):
     """Constant torques and a constant push on a 0.08 rad slope, no friction: the energy

@@ -29,6 +29,7 @@ def test_pulse_is_on_over_its_half_open_interval_and_pulses_add():
     np.testing.assert_array_equal(got, [0, 10, 10, 6, 6, -4, -4, 0])
 
 
+@pytest.mark.slow
 def test_run_records_the_push_and_it_moves_the_chair():
     model = jc.get_model("pendulum")
     config = jc.SimConfig(T=2.0)
@@ -46,6 +47,7 @@ def test_run_records_the_push_and_it_moves_the_chair():
     assert "push" not in calm.trajectory
 
 
+@pytest.mark.slow
 def test_a_pulse_shorter_than_a_step_is_refused():
     model = jc.get_model("pendulum")
     scenario = jc.make_scenario(model, push=jc.Push(force=50.0, start=1.0, duration=5e-4))

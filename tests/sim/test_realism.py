@@ -25,8 +25,8 @@ from jaxchair.studies.runner import run_scenario
 
 from ..helpers import PAIRS, metrics_dict
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that compile a closed loop or a study are `slow`; the validation, codec and
+# refusal tests run in the quick loop (`-m "not slow"`).
 
 DT = 1e-3
 SHORT = jc.SimConfig(T=0.3)
@@ -98,6 +98,7 @@ def assert_same_run(a, b):
 # --- off means off -----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_off_values_reproduce_the_paper_bit_for_bit(model_name, controller_name):
     """Infinite limits, zero lag, zero noise, delay 0 and period dt: the paper's run."""
@@ -123,6 +124,7 @@ def test_off_values_reproduce_the_paper_bit_for_bit(model_name, controller_name)
 # --- actuators ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 @pytest.mark.parametrize("lag", [0.0, 0.02])
 def test_saturation_never_exceeded(model_name, controller_name, lag):
@@ -148,6 +150,7 @@ def test_saturation_never_exceeded(model_name, controller_name, lag):
         np.testing.assert_allclose(q_next[:-1], traj["q"][1:], rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_motor_lag_is_a_first_order_response(model_name, controller_name):
     lag = 0.02
@@ -177,6 +180,7 @@ def test_motor_lag_is_a_first_order_response(model_name, controller_name):
 NOISE = {"noise_theta_b": 0.01, "noise_dtheta_b": 0.05, "noise_dtheta_w": 0.2}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("model_name", "controller_name"), PAIRS)
 def test_noise_is_seeded_and_reaches_the_controller_only(model_name, controller_name):
     noisy = run(model_name, controller_name, sensing=jc.Sensing(**NOISE, key=1))
@@ -206,6 +210,7 @@ def test_noise_is_seeded_and_reaches_the_controller_only(model_name, controller_
     assert m["max_abs_theta_b"] == true_max
 
 
+@pytest.mark.slow
 def test_noise_is_independent_per_scenario_under_vmap():
     model, controller = jc.pendulum(), jc.qsmc()
 
@@ -222,6 +227,7 @@ def test_noise_is_independent_per_scenario_under_vmap():
 # --- control period and delay ---------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("model_name", "controller_name", "every", "delay"),
     [("conventional", "hsmc", 1, 1), ("pendulum", "qsmc", 3, 2)],
@@ -263,6 +269,7 @@ def dissipation(model_name, dq, b_w, b_p):
     return power
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model_name", ["conventional", "pendulum"])
 def test_friction_dissipates_energy_at_the_right_rate(model_name):
     model = jc.get_model(model_name)
@@ -315,6 +322,7 @@ def test_friction_dissipates_energy_at_the_right_rate(model_name):
 # --- parameters, sweeps, variants ------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_rider_height_and_mass_sweep_with_realism_axes():
     """`l` with `delta_m_b` (a taller, heavier rider), friction and realism axes in one sweep;
     every point equals the single run (noise key fold_in(noise_seed, flat index))."""
@@ -402,6 +410,7 @@ def test_variants_name_options_every_command_has():
 # --- the command line ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_simulate_cli_realism_options(capsys):
     argv = ["simulate", "--T", "0.2", "--tau-w-max", "30", "--tau-p-max", "2"]
     argv += ["--motor-lag", "0.01", "--noise", "theta_b=0.01", "--noise", "dtheta_b=0.05"]
@@ -450,6 +459,7 @@ def test_bad_realism_input_exits_2_with_one_line(capsys, tmp_path, monkeypatch, 
     assert not (tmp_path / "jaxchair-results").exists()
 
 
+@pytest.mark.slow
 def test_sweep_cli_realism_axes(tmp_path):
     out = tmp_path / "sweep"
     argv = ["sweep", "--controllers", "qsmc", "--theta-b0", "0.2", "--T", "0.2", "--quiet"]
@@ -465,6 +475,7 @@ def test_sweep_cli_realism_axes(tmp_path):
     assert ds["tau_w_max"].attrs["units"] == "N m"
 
 
+@pytest.mark.slow
 def test_reproduce_variant_writes_its_own_folder(capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     # By 0.3 s both chairs have asked for more than 60 N·m (HSMC at 0.25 s, QSMC at once).

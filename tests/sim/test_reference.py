@@ -86,6 +86,7 @@ def test_case_1_pendulum_range(runs):
     assert not metrics["pendulum_overrun"]
 
 
+@pytest.mark.slow
 def test_case_1_metrics_match_trajectory(runs):
     """The scan-carried metrics equal the same numbers computed from the trajectory."""
     name, results = runs

@@ -44,6 +44,7 @@ def batch() -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 def test_batch_covers_both_sides_of_every_verdict(batch):
     for name in ("fell", "balanced", "tracking"):
         assert batch[name].any() and not batch[name].all(), name
@@ -79,6 +80,7 @@ def test_margins_are_fractions_of_their_thresholds(batch):
     assert np.all(batch["margin_tracking"] <= batch["margin_balanced"])
 
 
+@pytest.mark.slow
 def test_unlimited_actuators_have_full_torque_margin():
     model, controller = jc.conventional(), jc.hsmc()
     scenario = jc.make_scenario(model, theta_b0=0.1, omega_d=2.0)

@@ -13,8 +13,8 @@ import pytest
 import jaxchair as jc
 from jaxchair.studies.boundary import bisection_steps, grid_equivalent_points
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests against simulations (a boundary and a fine grid per case) are `slow`; the
+# bisection on known indicators and the refusals run in the quick loop.
 
 # -- the bracket / bisection logic on a known indicator -------------------------------------
 
@@ -137,6 +137,7 @@ def case(request):
     return computed(request.param)
 
 
+@pytest.mark.slow
 def test_bisection_boundary_agrees_with_fine_grid(case):
     controller, boundary, fine = case
     grid = jc.studies.boundary.sweep_transitions(fine, "delta_m_b", controller)
@@ -157,6 +158,7 @@ def test_bisection_boundary_agrees_with_fine_grid(case):
     assert report["examples"] == {"over_resolution": [], "disagreeing": []}
 
 
+@pytest.mark.slow
 def test_tracking_boundary_agrees_with_fine_grid():
     """`verdict="tracking"` bisects SPEC's tracking, and agrees with the same fine grid."""
     controller, lines = CASES["hsmc"]
@@ -176,6 +178,7 @@ def test_tracking_boundary_agrees_with_fine_grid():
         jc.find_boundary(spec, "delta_m_b", TOL, verdict="upright")
 
 
+@pytest.mark.slow
 def test_qsmc_example_has_a_line_with_two_balanced_intervals():
     _, boundary, _ = computed("qsmc")
     line = boundary.sel(controller="qsmc").sel(theta_b0=0.2, method="nearest")
@@ -184,6 +187,7 @@ def test_qsmc_example_has_a_line_with_two_balanced_intervals():
     assert bool(line["balanced"].isel(delta_m_b=0))
 
 
+@pytest.mark.slow
 def test_far_fewer_simulations_than_the_equal_resolution_grid(case):
     controller, boundary, _ = case
     attrs = boundary.attrs
@@ -198,6 +202,7 @@ def test_far_fewer_simulations_than_the_equal_resolution_grid(case):
     assert attrs["n_simulations"] < attrs["grid_equivalent_simulations"] / 4
 
 
+@pytest.mark.slow
 def test_dataset_holds_the_coarse_sweep_and_round_trips(case, tmp_path):
     controller, boundary, _ = case
     assert boundary["boundary"].dims == ("controller", "theta_b0", "transition")
@@ -214,6 +219,7 @@ def test_dataset_holds_the_coarse_sweep_and_round_trips(case, tmp_path):
     assert back.attrs["n_simulations"] == boundary.attrs["n_simulations"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("x", "y"), [(None, None), ("delta_m_b", "theta_b0")])
 def test_overlay_draws_the_boundary_on_the_map(case, tmp_path, x, y):
     controller, boundary, fine = case

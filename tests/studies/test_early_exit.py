@@ -40,6 +40,7 @@ def _equal(a: dict, b: dict, names=METRIC_NAMES) -> list[str]:
     return [m for m in names if not np.array_equal(a[m], b[m], equal_nan=True)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "controller, realism",
     [("qsmc", REALISM), ("hsmc", REALISM), ("qsmc", Realism()), ("lqr_cm", Realism())],
@@ -62,6 +63,7 @@ def test_refill_changes_no_bits(controller, realism):
     assert refilled.lane_steps < one_pass.lane_steps or not a["fell"].any()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["qsmc", "hsmc"])
 def test_early_exit_agrees_with_the_full_horizon_engine(controller):
     """Against the engine before early exit (`stop_at="horizon"`: one shared clock, so XLA
@@ -83,6 +85,7 @@ def test_early_exit_agrees_with_the_full_horizon_engine(controller):
             np.testing.assert_allclose(early[name], full[name], rtol=rtol, atol=1e-9, err_msg=name)
 
 
+@pytest.mark.slow
 def test_overrun_stops_with_its_numbers_up_to_the_overrun():
     """`stop_at="overrun"`: the same `balanced` and `pendulum_overrun` as running on (an
     overrun run is not balanced, whatever follows); scenarios that never overran are
@@ -107,6 +110,7 @@ def test_overrun_stops_with_its_numbers_up_to_the_overrun():
     assert _equal(other.run("qsmc", points), stopped) == []
 
 
+@pytest.mark.slow
 def test_jobs_in_any_order_give_the_same_chunks():
     """A sweep's chunks streamed through the lanes in another order (other neighbours in
     every segment): each chunk's metrics bitwise the same, noise keys included."""
@@ -128,6 +132,7 @@ def test_jobs_in_any_order_give_the_same_chunks():
         assert _equal(forward[i], backward[i]) == []
 
 
+@pytest.mark.slow
 def test_sweep_defaults_to_early_exit_and_resumes_identically(tmp_path):
     """`run_sweep` retires fallen scenarios by default (fewer steps than the horizon),
     with the full-horizon verdicts; a run resumed from a folder missing a chunk gives the
@@ -168,6 +173,7 @@ def test_segment_steps_divides_the_horizon_where_it_can():
     assert segment_steps(1500, 1000) == 750
 
 
+@pytest.mark.slow
 def test_inputs_of_any_numeric_kind_are_cast_by_name():
     """Integer axis values and a float or unsigned scenario index (read back from a
     dataset, say) are cast to what the compiled lanes take, as the full-horizon path does."""

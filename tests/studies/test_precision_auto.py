@@ -261,6 +261,7 @@ def _auto_against_float64(specs: list[SweepSpec], realism: str) -> tuple[int, in
     return flips, reruns
 
 
+@pytest.mark.slow
 def test_auto_on_a_random_design_with_realism(tmp_path):
     """The whole sweep (HSMC, realism on, T = 3 s) against all-float64: falls, unsettled
     runs and near-misses re-run, settled runs kept; the dataset stores which."""

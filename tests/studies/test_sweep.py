@@ -23,8 +23,8 @@ from jaxchair.cli import main
 from jaxchair.runtime import VECTOR_WIDTH_FLAG, use_wide_vectors
 from jaxchair.studies.runner import run_scenario
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that compute a sweep or run subprocesses are `slow`; the designs' sampling and
+# the refusals before compute run in the quick loop.
 
 SMALL = jc.SweepSpec(
     controllers=("hsmc", "qsmc"),
@@ -88,6 +88,7 @@ def small_ds() -> xr.Dataset:
     return jc.run_sweep(SMALL, progress=False)
 
 
+@pytest.mark.slow
 def test_dataset_is_labelled_with_spec_names(small_ds):
     assert small_ds["balanced"].dims == ("controller", "theta_b0", "delta_m_b")
     assert list(small_ds["controller"].values) == ["hsmc", "qsmc"]
@@ -99,6 +100,7 @@ def test_dataset_is_labelled_with_spec_names(small_ds):
         assert key in small_ds.attrs
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller", ["hsmc", "qsmc"])
 @pytest.mark.parametrize(("theta_b0", "delta_m_b"), [(-0.3, -20.0), (0.0, 20.0), (0.3, 0.0)])
 def test_sweep_point_equals_single_simulate(small_ds, controller, theta_b0, delta_m_b):
@@ -142,6 +144,7 @@ def test_random_designs_are_reproducible_and_well_formed():
     assert sorted(strata) == list(range(400))
 
 
+@pytest.mark.slow
 def test_random_sweep_dataset_has_sample_dimension():
     spec = jc.SweepSpec(
         controllers=("hsmc",),
@@ -163,6 +166,7 @@ def test_random_sweep_dataset_has_sample_dimension():
     )
 
 
+@pytest.mark.slow
 def test_gain_and_plant_parameter_axes():
     spec = jc.SweepSpec(
         controllers=("qsmc",),
@@ -187,6 +191,7 @@ def test_gain_and_plant_parameter_axes():
     )
 
 
+@pytest.mark.slow
 def test_diverging_scenario_is_marked_and_isolated():
     spec = jc.SweepSpec(
         controllers=("qsmc",),
@@ -283,6 +288,7 @@ def test_sweep_cli_bad_input(capsys, tmp_path, argv, needle):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_cli_sweep_folder_rules_and_plot(capsys, tmp_path):
     out = tmp_path / "sweep"
     argv = ["sweep", *CLI_GRID, "--controllers", "hsmc", "--out", str(out), "--quiet"]
@@ -316,6 +322,7 @@ def test_cli_sweep_folder_rules_and_plot(capsys, tmp_path):
     assert json.loads((out / "run.json").read_text())["spec"]["config"]["T"] == 0.2
 
 
+@pytest.mark.slow
 def test_toml_spec(tmp_path):
     path = tmp_path / "spec.toml"
     path.write_text(
@@ -346,6 +353,7 @@ def assert_same_results(a: xr.Dataset, b: xr.Dataset) -> None:
             )
 
 
+@pytest.mark.slow
 def test_two_host_devices_give_the_same_results(tmp_path):
     base = ["sweep", *CLI_GRID, "--quiet", "--chunk-size", "4"]
     one = cli(*base, "--out", str(tmp_path / "a"), "--host-devices", "1")
@@ -361,6 +369,7 @@ def test_two_host_devices_give_the_same_results(tmp_path):
     assert_same_results(a, b)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_wide_vectors_change_no_bit(tmp_path, precision):
     """The CLI prefers 512-bit vectors (`use_wide_vectors`); a sweep compiled for 256-bit
@@ -390,6 +399,7 @@ def test_use_wide_vectors_keeps_a_chosen_width(monkeypatch):
     assert os.environ["XLA_FLAGS"] == f"{VECTOR_WIDTH_FLAG}=256"
 
 
+@pytest.mark.slow
 def test_resume_after_kill_equals_uninterrupted(tmp_path):
     grid = [
         "--theta-b0",
@@ -419,6 +429,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_with_jax_distributed_equal_one(tmp_path):
     shared, single = tmp_path / "shared", tmp_path / "single"
     base = ["sweep", *CLI_GRID, "--quiet", "--chunk-size", "2"]
@@ -457,6 +468,7 @@ def test_two_processes_with_jax_distributed_equal_one(tmp_path):
     assert_same_dataset(a, b)  # one device per process, same chunks: bit for bit
 
 
+@pytest.mark.slow
 def test_cli_uses_a_persistent_compilation_cache(tmp_path):
     """Entry points keep compiled rollouts on disk (a repeated call loads them);
     JAXCHAIR_NO_CACHE turns that off. Speed itself is measured in BENCHMARKS.md, not here."""
@@ -475,6 +487,7 @@ def test_cli_uses_a_persistent_compilation_cache(tmp_path):
     assert not off.exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "n, n_devices, blocks", [(16, 1, 4), (16, 2, 2), (24, 2, 3), (16, 1, 1), (12, 1, 1)]
 )
@@ -500,6 +513,7 @@ def test_blocked_chunks_equal_one_batch_bit_for_bit(n, n_devices, blocks):
         )
 
 
+@pytest.mark.slow
 def test_batched_riccati_solves_run_on_one_cpu_device():
     """LQR's prepare is batched only when its gains or ω_d are swept; then (and only then)
     the engine keeps it on one of several CPU host devices (the batched LAPACK solves have

@@ -19,8 +19,8 @@ from jaxchair.studies import tune as tune_lib
 
 from ..cf_checker import assert_cf_file
 
-# Every test here compiles whole studies or runs subprocesses: `-m "not slow"` skips them.
-pytestmark = pytest.mark.slow
+# The tests that differentiate or run the chair are `slow`; the risk measures, the batch
+# gradient on a toy cost and the refusals run in the quick loop.
 
 SHORT = jc.SimConfig(T=0.3)
 SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
@@ -53,6 +53,7 @@ def _scenarios(model, n, seed=0, box=SMALL_BOX):
     return tune_lib.scenarios_from_inputs(model, inputs, dtype=jnp.float64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("controller_name", ["qsmc", "hsmc"])
 def test_gradient_matches_central_differences(controller_name):
     model, exact, names, cost = _cost_fn(controller_name, SHORT)
@@ -68,6 +69,7 @@ def test_gradient_matches_central_differences(controller_name):
         np.testing.assert_allclose(out.grad[i], fd, rtol=1e-5, atol=1e-8, err_msg=name)
 
 
+@pytest.mark.slow
 def test_checkpoint_segments_do_not_change_the_gradient():
     config = jc.SimConfig(T=0.06)
     grads = []
@@ -84,6 +86,7 @@ def test_checkpoint_segments_do_not_change_the_gradient():
         )
 
 
+@pytest.mark.slow
 def test_cost_and_metrics_agree_with_simulate():
     model = jc.pendulum()
     controller = jc.qsmc()
@@ -174,6 +177,7 @@ def test_bad_boxes_and_gains_are_refused():
         tune_lib.log_gains(controller, jc.QSMCGains(rho1=0.0), ("rho1",))
 
 
+@pytest.mark.slow
 def test_a_few_steps_reduce_the_objective_and_keep_validation():
     model, controller = jc.pendulum(), jc.qsmc()
     box = tune_lib.ScenarioBox(theta_b0=(0.1, 0.2), delta_m_b=(-5.0, 5.0), omega_d=10.0)
@@ -195,6 +199,7 @@ def test_a_few_steps_reduce_the_objective_and_keep_validation():
     assert result.gains == controller.make_gains(**result.best["gains"])
 
 
+@pytest.mark.slow
 def test_cmaes_baseline_respects_its_budget():
     model, controller = jc.pendulum(), jc.qsmc()
     settings = tune_lib.TuneSettings(batch=8, validation=4, eval_every=2)
@@ -218,6 +223,7 @@ def test_cmaes_baseline_respects_its_budget():
         )
 
 
+@pytest.mark.slow
 def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     out = tmp_path / "tuned"
     argv = ["tune", "--T", "0.2", "--steps", "2", "--batch", "4", "--validation", "4"]
@@ -281,6 +287,7 @@ def test_tune_cli_refuses_bad_input(tmp_path, capsys, extra, message):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_realism_options_reach_every_training_scenario():
     model = jc.pendulum()
     box = tune_lib.ScenarioBox(
@@ -312,6 +319,7 @@ def test_realism_options_reach_every_training_scenario():
         tune_lib.ScenarioBox(realism={"noise_height": 1.0})
 
 
+@pytest.mark.slow
 def test_ramps_and_push_ranges_reach_every_training_scenario():
     """A box over slope (plant only) and a push force range: each scenario draws its own,
     the controller keeps the flat nominal model, and a bad range is refused."""
