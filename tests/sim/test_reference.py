@@ -104,6 +104,7 @@ def test_case_1_metrics_match_trajectory(runs):
     assert metrics["settling_time"] == pytest.approx(unsettled[-1] * 1e-3, abs=1e-9)
 
 
+@pytest.mark.slow
 def test_case_2_plus_20_falls(runs):
     name, results = runs
     metrics, traj = results["case2"]
@@ -119,6 +120,7 @@ def test_case_2_plus_20_falls(runs):
     assert metrics["max_abs_theta_b"] >= np.pi / 2
 
 
+@pytest.mark.slow
 def test_case_2_minus_20_holds(runs):
     name, results = runs
     metrics, traj = results["case2_minus"]

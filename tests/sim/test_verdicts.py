@@ -52,11 +52,13 @@ def test_batch_covers_both_sides_of_every_verdict(batch):
     assert (batch["saturated_fraction"] > 0).any() and (batch["saturated_fraction"] == 0).any()
 
 
+@pytest.mark.slow
 def test_tracking_is_specs_definition(batch):
     want = _spec_tracking(batch["balanced"], batch["final_speed_error"], batch["omega_d"])
     np.testing.assert_array_equal(batch["tracking"], want)
 
 
+@pytest.mark.slow
 def test_each_margin_has_its_verdicts_sign(batch):
     np.testing.assert_array_equal(batch["margin_fall"] <= 0, batch["fell"])
     np.testing.assert_array_equal(batch["margin_balanced"] > 0, batch["balanced"])
@@ -68,6 +70,7 @@ def test_each_margin_has_its_verdicts_sign(batch):
         assert np.all(np.isfinite(batch[name])), name
 
 
+@pytest.mark.slow
 def test_margins_are_fractions_of_their_thresholds(batch):
     """The fall margin from the largest pitch, the torque margin from the command's peak."""
     c = CONFIG
