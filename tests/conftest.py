@@ -19,12 +19,11 @@ settings.register_profile("ci", max_examples=60, **_common)
 settings.register_profile("long", max_examples=3000, **_common)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 # Every compile (tests, in-process CLI runs, subprocesses) goes through JAX's persistent
-# cache in a folder of this test session only: made by the first process (xdist's
-# controller, before its workers start, so they share it), removed by it at the end. Tests
-# rebuild the same programs under fresh `jax.jit`s and in both workers; on CPU a hit costs
-# about a fifth of the compile. Nothing is kept from one session to the next.
-_SESSION_CACHE = "JAXCHAIR_CACHE_DIR" not in os.environ
-if _SESSION_CACHE:
+# cache in a folder of this test session only: made by the session's first process
+# (xdist's controller, before its workers start; they inherit it), removed by it at the
+# end. Tests rebuild the same programs under fresh `jax.jit`s and in both workers; on CPU
+# a hit costs about a fifth of the compile. Nothing is kept from one session to the next.
+if "JAXCHAIR_TEST_CACHE_OWNER" not in os.environ:
     os.environ["JAXCHAIR_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxchair-test-xla-")
     os.environ["JAXCHAIR_TEST_CACHE_OWNER"] = str(os.getpid())
 enable_compilation_cache()
