@@ -44,6 +44,7 @@ def batch() -> dict[str, np.ndarray]:
     return out
 
 
+@pytest.mark.slow
 def test_batch_covers_both_sides_of_every_verdict(batch):
     for name in ("fell", "balanced", "tracking"):
         assert batch[name].any() and not batch[name].all(), name
@@ -51,11 +52,13 @@ def test_batch_covers_both_sides_of_every_verdict(batch):
     assert (batch["saturated_fraction"] > 0).any() and (batch["saturated_fraction"] == 0).any()
 
 
+@pytest.mark.slow
 def test_tracking_is_specs_definition(batch):
     want = _spec_tracking(batch["balanced"], batch["final_speed_error"], batch["omega_d"])
     np.testing.assert_array_equal(batch["tracking"], want)
 
 
+@pytest.mark.slow
 def test_each_margin_has_its_verdicts_sign(batch):
     np.testing.assert_array_equal(batch["margin_fall"] <= 0, batch["fell"])
     np.testing.assert_array_equal(batch["margin_balanced"] > 0, batch["balanced"])
@@ -67,6 +70,7 @@ def test_each_margin_has_its_verdicts_sign(batch):
         assert np.all(np.isfinite(batch[name])), name
 
 
+@pytest.mark.slow
 def test_margins_are_fractions_of_their_thresholds(batch):
     """The fall margin from the largest pitch, the torque margin from the command's peak."""
     c = CONFIG
@@ -79,6 +83,7 @@ def test_margins_are_fractions_of_their_thresholds(batch):
     assert np.all(batch["margin_tracking"] <= batch["margin_balanced"])
 
 
+@pytest.mark.slow
 def test_unlimited_actuators_have_full_torque_margin():
     model, controller = jc.conventional(), jc.hsmc()
     scenario = jc.make_scenario(model, theta_b0=0.1, omega_d=2.0)
