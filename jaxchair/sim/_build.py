@@ -108,7 +108,7 @@ class BuiltRun(NamedTuple):
 
 def build_run(
     model: Model,
-    controller: Controller,
+    controller: Controller | None,
     inputs: Mapping[str, Any] | None = None,
     realism: Realism | None = None,
     config: SimConfig = SimConfig(),
@@ -145,7 +145,8 @@ def build_run(
     change (nominal + (v − nominal) may differ from v in its last bit).
 
     Arguments:
-    - `model`, `controller`: the plant model and the controller driving it.
+    - `model`, `controller`: the plant model and the controller driving it (`None`: the
+      scenario alone, and `gains` in the result is `None`).
     - `inputs`: per-scenario values by name, numbers or tracers: `theta_b0`, `omega_d`,
       `delta_m_b` (missing ones: the paper's Case 1), plant parameters (`PARAM_NAMES`),
       realism magnitudes (`REALISM_FIELDS`) and the controller's gains. Another name is
@@ -158,7 +159,8 @@ def build_run(
     """
     inputs = dict(inputs or {})
     realism = Realism() if realism is None else realism
-    known = (*SCENARIO_INPUTS, *PARAM_NAMES, *REALISM_FIELDS, *controller.gain_names)
+    gain_names = () if controller is None else controller.gain_names
+    known = (*SCENARIO_INPUTS, *PARAM_NAMES, *REALISM_FIELDS, *gain_names)
     unknown = sorted(set(inputs) - set(known))
     if unknown:
         raise ValueError(f"build_run: unknown input(s) {unknown}; known: {list(known)}")
@@ -188,6 +190,8 @@ def build_run(
     if plant:
         plant = {k: jnp.asarray(v, dtype) for k, v in plant.items()}
         scenario = dataclasses.replace(scenario, plant=dataclasses.replace(scenario.plant, **plant))
+    if controller is None:  # the scenario alone (a tuner's batch: its gains are the search's)
+        return BuiltRun(scenario, None, stages)
     return BuiltRun(scenario, cast_floats(_gains(controller, gains, inputs), dtype), stages)
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Mapping
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -31,9 +31,12 @@ from jaxchair.sim import (
     Realism,
     RealismObjects,
     Scenario,
-    make_scenario,
+    SimConfig,
+    Stages,
+    build_run,
     realism_objects,
     sensing_key,
+    stages_of,
 )
 
 NOISE_INDEX = "noise_index"
@@ -112,16 +115,22 @@ class ScenarioBox:
     realism_ranges: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
     @property
+    def stages(self) -> Stages:
+        """The realism stages the box's scenarios compile in (`jaxchair.sim.stages_of`: the
+        options set, and the push when its force is drawn)."""
+        return stages_of(self.realism, SimConfig(), self.realism_ranges)
+
+    @property
     def has_push(self) -> bool:
-        return self.realism.has_push or "push_force" in self.realism_ranges
+        return self.stages.push
 
     @property
     def has_actuators(self) -> bool:
-        return self.realism.has_actuators
+        return self.stages.actuators
 
     @property
     def has_noise(self) -> bool:
-        return self.realism.has_noise
+        return self.stages.noise
 
     @property
     def fixed_realism(self) -> dict[str, float]:
@@ -232,22 +241,6 @@ def sample_box(key: Array, box: ScenarioBox, n: int, dtype: Any = None) -> dict[
     return columns
 
 
-class _Stages(NamedTuple):
-    """Which realism stages the scenarios' closed loop compiles."""
-
-    actuators: bool
-    noise: bool
-    push: bool
-
-
-def _stage_objects(realism: Realism, values: Mapping[str, Any], stages: _Stages) -> RealismObjects:
-    """One scenario's `Actuators`, `Sensing`, `Push` (None where off): the realism's
-    magnitudes, the push's drawn columns over them, the noise key of its index."""
-    key = sensing_key(realism.noise_seed, values[NOISE_INDEX]) if stages.noise else None
-    magnitudes = {**realism.magnitudes, **{k: v for k, v in values.items() if k in PUSH_NAMES}}
-    return realism_objects(magnitudes, stages.actuators, stages.noise, key, push=stages.push)
-
-
 def scenarios_from_inputs(
     model: Model,
     inputs: dict[str, Array],
@@ -272,25 +265,16 @@ def scenarios_from_inputs(
         realism = Realism()
     elif not isinstance(realism, Realism):
         realism = realism_table(realism)[0]
-    stages = _Stages(
-        realism.has_actuators, realism.has_noise, realism.has_push or "push_force" in inputs
-    )
+    drawn = [k for k in inputs if k != NOISE_INDEX]
+    stages = stages_of(realism, SimConfig(), drawn)
 
     def one(values: dict[str, Array]) -> Scenario:
-        plant = {k: v - getattr(nominal, k) for k, v in values.items() if k in PARAM_NAMES}
-        actuators, sensing, push = _stage_objects(realism, values, stages)
-        return make_scenario(
-            model,
-            theta_b0=values["theta_b0"],
-            omega_d=values["omega_d"],
-            delta_m_b=values["delta_m_b"],
-            nominal=nominal,
-            plant_deltas=plant,
-            dtype=dtype,
-            actuators=actuators,
-            sensing=sensing,
-            push=push,
+        row = {k: values[k] for k in drawn}
+        index = values.get(NOISE_INDEX, 0)  # present where the box has noise
+        run = build_run(
+            model, None, row, realism, nominal=nominal, stages=stages, index=index, dtype=dtype
         )
+        return run.scenario
 
     return jax.vmap(one)(inputs)
 
@@ -298,8 +282,11 @@ def scenarios_from_inputs(
 def central_objects(box: ScenarioBox) -> RealismObjects:
     """The realism objects of the box's central chair (`box.realism`, noise index 0): what
     the job's check run (`jaxchair simulate --gains`) runs with."""
-    stages = _Stages(box.has_actuators, box.has_noise, box.has_push)
-    return _stage_objects(box.realism, {NOISE_INDEX: 0}, stages)
+    stages = box.stages
+    key = sensing_key(box.realism.noise_seed, 0) if stages.noise else None
+    return realism_objects(
+        box.realism.magnitudes, stages.actuators, stages.noise, key, push=stages.push
+    )
 
 
 def _batch_sharding(n: int) -> Any:
