@@ -235,15 +235,8 @@ def variant_options(variant: Variant | None, T: float, dt: float) -> tuple[SimCo
     if variant is None:
         return SimConfig(T=T, dt=dt), {}
     config = dataclasses.replace(variant.config, T=T, dt=dt)
-    actuators, sensing, push = variant.realism.objects()
-    realism = variant.realism
-    options: dict[str, Any] = {
-        "plant_deltas": dict(realism.plant_deltas),
-        "motor_reaction": realism.motor_reaction,
-        "actuators": actuators,
-        "sensing": sensing,
-        "push": push,
-    }
+    # By name, so the variant's stages are decided as a sweep decides them (`stages_of`).
+    options: dict[str, Any] = {"realism": variant.realism}
     return config, options
 
 
