@@ -12,7 +12,7 @@ import numpy as np
 
 import jaxchair as jc
 from jaxchair._pytree import as_dict
-from jaxchair.io import _store
+from jaxchair.io import _atomic
 
 # The paper's pairings: (model name, controller name).
 PAIRS = [("conventional", "hsmc"), ("pendulum", "qsmc")]
@@ -79,11 +79,13 @@ def assert_metrics_close(a: jc.Metrics, b: jc.Metrics, rtol: float, atol: float 
 
 HOLD_LOCK = """
 import os, sys, time, types
-# The package without its __init__ (which imports JAX): _store needs only _validate.
-package = sys.modules["jaxchair"] = types.ModuleType("jaxchair")
-package.__path__ = [os.path.dirname(sys.argv[1])]
-import jaxchair.io._store as store
-store.FolderLock(sys.argv[2], "test holder").acquire()
+# The packages without their __init__ (which import JAX): _atomic needs only _validate.
+io_dir = os.path.dirname(sys.argv[1])
+for name, path in (("jaxchair", os.path.dirname(io_dir)), ("jaxchair.io", io_dir)):
+    sys.modules[name] = types.ModuleType(name)
+    sys.modules[name].__path__ = [path]
+import jaxchair.io._atomic as atomic
+atomic.FolderLock(sys.argv[2], "test holder").acquire()
 print("locked", flush=True)
 time.sleep(600)
 """
@@ -91,8 +93,8 @@ time.sleep(600)
 
 def hold_lock(folder: Path) -> subprocess.Popen:
     """A child process holding `folder`'s lock, once it says so (it imports only
-    `jaxchair.io._store`: fast). The caller kills it."""
-    store_file = Path(_store.__file__)
+    `jaxchair.io._atomic`: fast). The caller kills it."""
+    store_file = Path(_atomic.__file__)
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(store_file.parents[2]), env.get("PYTHONPATH", "")])
     env["JAX_PLATFORMS"] = "cpu"

@@ -31,8 +31,7 @@ from jaxchair.bench._settings import (
     SCIPY_TOL,
     BenchSettings,
 )
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import METRIC_NAMES
+from jaxchair.sim import METRIC_NAMES, SimConfig
 
 SCIPY_CHECK_METRICS = (
     "fell",
@@ -147,8 +146,8 @@ def _check_scipy(
 @functools.lru_cache(maxsize=8)
 def _reference_fn(n_steps: int) -> Callable[..., Any]:
     from jaxchair.control import get_controller
-    from jaxchair.physics._registry import get_model
-    from jaxchair.sim._loop import make_scenario, simulate
+    from jaxchair.physics import get_model
+    from jaxchair.sim import make_scenario, simulate
 
     model, controller = get_model(MODEL), get_controller(CONTROLLER)
     config = SimConfig(T=n_steps * DT, dt=DT)

@@ -27,8 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxchair.bench._numpy import PAIRINGS
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import METRIC_NAMES
+from jaxchair.sim import METRIC_NAMES, SimConfig
 
 # diffrax's `t1 - t0` is the step it takes: a hold interval written [t, t + dt] at t ≈ 10 s
 # would step by dt to within the rounding of t (~1e-12 relative), so each interval is
@@ -80,8 +79,7 @@ def diffrax_rollout(
     from jaxchair._xla.barriers import fusion_barrier
     from jaxchair.control import get_controller
     from jaxchair.physics import ChairState, get_model
-    from jaxchair.sim._loop import make_scenario
-    from jaxchair.sim._metrics import metrics_finalize, metrics_init, metrics_update
+    from jaxchair.sim import make_scenario, metrics_finalize, metrics_init, metrics_update
 
     model, ctrl = get_model(PAIRINGS[controller]), get_controller(controller)
     gains = ctrl.default_gains

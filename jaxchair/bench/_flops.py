@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxchair.bench._scenarios import CONTROLLER, DT, MIN_STEPS, MODEL, OMEGA_D, bench_points
-from jaxchair.sim._config import SimConfig
+from jaxchair.sim import SimConfig
 
 _NOTE = (
     "`per_scenario_step`: XLA cost_analysis of the engine's compiled batch, per "
@@ -104,8 +104,8 @@ def isolated_step_flops(precision: str = "float64", batch: int = 8) -> dict[str,
     """XLA's count for exactly one closed-loop step (controller, RK4, metrics update) of
     the library's `closed_loop`, vmapped over `batch` scenarios: per scenario-step."""
     from jaxchair.control import get_controller
-    from jaxchair.physics._registry import get_model
-    from jaxchair.sim._loop import closed_loop, make_scenario
+    from jaxchair.physics import get_model
+    from jaxchair.sim import closed_loop, make_scenario
 
     dtype = jnp.float64 if precision == "float64" else jnp.float32
     model, controller = get_model(MODEL), get_controller(CONTROLLER)

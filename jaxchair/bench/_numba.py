@@ -20,8 +20,7 @@ import numpy as np
 
 from jaxchair.bench._numpy import PAIRINGS, controller_gains, model_coeffs
 from jaxchair.bench._numpy_metrics import with_verdicts
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import ACCUMULATED_NAMES
+from jaxchair.sim import ACCUMULATED_NAMES, SimConfig
 
 _BOOLEANS = ("fell", "diverged", "balanced", "pendulum_overrun")
 # Each controller's gains in the kernel's order (`_numba_kernels.C1` .. `G6`).

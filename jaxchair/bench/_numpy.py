@@ -27,8 +27,8 @@ import numpy as np
 from jaxchair.bench._numpy_metrics import State, metrics_finalize, metrics_init, metrics_update
 from jaxchair.control.hsmc import HSMCGains
 from jaxchair.control.qsmc import QSMCGains
-from jaxchair.physics._params import PARAM_NAMES, TABLE_2
-from jaxchair.sim._config import SimConfig
+from jaxchair.physics import PARAM_NAMES, TABLE_2
+from jaxchair.sim import SimConfig
 
 Integrator = Callable[..., State]
 

@@ -8,8 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._metrics import ACCUMULATED_NAMES, METRIC_NAMES, verdict_margins
+from jaxchair.sim import ACCUMULATED_NAMES, METRIC_NAMES, SimConfig, verdict_margins
 
 State = list[np.ndarray]  # [q_0, .., q_{n-1}, dq_0, .., dq_{n-1}], each of shape (n_scenarios,)
 Accumulator = dict[str, np.ndarray]  # running sums and extrema, as `MetricsAccumulator`

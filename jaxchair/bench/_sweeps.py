@@ -143,7 +143,7 @@ def time_to_map(counts: tuple[int, int] = (121, 71), T: float = 20.0) -> dict[st
     map); numba's row where it is installed, else a `skipped` note.
     """
     from jaxchair.bench._peers import PEERS
-    from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS
+    from jaxchair.sim import METRIC_FLAG_MEANINGS
     from jaxchair.studies.sweep import run_sweep
 
     out: dict[str, Any] = {"grid": list(counts), "T": T, "controllers": {}}

@@ -31,7 +31,7 @@ from jaxchair.bench._scenarios import (
     bench_spec,
     steps_for_batch,
 )
-from jaxchair.sim._config import SimConfig
+from jaxchair.sim import SimConfig
 
 if TYPE_CHECKING:
     from jaxchair.bench._settings import BenchSettings

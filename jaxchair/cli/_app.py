@@ -105,7 +105,7 @@ def run_stage(
 
 
 def check_writable(path: Path, what: str, folder: bool = False) -> None:
-    from jaxchair.io._files import check_writable as check
+    from jaxchair.io import check_writable as check
 
     check(path, what, folder=folder)
 

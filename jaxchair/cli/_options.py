@@ -31,7 +31,7 @@ from jaxchair.cli._types import (
     seed,
     value_type,
 )
-from jaxchair.sim._realism import PUSH_NAMES  # imported at start-up by REALISM_FLAGS anyway
+from jaxchair.sim import PUSH_NAMES  # imported at start-up by REALISM_FLAGS anyway
 
 # -- scenario inputs ------------------------------------------------------------------
 
@@ -93,7 +93,7 @@ def add_config_options(
     `--theta-p-max` (as in `SimConfig`) and `--precision` (with `auto_precision`, also
     "auto": a study's); `names`: those the command has.
     Always one value: a range is refused, naming the flag."""
-    from jaxchair.sim._config import SimConfig
+    from jaxchair.sim import SimConfig
 
     defaults = {f.name: f.default for f in dataclasses.fields(SimConfig)}
     for name in names:
@@ -194,7 +194,7 @@ def plant_values(args: argparse.Namespace) -> dict[str, Any]:
 def _realism_flags() -> dict[str, tuple[str, str]]:
     """A flag per realism magnitude of the library's table (the noise stds are `--noise
     STATE=...`): a new option in `jaxchair.sim.REALISM_FIELDS` is a flag of every command."""
-    from jaxchair.sim._realism import NOISE_NAMES, REALISM_FIELDS, REALISM_LONG_NAMES, REALISM_UNITS
+    from jaxchair.sim import NOISE_NAMES, REALISM_FIELDS, REALISM_LONG_NAMES, REALISM_UNITS
 
     return {
         name: ("--" + name.replace("_", "-"), f"{REALISM_LONG_NAMES[name]} ({REALISM_UNITS[name]})")
@@ -299,7 +299,7 @@ def add_gains_options(
 def load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
     """Controller name -> gains, from gains files that each name their controller."""
     from jaxchair.cli._app import UsageError
-    from jaxchair.io._files import read_gains_file
+    from jaxchair.io import read_gains_file
 
     out: dict[str, Any] = {}
     for path in paths:
@@ -313,7 +313,7 @@ def load_gains_files(paths: Sequence[Path]) -> dict[str, Any]:
 def one_gains_file(paths: Sequence[Path], controller: Any) -> Any:
     """The gains of the one file a one-controller command takes (None: none given)."""
     from jaxchair.cli._app import UsageError
-    from jaxchair.io._files import load_gains
+    from jaxchair.io import load_gains
 
     if len(paths) > 1:
         raise UsageError(

@@ -172,7 +172,7 @@ def _split_pair(text: str, shape: str) -> tuple[str, str]:
 
 def param_name(name: str) -> str:
     """A physical parameter's name (Table 2's, or the frictions `b_w`, `b_p`)."""
-    from jaxchair.physics._params import PARAM_NAMES
+    from jaxchair.physics import PARAM_NAMES
 
     if name not in PARAM_NAMES:
         raise argparse.ArgumentTypeError(
@@ -183,7 +183,7 @@ def param_name(name: str) -> str:
 
 def noise_name(name: str) -> str:
     """`theta_b` or `noise_theta_b` -> `noise_theta_b` (a `Sensing` std's name)."""
-    from jaxchair.sim._realism import NOISE_NAMES
+    from jaxchair.sim import NOISE_NAMES
 
     full = name if name.startswith("noise_") else f"noise_{name}"
     if full not in NOISE_NAMES:
@@ -211,7 +211,7 @@ def realism_check(name: str) -> Check:
     ...), checked as `Actuators` and `Sensing` check it, in every command alike."""
 
     def check(text: str) -> float:
-        from jaxchair.sim._realism import check_realism
+        from jaxchair.sim import check_realism
 
         value = finite_float(text)
         try:

@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
 
     def finish(result) -> None:
         from jaxchair.bench import format_table
-        from jaxchair.io._files import atomic_write_text
+        from jaxchair.io import atomic_write_text
 
         atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
         print(format_table(result))

@@ -1,7 +1,7 @@
 """`jaxchair plot`: redraw a sweep's maps from its saved dataset, without recomputing.
 
 Where it writes follows the folder rules of `sweep`, `tune` and `boundary`
-(`jaxchair.io._store`): it replaces only files it can show are jaxchair's.
+(`jaxchair.io`): it replaces only files it can show are jaxchair's.
 
 - **The sweep's own folder** (the default): the pictures and `summary.txt` there are the
   sweep's (its `run.json` says so), and are redrawn in place.
@@ -83,7 +83,7 @@ def quietly(draw: Any, *args: Any) -> Any:
 
 def _is_sweep_folder(out: Path, source: Path) -> bool:
     """Whether `out` is the folder of the sweep being plotted: its run file is a sweep's."""
-    from jaxchair.io._store import FolderError, read_run_file
+    from jaxchair.io import FolderError, read_run_file
     from jaxchair.studies.sweep import RUN_FILE, SWEEP_FORMAT
 
     try:
@@ -101,7 +101,8 @@ def _sha256(path: Path) -> str:
 
 def _record(out: Path) -> dict[str, list[str]]:
     """The checksums `plot.json` in `out` lists per file ({} without one)."""
-    from jaxchair.io._store import PLOT_RECORD, damaged, read_run_file
+    from jaxchair.io import damaged, read_run_file
+    from jaxchair.studies.sweep import PLOT_RECORD
 
     path = out / PLOT_RECORD
     if not path.exists():
@@ -125,13 +126,8 @@ def check_plot_folder(out: Path, source: Path, locked: bool = False) -> None:
 
     The rules are the module's. Reads only.
     """
-    from jaxchair.io._store import (
-        PLOT_RECORD,
-        FolderError,
-        check_folder,
-        plot_inventory,
-        probe_lock,
-    )
+    from jaxchair.io import FolderError, check_folder, probe_lock
+    from jaxchair.studies.sweep import PLOT_RECORD, plot_inventory
 
     if not out.exists() and not out.is_symlink():
         return
@@ -180,8 +176,8 @@ def write_plot_folder(out: Path, source: Path, files: dict[str, bytes]) -> None:
     after, then after only: a run killed in between leaves every file one its record
     accounts for, so the next `plot` there is not refused.
     """
-    from jaxchair.io._files import write_json
-    from jaxchair.io._store import PLOT_RECORD, FolderLock, run_file_body
+    from jaxchair.io import FolderLock, run_file_body, write_json
+    from jaxchair.studies.sweep import PLOT_RECORD
 
     with FolderLock(out, "jaxchair plot"):
         check_plot_folder(out, source, locked=True)
@@ -221,7 +217,7 @@ def load_sweep(path: Path) -> tuple[Any, Any]:
     (`balanced`, `fell`, ...) must be boolean and every other metric numeric: a `balanced`
     of floats is not a sweep's, and drawing it would fail with NumPy's message.
     """
-    from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS, METRIC_NAMES
+    from jaxchair.sim import METRIC_FLAG_MEANINGS, METRIC_NAMES
     from jaxchair.studies.sweep import load_dataset, spec_of
 
     try:

@@ -43,7 +43,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from jaxchair.sim._config import SimConfig
+    from jaxchair.sim import SimConfig
     from jaxchair.studies.reproduce import PAIRS, get_variant, reproduce, variant_options
 
     config = SimConfig(**_options.config_values(args))  # validate before any compute

@@ -141,7 +141,7 @@ def _plant(args: argparse.Namespace, delta_m_b: float) -> tuple[Any, dict[str, f
 
 
 def _check_outputs(args: argparse.Namespace) -> None:
-    from jaxchair.io._files import TRAJECTORY_SUFFIXES
+    from jaxchair.io import TRAJECTORY_SUFFIXES
 
     for target, what in ((args.out, "--out"), (args.json, "--json")):
         if target is not None:
@@ -189,7 +189,7 @@ def _check_run_memory(call: dict[str, Any]) -> None:
 
 
 def _report(args: argparse.Namespace, prepared: _Run, result: Any) -> None:
-    from jaxchair.io._files import save_trajectory, to_jsonable, write_json
+    from jaxchair.io import save_trajectory, to_jsonable, write_json
 
     doc = _document(prepared, result)
     if args.out is not None:

@@ -18,8 +18,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from jaxchair.physics._model import ChairState
-from jaxchair.physics._params import PhysicalParams, Reference
+from jaxchair.physics import ChairState, PhysicalParams, Reference
 
 ControlFn = Callable[[ChairState, Array, Reference, PhysicalParams, Any], tuple[Array, dict]]
 

@@ -27,9 +27,7 @@ from jax import Array
 from jaxchair._pytree import as_dict, check_fields, pytree_dataclass
 from jaxchair.control._base import Controller, register_controller, tracking_errors
 from jaxchair.control._riccati import lqr_gain
-from jaxchair.physics._model import ChairState, Model
-from jaxchair.physics._params import PhysicalParams, Reference, desired_at
-from jaxchair.physics._registry import get_model
+from jaxchair.physics import ChairState, Model, PhysicalParams, Reference, desired_at, get_model
 
 # How the default weights were chosen (both classes): only the ratios Q/R matter, so
 # r_w = 1e-4 = 1 / (100 N·m)² (Bryson's rule: weight = 1 / acceptable excursion²) fixes the

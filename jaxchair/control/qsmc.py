@@ -12,8 +12,7 @@ from jaxchair._xla.barriers import fusion_barrier
 from jaxchair._xla.linalg import symmetric_inverse_3x3
 from jaxchair._xla.products import add
 from jaxchair.control._base import Controller, register_controller, tracking_errors
-from jaxchair.physics._model import ChairState
-from jaxchair.physics._params import PhysicalParams, Reference, desired_at
+from jaxchair.physics import ChairState, PhysicalParams, Reference, desired_at
 from jaxchair.physics.pendulum import pendulum_coefficients, pendulum_trig
 
 

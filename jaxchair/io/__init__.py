@@ -52,13 +52,17 @@ from jaxchair.io._datasets import (
     sweep_dataset,
 )
 from jaxchair.io._files import (
+    TRAJECTORY_SUFFIXES,
     atomic_write_text,
+    check_writable,
     gains_to_dict,
     load_gains,
     load_trajectory_npz,
     read_document,
+    read_gains_file,
     save_gains,
     save_trajectory,
+    save_trajectory_npz,
     to_jsonable,
     trajectory_dataset,
     write_json,
@@ -77,6 +81,10 @@ from jaxchair.io._folders import (
 )
 
 __all__ = [
+    "TRAJECTORY_SUFFIXES",
+    "check_writable",
+    "read_gains_file",
+    "save_trajectory_npz",
     "CHECKSUM",
     "CONFIRMED",
     "FORMAT_VERSION",

@@ -22,7 +22,7 @@ from jaxchair.io._cf import decode as cf_decode
 from jaxchair.io._cf import encode as cf_encode
 from jaxchair.io._cf import flag_attrs, global_attrs
 from jaxchair.io._space import named_write_errors
-from jaxchair.sim._metrics import (
+from jaxchair.sim import (
     METRIC_FLAG_MEANINGS,
     METRIC_LONG_NAMES,
     METRIC_NAMES,

@@ -29,6 +29,8 @@ from jaxchair.physics._params import (
     PhysicalParams,
     Reference,
     desired_at,
+    flat_world,
+    is_flat,
     perturbed,
 )
 from jaxchair.physics._registry import MODELS, get_model, register_model
@@ -36,6 +38,8 @@ from jaxchair.physics.conventional import conventional, conventional_terms
 from jaxchair.physics.pendulum import pendulum, pendulum_terms
 
 __all__ = [
+    "flat_world",
+    "is_flat",
     "MODELS",
     "PARAM_NAMES",
     "PARAM_UNITS",

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from jaxchair.io._store import atomic_path
+from jaxchair.io import atomic_path
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure

@@ -34,13 +34,19 @@ from jaxchair.sim._checks import REALISM_RULES, check_push_timing, check_realism
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._loop import SimCarry, SimResult, Simulator, closed_loop, simulate
 from jaxchair.sim._metrics import (
+    ACCUMULATED_NAMES,
     METRIC_FLAG_MEANINGS,
+    METRIC_LONG_NAMES,
     METRIC_NAMES,
+    METRIC_NAN_MISSING,
+    METRIC_UNITS,
     TRACKING_ABS,
     TRACKING_REL,
     Metrics,
     metrics_finalize,
+    metrics_init,
     metrics_to_python,
+    metrics_update,
     verdict_margins,
     void_invalid,
 )
@@ -80,6 +86,12 @@ from jaxchair.sim._scenario import PAPER_CASES, Scenario, cast_floats, check_pai
 from jaxchair.sim._validity import input_validity
 
 __all__ = [
+    "ACCUMULATED_NAMES",
+    "METRIC_LONG_NAMES",
+    "METRIC_NAN_MISSING",
+    "METRIC_UNITS",
+    "metrics_init",
+    "metrics_update",
     "ACTUATOR_NAMES",
     "METRIC_FLAG_MEANINGS",
     "METRIC_NAMES",

@@ -22,7 +22,7 @@ from jax import Array
 
 from jaxchair._pytree import is_concrete, pytree_dataclass
 from jaxchair.control import Controller
-from jaxchair.physics._model import ChairState, Model
+from jaxchair.physics import ChairState, Model
 from jaxchair.sim._checks import check_push_timing
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import (

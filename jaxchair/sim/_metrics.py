@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxchair._pytree import as_dict, pytree_dataclass
-from jaxchair.physics._model import ChairState
+from jaxchair.physics import ChairState
 from jaxchair.sim._config import SimConfig
 
 

@@ -19,8 +19,7 @@ import numpy as np
 
 from jaxchair._pytree import as_dict, check_values, pytree_dataclass
 from jaxchair.control import Controller
-from jaxchair.physics._model import ChairState, Model
-from jaxchair.physics._params import TABLE_2, PhysicalParams, Reference, perturbed
+from jaxchair.physics import TABLE_2, ChairState, Model, PhysicalParams, Reference, perturbed
 from jaxchair.sim._objects import Actuators, Push, Sensing
 
 

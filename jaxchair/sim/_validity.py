@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxchair._pytree import RULE_TESTS
-from jaxchair.physics._params import PhysicalParams, Reference
+from jaxchair.physics import PhysicalParams, Reference
 from jaxchair.sim._checks import short_pushes
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._objects import Actuators, Push, Sensing

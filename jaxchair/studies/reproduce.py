@@ -17,10 +17,9 @@ import jax
 import numpy as np
 
 from jaxchair.control import get_controller
-from jaxchair.io._files import atomic_write_text, gains_to_dict, save_trajectory_npz, write_json
+from jaxchair.io import atomic_write_text, gains_to_dict, save_trajectory_npz, write_json
 from jaxchair.plotting import plot_case_figures, plot_overview
-from jaxchair.sim._config import SimConfig
-from jaxchair.sim._loop import PAPER_CASES
+from jaxchair.sim import PAPER_CASES, SimConfig
 from jaxchair.studies.runner import RunResult, run_scenario
 from jaxchair.studies.variants import VARIANTS, Variant
 

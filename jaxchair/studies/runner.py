@@ -11,8 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.physics import TABLE_2, PhysicalParams, get_model
-from jaxchair.physics._params import flat_world, is_flat
+from jaxchair.physics import TABLE_2, PhysicalParams, flat_world, get_model, is_flat
 from jaxchair.sim import (
     Actuators,
     Push,

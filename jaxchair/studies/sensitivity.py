@@ -379,7 +379,7 @@ def write_results(result: SensitivityResult, out: Path) -> None:
 
 def load_indices(out: str | Path) -> dict[str, Any]:
     """The `indices.json` of a finished analysis folder (`FolderError` if unreadable)."""
-    from jaxchair.io._store import read_json_file
+    from jaxchair.io import read_json_file
 
     doc = read_json_file(Path(out) / INDICES_FILE, "run the analysis again with --overwrite")
     if not isinstance(doc, dict):

@@ -29,14 +29,14 @@ from jaxchair._validate import (
 from jaxchair.control import DEFAULT_MODEL, get_controller
 from jaxchair.io import read_document
 from jaxchair.physics import PARAM_NAMES, PARAM_UNITS, TABLE_2
-from jaxchair.sim import SimConfig
-from jaxchair.sim._realism import (
+from jaxchair.sim import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
     REALISM_FIELDS,
     REALISM_LONG_NAMES,
     REALISM_UNITS,
     Realism,
+    SimConfig,
 )
 
 SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")

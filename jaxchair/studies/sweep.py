@@ -41,8 +41,10 @@ from jaxchair.io import (
 )
 from jaxchair.physics import PARAM_NAMES, TABLE_2
 from jaxchair.plotting import SWEEP_FIGURE_FILES, SWEEP_METRIC_MAPS
-from jaxchair.sim import PUSH_NAMES
-from jaxchair.sim._realism import check_realism  # not on the sim face yet
+from jaxchair.sim import (
+    PUSH_NAMES,
+    check_realism,  # not on the sim face yet
+)
 from jaxchair.studies import _durable
 from jaxchair.studies._durable import (
     CHUNKS,

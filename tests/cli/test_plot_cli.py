@@ -18,7 +18,7 @@ import pytest
 
 import jaxchair as jc
 from jaxchair.cli import main
-from jaxchair.io._store import PLOT_RECORD, run_file_body
+from jaxchair.io import run_file_body
 from jaxchair.plotting import (
     SWEEP_FIGURE_FILES,
     TRACKING_OUTCOMES,
@@ -28,7 +28,13 @@ from jaxchair.plotting import (
     sweep_summary_lines,
 )
 from jaxchair.sim._metrics import METRIC_FLAG_MEANINGS, METRIC_NAMES
-from jaxchair.studies.sweep import SWEEP_FORMAT, sample_points, save_dataset, to_dataset
+from jaxchair.studies.sweep import (
+    PLOT_RECORD,
+    SWEEP_FORMAT,
+    sample_points,
+    save_dataset,
+    to_dataset,
+)
 
 matplotlib.use("Agg")
 

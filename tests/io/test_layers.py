@@ -36,19 +36,6 @@ def test_io_imports_nothing_above_io(path):
     assert above == [], f"{path.name} imports {above}"
 
 
-def test_the_old_store_path_still_gives_every_name():
-    import jaxchair.io._store as store
-
-    assert store.FolderLock is jio.FolderLock and store.read_chunk is jio.read_chunk
-    # The commands' inventories resolve from their commands, lazily.
-    assert store.sweep_inventory().files == sweep_inventory().files
-    assert store.boundary_inventory().files == {"boundary.nc", "boundary_map.png"}
-    assert {"paper", "tuned", "baseline"} == set(store.HELDOUT_LABELS)
-    assert store.PLOT_RECORD == "plot.json" and "tuning run" == store.tune_inventory().what
-    with pytest.raises(AttributeError):
-        store.not_a_name  # noqa: B018
-
-
 def test_chunk_names_are_those_of_the_controllers_given():
     is_chunk = chunk_pattern(("hsmc", "qsmc"))
     assert is_chunk(chunk_name("hsmc", 3)) and is_chunk("qsmc-1234567.npz")

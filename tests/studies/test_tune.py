@@ -13,9 +13,10 @@ import pytest
 
 import jaxchair as jc
 from jaxchair.cli import main
+from jaxchair.io import check_folder
 from jaxchair.io._files import gains_to_dict
-from jaxchair.io._store import check_folder, tune_inventory
 from jaxchair.studies import tune as tune_lib
+from jaxchair.studies.sweep import tune_inventory
 
 from ..cf_checker import assert_cf_file
 

@@ -114,7 +114,7 @@ def test_a_folder_whose_realism_names_ideal_values_still_resumes(tmp_path, capsy
     no lag) or a range as a list reads as this version's table: --resume accepts it, and
     the checkpoints keep the stored document's fingerprint."""
     from jaxchair.cli.tune import build_tune_job
-    from jaxchair.io._store import fingerprint
+    from jaxchair.io import fingerprint
 
     out = tmp_path / "run"
     out.mkdir()
@@ -249,7 +249,7 @@ def test_tracking_target_adds_the_final_speed_term_and_judges_tracking():
 def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_refused(
     tmp_path, capsys
 ):
-    from jaxchair.io._store import FolderError
+    from jaxchair.io import FolderError
 
     job = tune_lib.TuneJob(baseline="none", heldout=(0, 0))
 
@@ -282,7 +282,7 @@ def test_a_damaged_or_foreign_checkpoint_is_a_warning_and_another_device_count_r
     doc["devices"] += 1
     text = json.dumps(doc)
     arrays["_identity"] = np.asarray(text)
-    from jaxchair.io._store import checksum
+    from jaxchair.io import checksum
 
     body = {k: v for k, v in arrays.items() if k.startswith("state_")}
     arrays["_checksum"] = np.asarray(checksum(text, body))

@@ -16,8 +16,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from jaxchair.io._files import to_jsonable
-from jaxchair.io._store import (
+from jaxchair.io import (
     CHECKSUM,
     IDENTITY,
     FolderError,
@@ -27,10 +26,11 @@ from jaxchair.io._store import (
     fingerprint,
     probe_lock,
     read_json_file,
-    tune_inventory,
+    to_jsonable,
     warn,
     write_checked_npz,
 )
+from jaxchair.studies.sweep import tune_inventory
 from jaxchair.studies.tune._box import ScenarioBox, realism_table
 from jaxchair.studies.tune._job import TuneJob
 from jaxchair.studies.tune._search import SearchState

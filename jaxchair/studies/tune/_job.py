@@ -12,10 +12,8 @@ import numpy as np
 
 from jaxchair._validate import boolean, check_memory, integer, number, numbers, sequence, string
 from jaxchair.control import get_controller
-from jaxchair.io import gains_to_dict
-from jaxchair.io._files import to_jsonable
-from jaxchair.sim import SimConfig
-from jaxchair.sim._realism import check_push_timing
+from jaxchair.io import gains_to_dict, to_jsonable
+from jaxchair.sim import SimConfig, check_push_timing
 from jaxchair.studies.engine import check_sweep_memory, default_chunk_size
 from jaxchair.studies.spec import GridAxis, SweepSpec
 from jaxchair.studies.tune._box import ScenarioBox

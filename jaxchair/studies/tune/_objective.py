@@ -30,9 +30,9 @@ from jaxchair.sim import (
     cast_floats,
     closed_loop,
     input_validity,
+    metrics_finalize,
     void_invalid,
 )
-from jaxchair.sim._metrics import metrics_finalize
 
 TUNE_VERDICTS = ("balanced", "tracking")
 """The verdicts a tuning can aim for (`TuneObjective.verdict`): SPEC's `balanced`, or

@@ -17,12 +17,19 @@ from typing import Any
 import jax.numpy as jnp
 
 from jaxchair.control import DEFAULT_MODEL, get_controller, smooth_sign
-from jaxchair.io import gains_to_dict, save_gains
-from jaxchair.io._files import atomic_write_text, write_json
-from jaxchair.io._store import FolderError, FolderLock, clean, tune_inventory, warn
+from jaxchair.io import (
+    FolderError,
+    FolderLock,
+    atomic_write_text,
+    clean,
+    gains_to_dict,
+    save_gains,
+    warn,
+    write_json,
+)
 from jaxchair.physics import get_model
 from jaxchair.studies.runner import run_scenario
-from jaxchair.studies.sweep import prepare_folder_check, run_sweep
+from jaxchair.studies.sweep import prepare_folder_check, run_sweep, tune_inventory
 from jaxchair.studies.tune._box import central_objects
 from jaxchair.studies.tune._cmaes import cmaes_search
 from jaxchair.studies.tune._folder import (
@@ -61,7 +68,7 @@ def run_tune_job(
     `checkpoint.npz` and `baseline_checkpoint.npz` (each search's state after every
     iteration); `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`,
     `objective.png`; `summary.json` and `report.md`. The run holds `out`'s lock
-    throughout; `overwrite` deletes only those files (`jaxchair.io._store.tune_inventory`).
+    throughout; `overwrite` deletes only those files (`jaxchair.studies.sweep.tune_inventory`).
 
     `resume`: finish the run `out` holds, which must be of the same job (else
     `FolderError` naming the first field that differs): each search goes on from its
