@@ -25,7 +25,6 @@ from jaxchair.sim import (
     build_run,
     closed_loop,
     simulate,
-    stages_of,
 )
 from jaxchair.studies._lanes import LaneQueue, lane_fns, run_lanes, segment_steps
 from jaxchair.studies.spec import SCENARIO_DEFAULTS, SweepSpec
@@ -57,7 +56,7 @@ def _dtype(spec: SweepSpec) -> Any:
 def spec_stages(spec: SweepSpec) -> Stages:
     """The realism stages every scenario of `spec` compiles in (`jaxchair.sim.stages_of`
     of its realism, config and axes)."""
-    return stages_of(spec.realism, spec.config, spec.axes)
+    return spec.stages
 
 
 def lane_run(spec: SweepSpec, controller_name: str) -> tuple[Any, Any, Callable[[dict], tuple]]:

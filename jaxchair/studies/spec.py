@@ -30,17 +30,19 @@ from jaxchair.control import DEFAULT_MODEL, get_controller
 from jaxchair.io import read_document
 from jaxchair.physics import PARAM_NAMES, PARAM_UNITS, TABLE_2
 from jaxchair.sim import (
-    ACTUATOR_NAMES,
-    NOISE_NAMES,
+    PAPER_CASES,
     REALISM_FIELDS,
     REALISM_LONG_NAMES,
     REALISM_UNITS,
+    SCENARIO_INPUTS,
     Realism,
     SimConfig,
+    Stages,
+    stages_of,
 )
 
-SCENARIO_INPUTS = ("theta_b0", "omega_d", "delta_m_b")
-SCENARIO_DEFAULTS = {"theta_b0": 0.2, "omega_d": 20.0, "delta_m_b": 0.0}
+SCENARIO_DEFAULTS = dict(PAPER_CASES[1])
+"""SPEC's default scenario (the paper's Case 1), for inputs a spec neither sweeps nor fixes."""
 UNITS = {
     "theta_b0": "rad",
     "omega_d": "rad/s",
@@ -193,19 +195,25 @@ class SweepSpec:
         return math.prod(a.count for a in self.grid) if self.grid else self.samples
 
     @property
+    def stages(self) -> Stages:
+        """The realism stages every scenario compiles in: `jaxchair.sim.stages_of` of the
+        realism, config and axes (the rule `simulate` and the tuner use too)."""
+        return stages_of(self.realism, self.config, self.axes)
+
+    @property
     def has_actuators(self) -> bool:
         """Whether the rollout models actuators (a limit or the lag is swept or set)."""
-        return self.realism.has_actuators or any(n in self.axes for n in ACTUATOR_NAMES)
+        return self.stages.actuators
 
     @property
     def has_noise(self) -> bool:
         """Whether the rollout draws noise (a std is swept, or set nonzero)."""
-        return self.realism.has_noise or any(n in self.axes for n in NOISE_NAMES)
+        return self.stages.noise
 
     @property
     def has_push(self) -> bool:
         """Whether the rollout pushes the chair (a push force is swept, or set nonzero)."""
-        return self.realism.has_push or "push_force" in self.axes
+        return self.stages.push
 
     @property
     def scenario_values(self) -> dict[str, float]:

@@ -401,9 +401,11 @@ def test_variants_name_options_every_command_has():
 
     config, options = variant_options(jc.studies.variants.VARIANTS["realistic"], 20.0, 1e-3)
     assert config.control_every == 5 and config.delay_periods == 1
-    assert options["motor_reaction"] and options["plant_deltas"]["b_w"] > 0
-    assert float(options["actuators"].tau_w_max) == 60.0 and options["actuators"].lag > 0
-    assert options["sensing"].noise_theta_b > 0
+    realism = options["realism"]  # by name: run_scenario builds it with sim.build_run
+    assert realism.motor_reaction and realism.plant_deltas["b_w"] > 0
+    actuators, sensing, _ = realism.objects()
+    assert float(actuators.tau_w_max) == 60.0 and actuators.lag > 0
+    assert sensing.noise_theta_b > 0
     assert variant_options(None, 20.0, 1e-3) == (jc.SimConfig(), {})
 
 
