@@ -35,14 +35,12 @@ from jaxchair.sim._metrics import (
 from jaxchair.sim._objects import push_at
 from jaxchair.sim._paths import Drive, Stage, Tick, actuator_path, sensor_path
 from jaxchair.sim._rk4 import plant_step
-from jaxchair.sim._scenario import (  # noqa: F401 - PAPER_CASES, make_scenario: imported from here
-    PAPER_CASES,
+from jaxchair.sim._scenario import (
     Scenario,
     cast_floats,
     check_argument_kinds,
     check_pairing,
     check_run_inputs,
-    make_scenario,
 )
 from jaxchair.sim._validity import input_validity
 

@@ -17,30 +17,17 @@ from typing import Any
 
 from jaxchair._validate import MAX_SEED, boolean, integer, numbers, table
 from jaxchair.physics import PARAM_NAMES
-
-# Imported here for the modules that still import them from `_realism` (the names'
-# homes are the modules above; `jaxchair.sim` exports them).
-from jaxchair.sim._checks import (  # noqa: F401
-    REALISM_RULES,
-    check_push_timing,
-    check_realism,
+from jaxchair.sim._checks import (
     realism_number,
-    short_pushes,
 )
-from jaxchair.sim._names import (  # noqa: F401
+from jaxchair.sim._names import (
     ACTUATOR_NAMES,
     NOISE_NAMES,
     PUSH_NAMES,
     REALISM_FIELDS,
-    REALISM_LONG_NAMES,
-    REALISM_UNITS,
 )
-from jaxchair.sim._objects import (  # noqa: F401
-    Actuators,
-    Push,
+from jaxchair.sim._objects import (
     RealismObjects,
-    Sensing,
-    push_at,
     realism_objects,
     sensing_key,
 )

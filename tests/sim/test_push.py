@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 import jaxchair as jc
 from jaxchair.cli import main
 from jaxchair.cli._types import push_pulse
-from jaxchair.sim._realism import push_at
+from jaxchair.sim import push_at
 
 
 def test_pulse_is_on_over_its_half_open_interval_and_pulses_add():

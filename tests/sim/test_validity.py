@@ -29,11 +29,12 @@ from jaxchair.sim import (
     Push,
     Sensing,
     SimConfig,
+    check_push_timing,
     input_validity,
     make_scenario,
+    sensing_key,
     simulate,
 )
-from jaxchair.sim._realism import check_push_timing, sensing_key
 
 CONFIG = SimConfig(T=0.01)
 N = 6

@@ -7,9 +7,9 @@ import jax
 import numpy as np
 import pytest
 
+from jaxchair.sim import Realism
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import METRIC_NAMES
-from jaxchair.sim._realism import Realism
 from jaxchair.studies._lanes import LaneQueue, segment_steps
 from jaxchair.studies.engine import Engine
 from jaxchair.studies.spec import GridAxis, SweepSpec

@@ -12,9 +12,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaxchair.bench._sweeps import grid_spec
+from jaxchair.sim import Realism
 from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import METRIC_NAMES, verdict_margins
-from jaxchair.sim._realism import Realism
 from jaxchair.studies._precision import MARGIN, confirm, untrusted
 from jaxchair.studies.engine import INDEX, Engine
 from jaxchair.studies.spec import RandomAxis, SweepSpec
@@ -318,8 +318,8 @@ def test_float32_and_float64_runs_draw_the_same_noise():
     import jax.numpy as jnp
 
     from jaxchair.physics._model import ChairState
+    from jaxchair.sim import Sensing
     from jaxchair.sim._paths import measure
-    from jaxchair.sim._realism import Sensing
 
     sensing = Sensing(noise_theta_b=0.01, noise_dtheta_w=0.1, key=7)
     reads = []
