@@ -613,7 +613,7 @@ def test_failures_during_a_run_exit_1_in_one_line(capsys, tmp_path, monkeypatch)
 
 @pytest.mark.slow
 def test_a_write_that_fails_after_compute_exits_1_in_one_line(capsys, tmp_path, monkeypatch):
-    import jaxchair.io._files as io
+    import jaxchair.io as io  # the face the CLI writes through
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
