@@ -58,8 +58,39 @@ multiple): anything larger is not one `default_chunk_size` gives."""
 
 
 @dataclasses.dataclass(frozen=True)
+class Wording:
+    """What a study's folder refusals say: `str.format` templates over `out` (the folder,
+    as a string), `what`, `file` (the run file's name), `first` (a file of the study's in
+    a folder without a run file) and `stored` (what the study's run file reader returned).
+
+    Arguments:
+    - `nothing`: `--resume` with no folder.
+    - `no_run_file`: `--resume` with a folder but no run file.
+    - `orphans`: the study's files without a run file.
+    - `already`: a folder holding a run, without `--resume` or `--overwrite`.
+    """
+
+    nothing: str = "nothing to resume in {out!r}"
+    no_run_file: str = "nothing to resume in {out!r} (no {file})"
+    orphans: str = (
+        "output folder {out!r} has {what} files ({first!r}) but no {file}; use --overwrite"
+    )
+    already: str = (
+        "output folder {out!r} already holds this {what}; use --resume to finish or reuse it, "
+        "or --overwrite"
+    )
+
+
+RunReader = Callable[[Path, "Rules", Any, bool], Any]
+"""Reads `out`'s run file for `spec` (`resume` or not), refusing a damaged one or, where the
+study says so, another run's; returns what the run keeps (a chunked study: its chunk size)."""
+RunWriter = Callable[[Path, "Rules", Any, Any], None]
+"""Writes the run file of a fresh run of `spec`, keeping the given value (its chunk size)."""
+
+
+@dataclasses.dataclass(frozen=True)
 class Rules:
-    """The folder rules of one kind of chunked study.
+    """The folder rules of one kind of study run.
 
     Arguments:
     - `what`: the study, in messages ("sweep": "holds a different sweep").
@@ -67,6 +98,10 @@ class Rules:
     - `run_format`: the run file's `format` marker ("jaxchair-sweep").
     - `inventory`: every file such a folder may hold (the study's own: it passes it in).
     - `hint`: what to do about a damaged run file, ending its message.
+    - `run_file`: the run file's name (`run.json`).
+    - `wording`: the refusals' messages (`Wording`).
+    - `read`, `write`: the study's own run file (`RunReader`, `RunWriter`); by default a
+      chunked study's `run.json`, its spec and chunk size under `run_format`.
     """
 
     what: str
@@ -74,10 +109,33 @@ class Rules:
     run_format: str
     inventory: Inventory
     hint: str
+    run_file: str = RUN_FILE
+    wording: Wording = Wording()
+    read: RunReader | None = None
+    write: RunWriter | None = None
 
     @property
     def barrier_prefix(self) -> str:
         return self.command.replace(" ", "-")
+
+    def say(self, template: str, out: Path, **more: Any) -> str:
+        """A `Wording` template filled in for `out`."""
+        return template.format(out=str(out), what=self.what, file=self.run_file, **more)
+
+    def read_run(self, out: Path, spec: Any, resume: bool) -> Any:
+        """What `out`'s run file keeps (`RunReader`), by the study's reader or the default."""
+        if self.read is not None:
+            return self.read(out, self, spec, resume)
+        return read_run(out, self, spec)
+
+    def write_run(self, out: Path, spec: Any, keep: Any) -> None:
+        """Write a fresh run's run file (`RunWriter`), by the study's writer or the default."""
+        if self.write is not None:
+            self.write(out, self, spec, keep)
+            return
+        body = {"spec": spec_document(spec), "chunk_size": keep}
+        text = json.dumps(run_file_body(self.run_format, body), indent=2)
+        atomic_write_text(out / self.run_file, text)
 
 
 def spec_document(spec: Any) -> dict[str, Any]:
@@ -111,7 +169,7 @@ def spec_difference(stored: dict[str, Any], wanted: dict[str, Any], limit: int =
 def read_run(out: Path, rules: Rules, spec: Any) -> int:
     """The chunk size in `out`'s run file, validated like input; `FolderError` if the
     file is damaged or holds another run."""
-    path = out / RUN_FILE
+    path = out / rules.run_file
     run = read_run_file(path, rules.run_format, ("spec", "chunk_size"), rules.hint)
     stored_spec, size = run["spec"], run["chunk_size"]
     if not isinstance(stored_spec, dict):
@@ -130,33 +188,26 @@ def read_run(out: Path, rules: Rules, spec: Any) -> int:
     return size
 
 
-def stored_chunk_size(
-    out: Path, rules: Rules, spec: Any, resume: bool, overwrite: bool
-) -> int | None:
-    """The chunk size of the run `out` holds for `spec` when resuming; None for a fresh run.
-    Reads only: refuses a folder that is not this study's, or not one this call may use."""
+def stored_chunk_size(out: Path, rules: Rules, spec: Any, resume: bool, overwrite: bool) -> Any:
+    """What the run `out` holds for `spec` keeps when resuming (a chunked study: its chunk
+    size); None for a fresh run. Reads only: refuses a folder that is not this study's, or
+    not one this call may use."""
     contents = check_folder(out, rules.inventory)
     if contents is None or overwrite:
         if resume and not overwrite:
-            raise FolderError(f"nothing to resume in {str(out)!r}")
+            raise FolderError(rules.say(rules.wording.nothing, out))
         return None
-    if not (out / RUN_FILE).exists():
+    if not (out / rules.run_file).exists():
         if resume:
-            raise FolderError(f"nothing to resume in {str(out)!r} (no {RUN_FILE})")
+            raise FolderError(rules.say(rules.wording.no_run_file, out))
         if contents.results:
-            first = contents.results[0].relative_to(out)
-            raise FolderError(
-                f"output folder {str(out)!r} has {rules.what} files ({str(first)!r}) but no "
-                f"{RUN_FILE}; use --overwrite"
-            )
+            first = str(contents.results[0].relative_to(out))
+            raise FolderError(rules.say(rules.wording.orphans, out, first=first))
         return None
-    size = read_run(out, rules, spec)
+    stored = rules.read_run(out, spec, resume)
     if not resume:
-        raise FolderError(
-            f"output folder {str(out)!r} already holds this {rules.what}; use --resume to "
-            "finish or reuse it, or --overwrite"
-        )
-    return size
+        raise FolderError(rules.say(rules.wording.already, out, stored=stored))
+    return stored
 
 
 def check_run(out: Path, rules: Rules, spec: Any, resume: bool, overwrite: bool) -> None:
@@ -169,12 +220,13 @@ def check_run(out: Path, rules: Rules, spec: Any, resume: bool, overwrite: bool)
 
 
 def prepare_run(
-    out: Path, rules: Rules, spec: Any, chunk_size: int, resume: bool, overwrite: bool
-) -> int:
-    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its own).
+    out: Path, rules: Rules, spec: Any, chunk_size: Any, resume: bool, overwrite: bool
+) -> Any:
+    """Make `out` ready for `spec`; returns the chunk size to use (a resumed run keeps its
+    own; a study with its own run file, what its reader returns, else `chunk_size`).
 
     Call it holding the folder's lock: it deletes (on `overwrite`, only files the study
-    writes) and writes `run.json`.
+    writes) and writes the run file.
     """
     stored = stored_chunk_size(out, rules, spec, resume, overwrite)
     out.mkdir(parents=True, exist_ok=True)
@@ -183,8 +235,7 @@ def prepare_run(
     clean(out, rules.inventory, results=stored is None)
     if stored is not None:
         return stored
-    body = {"spec": spec_document(spec), "chunk_size": chunk_size}
-    atomic_write_text(out / RUN_FILE, json.dumps(run_file_body(rules.run_format, body), indent=2))
+    rules.write_run(out, spec, chunk_size)
     return chunk_size
 
 
@@ -193,13 +244,13 @@ def open_run(
     out: Path | None,
     rules: Rules,
     spec: Any,
-    chunk_size: int,
+    chunk_size: Any,
     *,
     resume: bool,
     overwrite: bool,
     process_index: int = 0,
     barrier: Callable[[str], None] | None = None,
-) -> Iterator[int]:
+) -> Iterator[Any]:
     """Hold `out` for one run of `spec` and give the chunk size to use.
 
     Process 0 checks the folder before creating it, takes its lock for the whole block and
@@ -215,7 +266,7 @@ def open_run(
             if barrier is not None:
                 barrier(f"{rules.barrier_prefix}-prepared")
             if process_index != 0:
-                chunk_size = read_run(out, rules, spec)
+                chunk_size = rules.read_run(out, spec, True)
         yield chunk_size
 
 

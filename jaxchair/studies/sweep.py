@@ -212,29 +212,6 @@ def plot_inventory() -> Inventory:
     return Inventory("plot", frozenset({*SWEEP_FIGURE_FILES, PLOT_RECORD}))
 
 
-HELDOUT_LABELS = ("paper", "tuned", "baseline")
-
-
-def tune_inventory() -> Inventory:
-    """A `jaxchair tune` folder (`run_tune_job`): its JSON files, report, pictures and the
-    held-out sweeps `heldout/{paper,tuned,baseline}/` (here until tune's job module owns it)."""
-    files = {
-        "job.json",
-        "gains.json",
-        "history.json",
-        "baseline_gains.json",
-        "baseline_history.json",
-        "checkpoint.npz",
-        "baseline_checkpoint.npz",
-        "summary.json",
-        "report.md",
-        "heldout_maps.png",
-        "objective.png",
-    }
-    heldout = Inventory("tuning run", folders=dict.fromkeys(HELDOUT_LABELS, sweep_inventory()))
-    return Inventory("tuning run", frozenset(files), folders={"heldout": heldout})
-
-
 def _rules() -> _durable.Rules:
     return _durable.Rules("sweep", "jaxchair sweep", SWEEP_FORMAT, sweep_inventory(), _HINT)
 

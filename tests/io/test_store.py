@@ -38,7 +38,8 @@ from jaxchair.io import (
 from jaxchair.plotting import write_sweep_figures
 from jaxchair.runtime import enable_compilation_cache
 from jaxchair.studies.engine import default_chunk_size
-from jaxchair.studies.sweep import HELDOUT_LABELS, SweepFolderError, sweep_inventory, tune_inventory
+from jaxchair.studies.sweep import SweepFolderError, sweep_inventory
+from jaxchair.studies.tune import HELDOUT_LABELS, tune_inventory
 
 from ..helpers import hold_lock
 

@@ -16,7 +16,7 @@ from jaxchair.cli import main
 from jaxchair.io import check_folder
 from jaxchair.io._files import gains_to_dict
 from jaxchair.studies import tune as tune_lib
-from jaxchair.studies.sweep import tune_inventory
+from jaxchair.studies.tune import tune_inventory
 
 from ..cf_checker import assert_cf_file
 

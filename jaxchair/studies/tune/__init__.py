@@ -43,11 +43,14 @@ from jaxchair.studies.tune._folder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
     CHECKPOINTS,
+    HELDOUT_LABELS,
     JOB_FILE,
     canonical_job,
     check_out_folder,
     job_difference,
     job_fingerprint,
+    tune_inventory,
+    tune_rules,
 )
 from jaxchair.studies.tune._gains import (
     BatchValue,
@@ -84,6 +87,7 @@ __all__ = [
     "CHECKPOINTS",
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "HELDOUT_LABELS",
     "JOB_FILE",
     "NOISE_INDEX",
     "RISKS",
@@ -126,6 +130,8 @@ __all__ = [
     "softmax_risk",
     "tracking_cost",
     "tune",
+    "tune_inventory",
+    "tune_rules",
     "within_limits",
     "within_torque_limits",
 ]

@@ -1,6 +1,8 @@
-"""The `jaxchair tune` folder: its rules (checked before any compute, and again under the
-lock), the resume check against the stored `job.json`, and each search's checkpoint (its
-`SearchState` after every iteration, checksummed, written whole or not at all).
+"""The `jaxchair tune` folder: its rules on the durable-run layer (`tune_rules`: what it
+may hold, `job.json` as its run file, checked before any compute and again under the lock),
+the resume check against the stored `job.json`, and each search's checkpoint (its
+`SearchState` after every iteration, checksummed, written whole or not at all, identified
+by the job's fingerprint).
 """
 
 from __future__ import annotations
@@ -20,17 +22,18 @@ from jaxchair.io import (
     CHECKSUM,
     IDENTITY,
     FolderError,
-    check_folder,
+    Inventory,
     checked_identity,
     damaged,
     fingerprint,
-    probe_lock,
     read_json_file,
     to_jsonable,
     warn,
     write_checked_npz,
+    write_json,
 )
-from jaxchair.studies.sweep import tune_inventory
+from jaxchair.studies import _durable
+from jaxchair.studies.sweep import sweep_inventory
 from jaxchair.studies.tune._box import ScenarioBox, realism_table
 from jaxchair.studies.tune._job import TuneJob
 from jaxchair.studies.tune._search import SearchState
@@ -42,8 +45,62 @@ CHECKPOINT_FORMAT = "jaxchair-tune-checkpoint"
 CHECKPOINT_VERSION = 1
 
 
+HELDOUT_LABELS = ("paper", "tuned", "baseline")
+"""The held-out sweeps of a tuning run, `heldout/<label>/`: each method's gains."""
+
+
+def tune_inventory() -> Inventory:
+    """A `jaxchair tune` folder (`run_tune_job`): its JSON files, report, pictures and the
+    held-out sweeps `heldout/{paper,tuned,baseline}/`."""
+    files = {
+        JOB_FILE,
+        "gains.json",
+        "history.json",
+        "baseline_gains.json",
+        "baseline_history.json",
+        *CHECKPOINTS.values(),
+        "summary.json",
+        "report.md",
+        "heldout_maps.png",
+        "objective.png",
+    }
+    heldout = Inventory("tuning run", folders=dict.fromkeys(HELDOUT_LABELS, sweep_inventory()))
+    return Inventory("tuning run", frozenset(files), folders={"heldout": heldout})
+
+
+_HINT = "pass --overwrite to replace the run in {out!r} or choose another folder"
+# Tune's own wording of the layer's refusals (its CLI's messages, which scripts may match):
+# they name the flags (`--out`, `--resume`) and, for a folder in use, the controller.
+_WORDING = _durable.Wording(
+    nothing="--resume: nothing to resume in {out!r} (no such folder)",
+    no_run_file="--resume: nothing to resume in {out!r} (no {file})",
+    orphans="--out {out!r} holds files of a tuning run ({first!r}) but no {file}; " + _HINT,
+    already=(
+        "--out {out!r} already holds a tuning run of {stored[controller]} ({file}); pass "
+        "--resume to finish it, --overwrite to replace it, or choose another folder"
+    ),
+)
+
+
 def _job_hint(out: Path) -> str:
-    return f"pass --overwrite to replace the run in {str(out)!r} or choose another folder"
+    return _HINT.format(out=str(out))
+
+
+def tune_rules() -> _durable.Rules:
+    """The durable-run layer's rules of a tuning folder: `job.json` (the job, as
+    `TuneJob.to_dict`, no format marker) is its run file; a resumed run keeps the stored
+    document (`_read_job`), whose fingerprint its checkpoints carry."""
+    return _durable.Rules(
+        "tuning run",
+        "jaxchair tune",
+        "",  # job.json has no format marker: `_read_job` checks it is a tuning job
+        tune_inventory(),
+        _HINT,
+        run_file=JOB_FILE,
+        wording=_WORDING,
+        read=_read_job,
+        write=_write_job,
+    )
 
 
 def check_out_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool = False) -> None:
@@ -57,12 +114,9 @@ def check_out_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool = Fa
     - `job`: the job to run (compared with the folder's `job.json` on `resume`).
     - `overwrite`, `resume`: as in `run_tune_job`; they exclude each other.
     """
-    out = Path(out)
     if resume and overwrite:
         raise FolderError("resume and overwrite exclude each other")
-    if out.is_dir():
-        probe_lock(out)
-    _check_folder(out, job, overwrite, resume)
+    _durable.check_run(Path(out), tune_rules(), job, resume, overwrite)
 
 
 def job_difference(stored: Any, current: Any, path: str = "") -> str | None:
@@ -88,45 +142,30 @@ def job_difference(stored: Any, current: Any, path: str = "") -> str | None:
     return f"{path or 'the job'} (stored {json.dumps(stored)}, now {json.dumps(current)})"
 
 
-def _check_folder(out: Path, job: TuneJob, overwrite: bool, resume: bool) -> None:
-    contents = check_folder(out, tune_inventory())
-    if overwrite:
-        return
-    if contents is None:
-        if resume:
-            raise FolderError(f"--resume: nothing to resume in {str(out)!r} (no such folder)")
-        return
+def _read_job(out: Path, rules: _durable.Rules, job: TuneJob, resume: bool) -> dict[str, Any]:
+    """The folder's `job.json`, read like input (a damaged or hostile one is one line, never
+    a traceback); with `resume`, refused unless it is `job`'s (`canonical_job`)."""
     previous = out / JOB_FILE
-    if previous.exists():
-        # Read like input: a damaged or hostile job.json is one line, never a traceback.
-        doc = read_json_file(previous, _job_hint(out))
-        known = {f.name for f in dataclasses.fields(TuneJob)}
-        if not isinstance(doc, dict) or not set(doc) <= known:
-            raise damaged(previous, "not a tuning job", _job_hint(out))
-        if not isinstance(doc.get("controller"), str):
-            raise damaged(previous, "no controller name", _job_hint(out))
-        if resume:
-            # The same arguments or none: a resumed search must be the search that stopped.
-            differs = job_difference(canonical_job(doc), job.to_dict())
-            if differs is not None:
-                raise FolderError(
-                    f"--resume: the tuning run in {str(out)!r} was started with other "
-                    f"arguments: {differs}; give the same arguments, or --overwrite"
-                )
-            return
-        raise FolderError(
-            f"--out {str(out)!r} already holds a tuning run of {doc['controller']} "
-            f"({JOB_FILE}); pass --resume to finish it, --overwrite to replace it, or "
-            "choose another folder"
-        )
+    doc = read_json_file(previous, _job_hint(out))
+    known = {f.name for f in dataclasses.fields(TuneJob)}
+    if not isinstance(doc, dict) or not set(doc) <= known:
+        raise damaged(previous, "not a tuning job", _job_hint(out))
+    if not isinstance(doc.get("controller"), str):
+        raise damaged(previous, "no controller name", _job_hint(out))
     if resume:
-        raise FolderError(f"--resume: nothing to resume in {str(out)!r} (no {JOB_FILE})")
-    if contents.results:
-        first = contents.results[0].relative_to(out)
-        raise FolderError(
-            f"--out {str(out)!r} holds files of a tuning run ({str(first)!r}) but no "
-            f"{JOB_FILE}; {_job_hint(out)}"
-        )
+        # The same arguments or none: a resumed search must be the search that stopped.
+        differs = job_difference(canonical_job(doc), job.to_dict())
+        if differs is not None:
+            raise FolderError(
+                f"--resume: the {rules.what} in {str(out)!r} was started with other "
+                f"arguments: {differs}; give the same arguments, or --overwrite"
+            )
+    return doc
+
+
+def _write_job(out: Path, rules: _durable.Rules, job: TuneJob, keep: Any) -> None:
+    """A fresh run's `job.json`: the job as `TuneJob.to_dict` gives it."""
+    write_json(out / rules.run_file, job.to_dict())
 
 
 def canonical_job(doc: Any) -> Any:

@@ -19,27 +19,25 @@ import jax.numpy as jnp
 from jaxchair.control import DEFAULT_MODEL, get_controller, smooth_sign
 from jaxchair.io import (
     FolderError,
-    FolderLock,
     atomic_write_text,
-    clean,
+    fingerprint,
     gains_to_dict,
     save_gains,
     warn,
     write_json,
 )
 from jaxchair.physics import get_model
+from jaxchair.studies import _durable
 from jaxchair.studies.runner import run_scenario
-from jaxchair.studies.sweep import prepare_folder_check, run_sweep, tune_inventory
+from jaxchair.studies.sweep import prepare_folder_check, run_sweep
 from jaxchair.studies.tune._box import central_objects
 from jaxchair.studies.tune._cmaes import cmaes_search
 from jaxchair.studies.tune._folder import (
     CHECKPOINTS,
-    JOB_FILE,
-    _check_folder,
     _load_checkpoint,
     _Run,
     _save_checkpoint,
-    job_fingerprint,
+    tune_rules,
 )
 from jaxchair.studies.tune._gains import default_optimizer
 from jaxchair.studies.tune._gradient import tune
@@ -68,7 +66,8 @@ def run_tune_job(
     `checkpoint.npz` and `baseline_checkpoint.npz` (each search's state after every
     iteration); `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`,
     `objective.png`; `summary.json` and `report.md`. The run holds `out`'s lock
-    throughout; `overwrite` deletes only those files (`jaxchair.studies.sweep.tune_inventory`).
+    throughout; `overwrite` deletes only those files (`tune_inventory`): the durable-run
+    layer's rules (`tune_rules`), with `job.json` as the run file.
 
     `resume`: finish the run `out` holds, which must be of the same job (else
     `FolderError` naming the first field that differs): each search goes on from its
@@ -80,20 +79,25 @@ def run_tune_job(
     out = Path(out)
     if resume and overwrite:
         raise FolderError("resume and overwrite exclude each other")
-    _check_folder(out, job, overwrite, resume)  # before creating the folder
-    with FolderLock(out, "jaxchair tune"):
-        _check_folder(out, job, overwrite, resume)
-        # The previous run's files (with `overwrite`), or a killed run's temporary files.
-        clean(out, tune_inventory(), results=overwrite)
-        return _run_tune_job(job, out, resume=resume, progress=progress, log=log)
+    # The layer checks the folder before creating it, then again under its lock; it deletes
+    # the previous run's files (with `overwrite`) or a killed run's temporary files, and
+    # writes job.json for a fresh run. It gives the job document the run keeps: the stored
+    # one when resuming (which `canonical_job` matched to `job`), else `job`'s.
+    with _durable.open_run(
+        out, tune_rules(), job, job.to_dict(), resume=resume, overwrite=overwrite
+    ) as kept:
+        return _run_tune_job(job, out, fingerprint(kept), resume, progress, log)
 
 
 def _run_tune_job(
-    job: TuneJob, out: Path, *, resume: bool, progress: bool, log: Callable[[str], None]
+    job: TuneJob,
+    out: Path,
+    identity: str,
+    resume: bool,
+    progress: bool,
+    log: Callable[[str], None],
 ) -> dict[str, Any]:
-    if not resume:  # a resumed run's job.json is this job's already (`_check_folder`)
-        write_json(out / JOB_FILE, job.to_dict())
-    run = _prepare(job, out, progress, log, resume)
+    run = _prepare(job, out, progress, log, resume, identity)
     result, methods, histories = _gradient(run)
     if job.baseline == "cmaes":
         methods["baseline"], histories["CMA-ES"] = _baseline(run, result.scenario_steps)
@@ -116,9 +120,15 @@ def _run_tune_job(
 
 
 def _prepare(
-    job: TuneJob, out: Path, progress: bool, log: Callable[[str], None], resume: bool
+    job: TuneJob,
+    out: Path,
+    progress: bool,
+    log: Callable[[str], None],
+    resume: bool,
+    identity: str,
 ) -> _Run:
-    """The model, the controller, the paper's gains and the arguments both searches take."""
+    """The model, the controller, the paper's gains and the arguments both searches take;
+    `identity`, the job fingerprint the checkpoints carry."""
     controller = get_controller(job.controller)
     common = dict(
         box=job.box,
@@ -132,7 +142,6 @@ def _prepare(
         progress=progress,
     )
     model = get_model(DEFAULT_MODEL[job.controller], motor_reaction=job.motor_reaction)
-    identity = job_fingerprint(out, job, resume)
     return _Run(job, out, model, controller, common["gains"], common, log, resume, identity)
 
 
