@@ -5,7 +5,9 @@ A study is a spec, its points and how to label the results; this module gives it
 folder rules (`jaxchair.io`: one writer under a lock, only the study's own files, files
 complete or absent, chunks with their identity and a checksum):
 
-- `Rules`: what one kind of study's folder is (its inventory, run file format, messages).
+- `Rules`: what one kind of study's folder is (its inventory, its run file: a chunked
+  study's `run.json` by default, or a study's own reader and writer, as tune's `job.json`;
+  the refusals' `Wording`).
 - `check_run` refuses, before any compute, a folder a run would refuse; `open_run` locks
   it, prepares it (fresh, overwritten or resumed) and gives the chunk size to use.
 - `run_chunks` computes the chunks a resumed run does not hold yet, saving each one as it

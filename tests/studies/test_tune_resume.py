@@ -142,6 +142,34 @@ def test_a_folder_whose_realism_names_ideal_values_still_resumes(tmp_path, capsy
     assert "box.realism.motor_lag (absent from this job)" in capsys.readouterr().err
 
 
+def test_the_durable_layer_holds_a_tuning_folder_with_job_json_as_its_run_file(tmp_path):
+    """`open_run` with tune's rules: a fresh run writes `job.json` (the job as it is, no
+    format marker) and keeps the job; a resumed one keeps the stored document, whose
+    fingerprint its checkpoints carry; the layer refuses in tune's words."""
+    from jaxchair.cli.tune import build_tune_job
+    from jaxchair.io import LOCK_FILE, FolderError, fingerprint
+    from jaxchair.studies import _durable
+
+    out = tmp_path / "run"
+    job = build_tune_job(cli_module.build_parser().parse_args([*TINY, "--out", str(out)]))
+    rules = tune_lib.tune_rules()
+    assert rules.command == "jaxchair tune" and rules.inventory.recognises("checkpoint.npz")
+    with _durable.open_run(out, rules, job, job.to_dict(), resume=False, overwrite=False) as kept:
+        assert kept == job.to_dict() and (out / LOCK_FILE).exists()
+    assert json.loads((out / "job.json").read_text()) == job.to_dict()
+    with pytest.raises(FolderError, match=r"^--out .* already holds a tuning run of qsmc"):
+        tune_lib.check_out_folder(out, job, overwrite=False)
+    with _durable.open_run(out, rules, job, {}, resume=True, overwrite=False) as kept:
+        assert kept == json.loads((out / "job.json").read_text())  # the stored document
+        assert fingerprint(kept) == tune_lib.job_fingerprint(out, job, resume=True)
+    (out / "job.json").unlink()
+    (out / "gains.json").write_text("{}")
+    with pytest.raises(FolderError, match="holds files of a tuning run .* but no job.json"):
+        tune_lib.check_out_folder(out, job, overwrite=False)
+    with pytest.raises(FolderError, match=r"^--resume: nothing to resume .*\(no job.json\)$"):
+        tune_lib.check_out_folder(out, job, overwrite=False, resume=True)
+
+
 # -- resume equals the uninterrupted search ------------------------------------------------
 
 

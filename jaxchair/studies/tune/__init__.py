@@ -21,7 +21,8 @@ The pieces are pure functions, composed by `tune`, one concern per module:
   on the same objective and the same budget of simulated scenario-steps; each hands its
   `SearchState` to `on_checkpoint` after every step and goes on from one (`resume=`) to the
   uninterrupted result.
-- The `jaxchair tune` job: `TuneJob` (`_job.py`), its folder and checkpoints
+- The `jaxchair tune` job: `TuneJob` (`_job.py`), its folder on the durable-run layer
+  (`tune_rules`, `tune_inventory`: `job.json` is its run file) and checkpoints
   (`_folder.py`), and `run_tune_job` with its report (`_run.py`).
 
 A controller whose law is not differentiable (HSMC's sign) is trained through a smooth
