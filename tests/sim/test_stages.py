@@ -32,6 +32,7 @@ def _scenario(**options):
     return make_scenario(MODEL, theta_b0=0.1, omega_d=5.0, dtype=jnp.float64, **options)
 
 
+@pytest.mark.slow
 def test_identity_stages_are_bitwise_no_stages():
     config = SimConfig(T=0.5)
     same = stateless(lambda x, tick: x)
@@ -68,6 +69,7 @@ def test_a_wheel_speed_bias_shifts_the_speed_the_controller_holds():
     assert float(speeds[1] - speeds[0]) == pytest.approx(-0.5, rel=0.05)
 
 
+@pytest.mark.slow
 def test_a_chain_given_beside_the_scenarios_own_options_is_refused():
     sensing = Sensing(noise_theta_b=0.01, key=0)
     config = SimConfig(T=0.01)
