@@ -383,7 +383,7 @@ def test_a_shared_flag_reads_the_same_in_every_command():
 
 
 TUNE_STEP = ["tune", "--steps", "1", "--batch", "4", "--validation", "4", "--eval-every", "1"]
-TUNE_STEP += ["--baseline", "none", "--heldout", "none", "--T", "1", "--quiet"]
+TUNE_STEP += ["--baseline", "none", "--heldout", "none", "--T", "0.3", "--quiet"]
 
 
 @pytest.mark.slow

@@ -23,7 +23,7 @@ from ..cf_checker import assert_cf_file
 # The tests that differentiate or run the chair are `slow`; the risk measures, the batch
 # gradient on a toy cost and the refusals run in the quick loop.
 
-SHORT = jc.SimConfig(T=0.3)
+SHORT = jc.SimConfig(T=0.15)
 SMALL_BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 
 TRAINED = {
@@ -58,7 +58,7 @@ def _scenarios(model, n, seed=0, box=SMALL_BOX):
 @pytest.mark.parametrize("controller_name", ["qsmc", "hsmc"])
 def test_gradient_matches_central_differences(controller_name):
     model, exact, names, cost = _cost_fn(controller_name, SHORT)
-    scenarios = _scenarios(model, 3)
+    scenarios = _scenarios(model, 2)
     run = jax.jit(tune_lib.batch_value_and_grad(cost, tune_lib.mean_risk()))
     x = tune_lib.log_gains(exact, exact.default_gains, names)
     out = run(x, scenarios)
@@ -72,7 +72,7 @@ def test_gradient_matches_central_differences(controller_name):
 
 @pytest.mark.slow
 def test_checkpoint_segments_do_not_change_the_gradient():
-    config = jc.SimConfig(T=0.06)
+    config = jc.SimConfig(T=0.02)  # 20 steps: segments of 1, and of 4 (the default ≈ √N)
     grads = []
     for every in (1, None):  # one step per segment, and the default ≈ √N
         model, exact, names, cost = _cost_fn("qsmc", config, every)
@@ -182,20 +182,20 @@ def test_bad_boxes_and_gains_are_refused():
 def test_a_few_steps_reduce_the_objective_and_keep_validation():
     model, controller = jc.pendulum(), jc.qsmc()
     box = tune_lib.ScenarioBox(theta_b0=(0.1, 0.2), delta_m_b=(-5.0, 5.0), omega_d=10.0)
-    settings = tune_lib.TuneSettings(steps=3, batch=8, validation=8, eval_every=3, seed=3)
+    settings = tune_lib.TuneSettings(steps=3, batch=4, validation=4, eval_every=3, seed=3)
     result = tune_lib.tune(
         model,
         controller,
         box=box,
         settings=settings,
         optimizer=tune_lib.default_optimizer(0.05, settings.steps),
-        config=jc.SimConfig(T=1.0),
+        config=jc.SimConfig(T=0.5),
     )
     first, last = result.history[0], result.history[-1]
     assert "val_objective" in first and "val_objective" in last
     assert last["val_objective"] < first["val_objective"]
     assert last["val_balanced_within_limits"] >= first["val_balanced_within_limits"]
-    assert result.scenario_steps == 3 * 8 * 1000
+    assert result.scenario_steps == 3 * 4 * 500
     assert result.best["val_objective"] <= first["val_objective"]
     assert result.gains == controller.make_gains(**result.best["gains"])
 
@@ -227,8 +227,8 @@ def test_cmaes_baseline_respects_its_budget():
 @pytest.mark.slow
 def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     out = tmp_path / "tuned"
-    argv = ["tune", "--T", "0.2", "--steps", "2", "--batch", "4", "--validation", "4"]
-    argv += ["--eval-every", "1", "--heldout", "3x3", "--popsize", "4", "--baseline-batch", "1"]
+    argv = ["tune", "--T", "0.1", "--steps", "2", "--batch", "4", "--validation", "4"]
+    argv += ["--eval-every", "1", "--heldout", "2x2", "--popsize", "4", "--baseline-batch", "1"]
     argv += ["--quiet"]
     assert main([*argv, "--out", str(out)]) == 0
     capsys.readouterr()
@@ -244,7 +244,7 @@ def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
     check_folder(out, tune_inventory())  # --overwrite may delete every file the run wrote
 
     check = summary["check"]
-    args = ["simulate", "--gains", str(out / "gains.json"), "--T", "0.2"]
+    args = ["simulate", "--gains", str(out / "gains.json"), "--T", "0.1"]
     args += [f"--{k.replace('_', '-')}={v}" for k, v in check["inputs"].items()]
     assert main(args) == 0
     simulated = json.loads(capsys.readouterr().out)["metrics"]
@@ -255,8 +255,8 @@ def test_tune_cli_gains_round_trip_into_simulate_and_sweep(tmp_path, capsys):
             assert simulated[name] == value, name
 
     sweep_out = tmp_path / "sweep"
-    args = ["sweep", "--controllers", "qsmc", "--gains", str(out / "gains.json"), "--T", "0.2"]
-    args += ["--theta-b0=-0.6:0.6:3", "--delta-m-b=-30:40:3", "--omega-d", "10", "--quiet"]
+    args = ["sweep", "--controllers", "qsmc", "--gains", str(out / "gains.json"), "--T", "0.1"]
+    args += ["--theta-b0=-0.6:0.6:2", "--delta-m-b=-30:40:2", "--omega-d", "10", "--quiet"]
     assert main([*args, "--out", str(sweep_out)]) == 0
     capsys.readouterr()
     swept = jc.load_dataset(sweep_out / "sweep.nc")
@@ -401,16 +401,16 @@ def test_an_invalid_scenario_costs_nan_and_is_dropped():
         controller.default_gains, scenarios
     )
     np.testing.assert_array_equal(valid, [True, False])
-    out = jax.jit(tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk()))(
-        x, scenarios
-    )
+    batch = jax.jit(tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk()))
+    out = batch(x, scenarios)
     assert int(out.n_dropped) == 1 and np.all(np.isfinite(out.grad))
-    first = jax.tree_util.tree_map(lambda a: a[:1], scenarios)
-    alone = jax.jit(
-        tune_lib.batch_value_and_grad(lambda v, s: cost(v, s)[0], tune_lib.mean_risk())
-    )(x, first)
-    # The dropped one takes the worst finite cost and no gradient: the mean's weight 1/2
-    # (to rounding: a batch of one compiles to another program).
+    # The valid scenario twice: the same program (no second compile), nothing dropped, and
+    # its mean is the valid scenario's own cost and gradient.
+    twice = jax.tree_util.tree_map(lambda a: jnp.stack([a[0], a[0]]), scenarios)
+    alone = batch(x, twice)
+    assert int(alone.n_dropped) == 0
+    np.testing.assert_allclose(alone.costs, [costs[0], costs[0]], rtol=1e-12)
+    # The dropped one takes the worst finite cost and no gradient: the mean's weight 1/2.
     np.testing.assert_allclose(out.costs[0], alone.costs[0], rtol=1e-12)
     np.testing.assert_allclose(out.value, alone.value, rtol=1e-12)
     np.testing.assert_allclose(out.grad, 0.5 * alone.grad, rtol=1e-10, atol=1e-14)

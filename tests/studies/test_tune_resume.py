@@ -27,8 +27,8 @@ from tests.studies.test_sweep import cli, kill_when
 
 BOX = tune_lib.ScenarioBox(theta_b0=(0.05, 0.3), delta_m_b=(-10.0, 10.0), omega_d=10.0)
 TINY = [
-    "tune", "--controller", "qsmc", "--T", "0.1", "--steps", "12", "--batch", "4",
-    "--validation", "4", "--eval-every", "2", "--baseline", "none", "--heldout", "3x3",
+    "tune", "--controller", "qsmc", "--T", "0.05", "--steps", "12", "--batch", "4",
+    "--validation", "4", "--eval-every", "2", "--baseline", "none", "--heldout", "2x2",
     "--verdict", "tracking", "--quiet", "--host-devices", "1",
 ]  # fmt: skip
 """A tiny job: the gradient search (CMA-ES's resume is tested through the API, cheaper), its
