@@ -78,7 +78,7 @@ def test_checkpoint_segments_do_not_change_the_gradient():
         model, exact, names, cost = _cost_fn("qsmc", config, every)
         x = tune_lib.log_gains(exact, exact.default_gains, names)
         scenario = jax.tree_util.tree_map(lambda a: a[0], _scenarios(model, 1))
-        grads.append(np.asarray(jax.grad(cost)(x, scenario)))
+        grads.append(np.asarray(jax.jit(jax.grad(cost))(x, scenario)))
     for g in grads[1:]:
         np.testing.assert_allclose(g, grads[0], rtol=1e-12, atol=1e-14)
     with pytest.raises(ValueError, match="divisor"):
