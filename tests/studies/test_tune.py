@@ -373,6 +373,7 @@ def test_the_box_realism_is_a_realism_with_push_ranges():
         tune_lib.ScenarioBox(realism_ranges={"motor_lag": (0.0, 0.1)})
 
 
+@pytest.mark.slow
 def test_an_invalid_scenario_costs_nan_and_is_dropped():
     """A traced scenario that is not a physical chair (a negative body mass) is not
     rewarded: its cost is NaN and its metrics say `invalid_input` (never balanced), so a
