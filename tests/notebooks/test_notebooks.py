@@ -28,6 +28,21 @@ STABILITY = REPO / "notebooks" / "stability_regions.ipynb"
 SMALL_GRID = "N_THETA = 5\nN_MASS = 4\nT = 1.0"
 
 
+# The injected sizes make the runs tiny, so compiling is nearly all of a notebook's time.
+# The kernel therefore compiles with XLA's cheap optimisation level (same float64 programs,
+# built faster; the notebooks' numbers checked here do not depend on it) and through JAX's
+# persistent cache in the test session's folder (tests/conftest.py), so a program a notebook
+# builds again under a fresh `jax.jit` (e.g. the CMA-ES search's validator, the same as the
+# gradient search's) is loaded instead of compiled. Users' kernels get neither.
+_FAST_COMPILE = {
+    "JAX_DISABLE_MOST_OPTIMIZATIONS": "1",
+    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+}
+if os.environ.get("JAXCHAIR_CACHE_DIR"):
+    _FAST_COMPILE["JAX_COMPILATION_CACHE_DIR"] = os.environ["JAXCHAIR_CACHE_DIR"]
+
+
 def _kernel_spec(root: Path) -> Path:
     """A `python3` kernel spec for this interpreter, with the repository importable."""
     spec_dir = root / "kernels" / "python3"
@@ -37,7 +52,7 @@ def _kernel_spec(root: Path) -> Path:
         "argv": [sys.executable, "-m", "ipykernel_launcher", "-f", "{connection_file}"],
         "display_name": "Python 3 (test)",
         "language": "python",
-        "env": {"PYTHONPATH": pythonpath},
+        "env": {"PYTHONPATH": pythonpath, **_FAST_COMPILE},
     }
     (spec_dir / "kernel.json").write_text(json.dumps(spec), encoding="utf-8")
     return root
