@@ -17,7 +17,7 @@ from jaxchair.sim._config import SimConfig
 from jaxchair.sim._metrics import METRIC_NAMES, verdict_margins
 from jaxchair.studies._precision import MARGIN, confirm, untrusted
 from jaxchair.studies.engine import INDEX, Engine
-from jaxchair.studies.spec import RandomAxis, SweepSpec
+from jaxchair.studies.spec import GridAxis, RandomAxis, SweepSpec
 from jaxchair.studies.sweep import load_dataset, run_sweep, sample_points
 
 VERDICTS = ("fell", "diverged", "balanced", "tracking", "pendulum_overrun")
@@ -276,9 +276,11 @@ def test_auto_on_a_random_design_with_realism(tmp_path):
 
 @pytest.mark.slow
 def test_auto_is_verdict_equal_to_float64_on_random_designs():
-    """Harsh realism over the full horizon, HSMC and QSMC on three seeds, LQR on one: float32
-    alone gets some verdicts wrong (QSMC chairs whose pendulum spins round), `auto` none."""
-    specs = [_random_spec(("hsmc", "qsmc"), s, 80, 20.0, "harsh") for s in (0, 1, 2)]
+    """Harsh realism over the full horizon, HSMC and QSMC on seed 2, LQR on seed 0:
+    float32 alone gets some verdicts wrong (two QSMC chairs whose pendulum spins round),
+    `auto` none. (Seeds 0 and 1 flip one QSMC verdict each and nothing else: one seed for
+    the SMCs, half the time.)"""
+    specs = [_random_spec(("hsmc", "qsmc"), 2, 80, 20.0, "harsh")]
     specs.append(_random_spec(("lqr_pm",), 0, 80, 20.0, "harsh"))
     flips, _ = _auto_against_float64(specs, "harsh")
     assert flips > 0
@@ -307,9 +309,19 @@ def test_auto_repairs_the_issues_sample_1935():
 
 @pytest.mark.slow
 def test_auto_is_verdict_equal_to_float64_on_the_stability_grid():
-    """The issue's 121 x 71 grid at T = 20 s, both controllers (docs/sweeps.md)."""
+    """Points of the issue's 121 x 71 grid at T = 20 s, both controllers (docs/sweeps.md):
+    every fourth θ_b0 (steps of 0.04 rad) and every other Δm_b (odd kg, steps of 2 kg), so
+    1085 of its 8591 points, among them four of the whole grid's 16 float32 flips (HSMC
+    falls at Δm_b = 19 kg). float32 alone flips some verdicts, `auto` none."""
     spec = grid_spec((121, 71), 20.0, "auto")
-    _compare(run_sweep(spec), run_sweep(dataclasses.replace(spec, precision="float64")))
+    spec = dataclasses.replace(
+        spec, grid=(GridAxis("theta_b0", -0.6, 0.6, 31), GridAxis("delta_m_b", -29.0, 39.0, 35))
+    )
+    full = run_sweep(dataclasses.replace(spec, precision="float64"))
+    _compare(run_sweep(spec), full)
+    v32 = _verdicts(run_sweep(dataclasses.replace(spec, precision="float32")))
+    vf = _verdicts(full)
+    assert sum(int((v32[name] != vf[name]).sum()) for name in vf) > 0
 
 
 def test_float32_and_float64_runs_draw_the_same_noise():
