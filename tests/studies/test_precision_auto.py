@@ -276,11 +276,9 @@ def test_auto_on_a_random_design_with_realism(tmp_path):
 
 @pytest.mark.slow
 def test_auto_is_verdict_equal_to_float64_on_random_designs():
-    """Harsh realism over the full horizon, HSMC and QSMC on seed 2, LQR on seed 0:
-    float32 alone gets some verdicts wrong (two QSMC chairs whose pendulum spins round),
-    `auto` none. (Seeds 0 and 1 flip one QSMC verdict each and nothing else: one seed for
-    the SMCs, half the time.)"""
-    specs = [_random_spec(("hsmc", "qsmc"), 2, 80, 20.0, "harsh")]
+    """Harsh realism over the full horizon, HSMC and QSMC on three seeds, LQR on one: float32
+    alone gets some verdicts wrong (QSMC chairs whose pendulum spins round), `auto` none."""
+    specs = [_random_spec(("hsmc", "qsmc"), s, 80, 20.0, "harsh") for s in (0, 1, 2)]
     specs.append(_random_spec(("lqr_pm",), 0, 80, 20.0, "harsh"))
     flips, _ = _auto_against_float64(specs, "harsh")
     assert flips > 0
