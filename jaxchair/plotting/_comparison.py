@@ -9,12 +9,9 @@ from typing import Any
 import numpy as np
 
 from jaxchair.plotting._outcomes import (
-    TUNING_COLORS,
-    TUNING_OUTCOMES,
-    TUNING_TRACKING_COLORS,
-    TUNING_TRACKING_OUTCOMES,
     has_tracking,
     limit_outcome_codes,
+    limit_outcomes,
 )
 from jaxchair.plotting._style import axis_label, new_figure, save_figure
 
@@ -57,11 +54,7 @@ def plot_outcome_grid(
     tracking = all(
         has_tracking(ds) for row in panels.values() for ds in row.values() if ds is not None
     )
-    names, colors = (
-        (TUNING_TRACKING_OUTCOMES, TUNING_TRACKING_COLORS)
-        if tracking
-        else (TUNING_OUTCOMES, TUNING_COLORS)
-    )
+    names, colors = limit_outcomes(tracking)
     cmap = ListedColormap(colors)
     norm = BoundaryNorm(np.arange(-0.5, len(names)), cmap.N)
     labels = axis_labels

@@ -49,6 +49,13 @@ def outcome_codes(ds: Any, tracking: bool | None = None) -> Any:
     return code.where(~ds["diverged"], base + 4)
 
 
+def limit_outcomes(tracking: bool) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The names and colours `limit_outcome_codes` indexes, with `tracking` or without."""
+    if tracking:
+        return TUNING_TRACKING_OUTCOMES, TUNING_TRACKING_COLORS
+    return TUNING_OUTCOMES, TUNING_COLORS
+
+
 def limit_outcome_codes(ds: Any, tau_w_max: float, tau_p_max: float, tracking: bool = False) -> Any:
     """`TUNING_OUTCOMES` codes per scenario: 0 balanced within the torque limits (peak
     |τ_w| ≤ `tau_w_max`, |τ_p| ≤ `tau_p_max`), 1 balanced over a limit, then

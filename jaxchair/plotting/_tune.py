@@ -9,12 +9,9 @@ import numpy as np
 
 from jaxchair.plotting._maps import frame_figure
 from jaxchair.plotting._outcomes import (
-    TUNING_COLORS,
-    TUNING_OUTCOMES,
-    TUNING_TRACKING_COLORS,
-    TUNING_TRACKING_OUTCOMES,
     has_tracking,
     limit_outcome_codes,
+    limit_outcomes,
 )
 from jaxchair.plotting._style import axis_label, map_axes, new_figure, save_figure
 
@@ -37,11 +34,7 @@ def plot_tuning_maps(datasets: dict[str, Any], objective: Any, path: Path | None
     from matplotlib.patches import Patch
 
     tracking = all(has_tracking(ds) for ds in datasets.values())
-    names, colors = (
-        (TUNING_TRACKING_OUTCOMES, TUNING_TRACKING_COLORS)
-        if tracking
-        else (TUNING_OUTCOMES, TUNING_COLORS)
-    )
+    names, colors = limit_outcomes(tracking)
     fig = new_figure((4.6 * len(datasets), 4.4))
     axes = fig.subplots(1, len(datasets), squeeze=False, sharey=True)
     cmap = ListedColormap(colors)
