@@ -5,7 +5,8 @@ A controller is a `Controller`: a NamedTuple holding one pure function
     control(state, t, reference, nominal_params, gains) -> (torques, diagnostics)
 
 plus what a caller needs to drive it (its gains type with paper defaults, the model its
-equations are written for). Adding a controller is one new module in this package that
+equations are written for). A controller with memory (an integrator, a filter) also has
+`init_state`; its `control` then takes and returns its state (see `Controller`). Adding a controller is one new module in this package that
 calls `register_controller` with a factory, imported by the package's `__init__`.
 """
 
@@ -20,7 +21,10 @@ from jax import Array
 
 from jaxchair.physics import ChairState, PhysicalParams, Reference
 
-ControlFn = Callable[[ChairState, Array, Reference, PhysicalParams, Any], tuple[Array, dict]]
+ControlFn = Callable[..., tuple]
+"""`control(state, t, reference, nominal, gains[, controller_state])`: see `Controller`."""
+InitStateFn = Callable[[ChairState, PhysicalParams, Reference, Any], Any]
+"""`init_state(measured_state, nominal, reference, control_gains) -> controller_state`."""
 
 
 class Controller(NamedTuple):
@@ -38,6 +42,17 @@ class Controller(NamedTuple):
     - `prepare(nominal, reference, gains) -> control_gains`: optional work done once per run
       before the first control call (e.g. LQR's Riccati solve); `control` then receives its
       result in place of `gains`. `None`: `control` receives `gains` as given.
+    - `init_state(measured_state, nominal, reference, control_gains) -> controller_state`:
+      optional, for a controller with memory (e.g. LQI's integrator). `None` (HSMC, QSMC,
+      LQR): `control` is the stateless law above. Set: the law is
+      `control(state, t, reference, nominal, gains, controller_state) -> (torques,
+      diagnostics, new_controller_state)`, the state a pytree of fixed structure, shapes
+      and dtypes. The closed loop makes it once per run from the first reading
+      (`control_gains` is `prepare`'s output where there is one, else the gains), carries
+      it (`jaxchair.sim.SimCarry.controller_state`) and replaces it at control instants
+      only, holding it in between like the torques. The control period is not passed: a
+      controller that integrates keeps the time of its last call in its state (the run
+      starts at t = 0).
     """
 
     name: str
@@ -47,6 +62,12 @@ class Controller(NamedTuple):
     diagnostic_names: tuple[str, ...]
     options: dict = {}
     prepare: Callable[[PhysicalParams, Reference, Any], Any] | None = None
+    init_state: InitStateFn | None = None
+
+    @property
+    def stateful(self) -> bool:
+        """Whether `control` takes and returns a controller state (`init_state` is set)."""
+        return self.init_state is not None
 
     @property
     def default_gains(self) -> Any:

@@ -54,7 +54,9 @@ class SimCarry:
     `torques` are the commanded torques held since the last control instant. Where the
     run has a sensor or actuator path (chains of `jaxchair.sim.Stage`), `seen` is the reading
     the held command was computed from and `sensor_state`, `actuator_state` are the
-    paths' states; each is `None` where its path is empty.
+    paths' states; each is `None` where its path is empty. `controller_state` is the
+    state of a controller with memory (`Controller.init_state`), as its last control
+    instant left it; `None` for a stateless controller.
     """
 
     state: ChairState
@@ -66,6 +68,7 @@ class SimCarry:
     seen: Any = None
     sensor_state: Any = None
     actuator_state: Any = None
+    controller_state: Any = None
 
 
 class Simulator(NamedTuple):
@@ -144,8 +147,16 @@ def closed_loop(
             ),
         )
 
-    def run_controller(state: ChairState, t: Array, scenario: Scenario, gains: Any):
-        return controller.control(state, t, scenario.reference, scenario.nominal, gains)
+    def run_controller(
+        state: ChairState, t: Array, scenario: Scenario, gains: Any, memory: Any = None
+    ):
+        """(torques, diagnostics, controller state): a stateless law's state stays `None`."""
+        if controller.init_state is None:
+            return (
+                *controller.control(state, t, scenario.reference, scenario.nominal, gains),
+                None,
+            )
+        return controller.control(state, t, scenario.reference, scenario.nominal, gains, memory)
 
     def init(scenario: Scenario, gains: Any) -> SimCarry:
         sensor, actuator = paths(scenario)
@@ -158,7 +169,13 @@ def closed_loop(
             control_gains = controller.prepare(scenario.nominal, scenario.reference, gains)
             gains = control_gains
         seen, sensor_state = (state, None) if sensor is None else sensor.init(state, tick)
-        torques, diagnostics = run_controller(seen, t0, scenario, gains)
+        memory = None
+        if controller.init_state is not None:
+            memory = controller.init_state(seen, scenario.nominal, scenario.reference, gains)
+        # This call only gives the torques' and diagnostics' shapes (step 0 is a control
+        # instant and replaces them), so its controller state is dropped: step 0's call
+        # is the first to advance it.
+        torques, diagnostics, _ = run_controller(seen, t0, scenario, gains, memory)
         actuator_state = None
         if actuator is not None:
             actuator_state = actuator.init(torques, tick)[1]
@@ -172,27 +189,26 @@ def closed_loop(
             seen=None if sensor is None else seen,
             sensor_state=sensor_state,
             actuator_state=actuator_state,
+            controller_state=memory,
         )
 
     def sense_and_control(
         sensor: Stage | None, carry: SimCarry, scenario: Scenario, gains: Any, t: Array, tick: Tick
     ):
         """At a control instant, the sensor path's reading and the controller's new
-        torques; in between, the held ones (zero-order hold)."""
+        torques and state; in between, the held ones (zero-order hold)."""
+        memory = carry.controller_state
 
         def control_now():
             if sensor is None:
-                return (*run_controller(carry.state, t, scenario, gains), None, None)
+                return (*run_controller(carry.state, t, scenario, gains, memory), None, None)
             seen, sensor_state = sensor.apply(carry.state, carry.sensor_state, tick)
-            return (*run_controller(seen, t, scenario, gains), seen, sensor_state)
+            return (*run_controller(seen, t, scenario, gains, memory), seen, sensor_state)
 
         if every == 1:
             return control_now()
-        return jax.lax.cond(
-            carry.step % every == 0,
-            control_now,
-            lambda: (carry.torques, carry.diagnostics, carry.seen, carry.sensor_state),
-        )
+        held = (carry.torques, carry.diagnostics, memory, carry.seen, carry.sensor_state)
+        return jax.lax.cond(carry.step % every == 0, control_now, lambda: held)
 
     def actuate(
         actuator: Stage | None, carry: SimCarry, torques: Array, tick: Tick, scenario: Scenario
@@ -222,7 +238,7 @@ def closed_loop(
         dt = jnp.asarray(config.dt, dtype)
         tick = Tick(step=carry.step, instant=carry.step // every)
         sensor, actuator = paths(scenario)
-        torques, diagnostics, seen, sensor_state = sense_and_control(
+        torques, diagnostics, memory, seen, sensor_state = sense_and_control(
             sensor, carry, scenario, gains, t, tick
         )
         # The barrier keeps XLA from fusing the controller's arithmetic with what follows
@@ -270,6 +286,7 @@ def closed_loop(
             seen=seen,
             sensor_state=sensor_state,
             actuator_state=actuator_state,
+            controller_state=memory,
         )
         commanded = None if actuator is None else torques
         record = _sample(t, carry, sampled, diagnostics, commanded, seen)
