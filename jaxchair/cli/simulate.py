@@ -28,7 +28,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--controller",
         metavar="NAME",
-        help="hsmc, qsmc, lqr_cm or lqr_pm (default: the model's pairing; qsmc)",
+        help="hsmc, qsmc, lqr_cm, lqr_pm, lqi_cm or lqi_pm (default: the model's pairing; qsmc)",
     )
     p.add_argument("--case", type=int, choices=[1, 2], help="start from the paper's case inputs")
     _options.add_scenario_options(p, Grammar.VALUE)

@@ -1,4 +1,4 @@
-"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2) and the LQR baselines.
+"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines and LQI.
 
 Each module registers its controller by name (`register_controller`); importing this
 package imports all of them.
@@ -14,6 +14,7 @@ from jaxchair.control._base import (
     tracking_errors,
 )
 from jaxchair.control.hsmc import HSMCGains, hsmc
+from jaxchair.control.lqi import LQIConventionalGains, LQIPendulumGains, LQIState, lqi_cm, lqi_pm
 from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm
 from jaxchair.control.qsmc import QSMCGains, qsmc
 
@@ -22,11 +23,16 @@ __all__ = [
     "DEFAULT_MODEL",
     "Controller",
     "HSMCGains",
+    "LQIConventionalGains",
+    "LQIPendulumGains",
+    "LQIState",
     "LQRConventionalGains",
     "LQRPendulumGains",
     "QSMCGains",
     "get_controller",
     "hsmc",
+    "lqi_cm",
+    "lqi_pm",
     "lqr_cm",
     "lqr_pm",
     "qsmc",

@@ -18,6 +18,7 @@ gradients flow through the Riccati solve (`jaxchair.control._riccati`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple
 
 import jax
@@ -205,6 +206,36 @@ def linearize_upright(
     return UprightLinearization(a, b, u0, free_acc + acc_per_torque @ u0)
 
 
+def upright_policy(
+    belief: Model,
+    nominal: PhysicalParams,
+    reference: Reference,
+    gains: Any,
+    augment: Callable[[Array, Array], tuple[Array, Array]] | None = None,
+) -> LQRPolicy:
+    """The LQR policy of `belief` linearized about upright motion at the reference speed.
+
+    Shared by LQR and LQI (`jaxchair.control.lqi`): the weights' diagonal (`weight_matrices`)
+    must follow the state order of the pair the CARE is solved for.
+
+    Arguments:
+    - `belief`: the model the controller believes.
+    - `nominal`, `reference`: its parameters and the reference (`Controller.prepare`'s).
+    - `gains`: the Q, R weights (an LQR or LQI gains class).
+    - `augment`: `(A, B) -> (A', B')`, the pair the controller is designed on, made from
+      `linearize_upright`'s (LQI: wheel angle dropped, speed integrator added); default
+      `None`, the pair itself.
+    """
+    dtype = jnp.result_type(*jax.tree_util.tree_leaves((nominal, gains)), reference.omega_d, float)
+    lin = linearize_upright(belief, nominal, reference.omega_d, dtype)
+    a, b = (lin.a, lin.b) if augment is None else augment(lin.a, lin.b)
+    q, r = weight_matrices(gains)
+    k, p = lqr_gain(a, b, q.astype(dtype), r.astype(dtype))
+    return LQRPolicy(
+        feedback=k, feedforward=lin.u0, cost_matrix=p, trim_acceleration=lin.trim_acceleration
+    )
+
+
 def error_state(state: ChairState, t: Array, reference: Reference) -> Array:
     """x̃ = [θ_b, θ_w − θ_wd, (θ_p,) θ̇_b, θ̇_w − ω_d(, θ̇_p)]: Eq. 5's errors plus θ_p, θ̇_p."""
     e1, e2, e3, e4 = tracking_errors(state, desired_at(reference, t))
@@ -218,15 +249,7 @@ def _make_lqr(name: str, model_name: str, gains_type: type, motor_reaction: bool
     belief = get_model(model_name, motor_reaction=motor_reaction)
 
     def prepare(nominal: PhysicalParams, reference: Reference, gains: Any) -> LQRPolicy:
-        dtype = jnp.result_type(
-            *jax.tree_util.tree_leaves((nominal, gains)), reference.omega_d, float
-        )
-        lin = linearize_upright(belief, nominal, reference.omega_d, dtype)
-        q, r = weight_matrices(gains)
-        k, p = lqr_gain(lin.a, lin.b, q.astype(dtype), r.astype(dtype))
-        return LQRPolicy(
-            feedback=k, feedforward=lin.u0, cost_matrix=p, trim_acceleration=lin.trim_acceleration
-        )
+        return upright_policy(belief, nominal, reference, gains)
 
     def control(
         state: ChairState,

@@ -21,6 +21,8 @@ CONTROLLER_TITLES = {
     "qsmc": "PM + QSMC",
     "lqr_cm": "CM + LQR",
     "lqr_pm": "PM + LQR",
+    "lqi_cm": "CM + LQI",
+    "lqi_pm": "PM + LQI",
 }
 
 
