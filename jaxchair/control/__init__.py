@@ -1,4 +1,5 @@
-"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2) and the LQR baselines.
+"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines and the trainable
+policies.
 
 Each module registers its controller by name (`register_controller`); importing this
 package imports all of them.
@@ -15,6 +16,16 @@ from jaxchair.control._base import (
 )
 from jaxchair.control.hsmc import HSMCGains, hsmc
 from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm
+from jaxchair.control.policy import (
+    PolicyConventionalGains,
+    PolicyPendulumGains,
+    init_policy,
+    is_policy,
+    network_arrays,
+    policy_cm,
+    policy_options,
+    policy_pm,
+)
 from jaxchair.control.qsmc import QSMCGains, qsmc
 
 __all__ = [
@@ -24,11 +35,19 @@ __all__ = [
     "HSMCGains",
     "LQRConventionalGains",
     "LQRPendulumGains",
+    "PolicyConventionalGains",
+    "PolicyPendulumGains",
     "QSMCGains",
     "get_controller",
     "hsmc",
+    "init_policy",
+    "is_policy",
     "lqr_cm",
     "lqr_pm",
+    "network_arrays",
+    "policy_cm",
+    "policy_options",
+    "policy_pm",
     "qsmc",
     "register_controller",
     "smooth_sign",
