@@ -28,7 +28,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--controller",
         metavar="NAME",
-        help="hsmc, qsmc, lqr_cm or lqr_pm (default: the model's pairing; qsmc)",
+        help="hsmc, qsmc, lqr_cm, lqr_pm, policy_cm or policy_pm (default: the model's "
+        "pairing; qsmc)",
     )
     p.add_argument("--case", type=int, choices=[1, 2], help="start from the paper's case inputs")
     _options.add_scenario_options(p, Grammar.VALUE)
@@ -207,7 +208,7 @@ def _report(args: argparse.Namespace, prepared: _Run, result: Any) -> None:
 
 def _document(prepared: _Run, result: Any) -> dict[str, Any]:
     """The metrics JSON: the run's inputs, settings and SPEC metrics."""
-    from jaxchair.io import gains_to_dict
+    from jaxchair.io import gains_record
     from jaxchair.physics import PARAM_NAMES
 
     call, config = prepared.call, prepared.call["config"]
@@ -215,7 +216,7 @@ def _document(prepared: _Run, result: Any) -> dict[str, Any]:
         "model": call["model"],
         "controller": call["controller"],
         "inputs": prepared.inputs,
-        "gains": gains_to_dict(call["gains"]),
+        "gains": gains_record(call["gains"]),
         "params": {k: float(getattr(call["nominal"], k)) for k in PARAM_NAMES},
         "plant": prepared.plant,
         "config": {

@@ -8,7 +8,7 @@ Nothing here loads a pickle: results are NetCDF, NPZ (`allow_pickle=False`) or J
   `fingerprint`.
 - `_chunks`: chunk files that know whose they are, with a checksum.
 - `_datasets`: every study's dataset, built, written (one CF writer) and read.
-- `_files`: gains, trajectories, JSON; `_cf`: the CF conventions; `_space`: disk-full errors.
+- `_files`: gains, trajectories, JSON; `_policy`: policy files; `_cf`: the CF conventions; `_space`: disk-full errors.
 """
 
 from jaxchair.io._atomic import (
@@ -55,6 +55,7 @@ from jaxchair.io._files import (
     TRAJECTORY_SUFFIXES,
     atomic_write_text,
     check_writable,
+    gains_record,
     gains_to_dict,
     load_gains,
     load_trajectory_npz,
@@ -79,8 +80,24 @@ from jaxchair.io._folders import (
     read_run_file,
     run_file_body,
 )
+from jaxchair.io._policy import (
+    POLICY_FORMAT,
+    POLICY_VERSION,
+    gains_table,
+    params_checksum,
+    parse_policy_document,
+    policy_document,
+    policy_record,
+)
 
 __all__ = [
+    "POLICY_FORMAT",
+    "POLICY_VERSION",
+    "gains_table",
+    "params_checksum",
+    "parse_policy_document",
+    "policy_document",
+    "policy_record",
     "TRAJECTORY_SUFFIXES",
     "check_writable",
     "read_gains_file",
@@ -113,6 +130,7 @@ __all__ = [
     "damaged",
     "fingerprint",
     "flag_attrs",
+    "gains_record",
     "gains_to_dict",
     "global_attrs",
     "indices_dataset",

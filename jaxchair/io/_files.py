@@ -1,4 +1,5 @@
-"""Files jaxchair reads and writes: gains JSON, metrics JSON, trajectory NPZ or NetCDF.
+"""Files jaxchair reads and writes: gains JSON (policy files: `_policy`), metrics JSON,
+trajectory NPZ or NetCDF.
 
 Nothing here unpickles: NPZ files are written from plain arrays and read with
 `allow_pickle=False`; JSON holds NaN as `null`.
@@ -18,9 +19,15 @@ import numpy as np
 
 from jaxchair._pytree import as_dict
 from jaxchair._validate import MAX_DOCUMENT_BYTES, loads_json, numbers, string, table
-from jaxchair.control import Controller, get_controller
+from jaxchair.control import Controller, get_controller, is_policy, network_arrays
 from jaxchair.io._atomic import TargetError, atomic_path, target_kind
 from jaxchair.io._cf import encode, flag_attrs, global_attrs
+from jaxchair.io._policy import (
+    POLICY_FORMAT,
+    parse_policy_document,
+    policy_document,
+    policy_record,
+)
 from jaxchair.io._space import named_write_errors
 
 
@@ -81,21 +88,40 @@ def read_document(path: str | os.PathLike, what: str, parse: Any, error: Any) ->
         raise ValueError(f"{what} {str(path)!r} is not readable: {exc}") from None
 
 
-def gains_to_dict(gains: Any) -> dict[str, float]:
-    """A gains pytree as `{name: float}`, the `gains` table of a gains file."""
+def gains_to_dict(gains: Any) -> dict[str, Any]:
+    """A gains pytree as `{name: float}`, the `gains` table of a gains file; a policy's
+    `network` as `{array name: nested lists}` (`jaxchair.control.network_arrays`), the
+    form a sweep spec's gains hold it in."""
+    if is_policy(gains):
+        values = {k: v for k, v in as_dict(gains).items() if k != "network"}
+        network = {k: np.asarray(v).tolist() for k, v in network_arrays(gains.network).items()}
+        return {**{k: float(v) for k, v in values.items()}, "network": network}
     return {k: float(v) for k, v in as_dict(gains).items()}
 
 
+def gains_record(gains: Any) -> dict[str, Any]:
+    """Gains as a run's record (metrics JSON) holds them: `gains_to_dict`, but a policy's
+    network by its hidden widths, size and checksum (`policy_record`), not its numbers."""
+    return policy_record(gains) if is_policy(gains) else gains_to_dict(gains)
+
+
 def save_gains(path: str | os.PathLike, controller: Controller, gains: Any) -> None:
-    """Write a gains file: `{"controller": "qsmc", "gains": {"c1": 1.0, ...}}` (SPEC)."""
+    """Write a gains file: `{"controller": "qsmc", "gains": {"c1": 1.0, ...}}` (SPEC); for a
+    policy controller, a policy file (`jaxchair.io._policy`: format tag, architecture,
+    base gains, the network's arrays and their checksum)."""
+    if is_policy(controller):
+        write_json(path, policy_document(controller, gains))
+        return
     write_json(path, {"controller": controller.name, "gains": gains_to_dict(gains)})
 
 
 def read_gains_file(path: str | os.PathLike) -> tuple[Controller, Any]:
-    """Read a gains file: the controller it names and its gains (missing ones: the paper's).
+    """Read a gains file or a policy file: the controller it names and its gains (missing
+    gains: the paper's).
 
     Raises `ValueError` (naming the file) for unreadable JSON, a missing or unknown
-    controller, unknown gain names or non-numeric values.
+    controller, unknown gain names or non-numeric values, and whatever
+    `parse_gains_document` refuses in a policy file.
     """
     data = read_document(path, "gains file", loads_json, ValueError)
     try:
@@ -105,11 +131,15 @@ def read_gains_file(path: str | os.PathLike) -> tuple[Controller, Any]:
 
 
 def parse_gains_document(data: Any) -> tuple[Controller, Any]:
-    """`{"controller": NAME, "gains": {...}}` -> (controller, validated gains).
+    """`{"controller": NAME, "gains": {...}}` -> (controller, validated gains); a document
+    with a `format` tag is a policy file (`jaxchair.io._policy.parse_policy_document`).
 
     Strict: a table with exactly those keys, gains that are numbers (not booleans or
-    strings) and names the controller knows. Missing gains take the paper's values.
+    strings) and names the controller knows. Missing gains take the paper's values. A
+    policy controller's gains come only in a policy file (its network is not optional).
     """
+    if isinstance(data, dict) and "format" in data:
+        return parse_policy_document(data)
     data = table("gains document", data, known=("controller", "gains"))
     for key in ("controller", "gains"):
         if key not in data:
@@ -117,6 +147,11 @@ def parse_gains_document(data: Any) -> tuple[Controller, Any]:
                 f'names no {key} (expected {{"controller": NAME, "gains": {{NAME: NUMBER}}}})'
             )
     controller = get_controller(string("controller", data["controller"]))
+    if is_policy(controller):
+        raise ValueError(
+            f"controller {controller.name!r} is a policy: its file is a policy file "
+            f'({{"format": "{POLICY_FORMAT}", ...}}, written by save_gains), not a gains table'
+        )
     values = numbers("gains", data["gains"])
     return controller, controller.make_gains(**values)
 
@@ -172,6 +207,8 @@ TRAJECTORY_DIAGNOSTICS: dict[str, dict[str, str]] = {
         "units": "s",
         "long_name": "LQR cost-to-go x̃ᵀ P x̃ (the remaining ∫ x̃ᵀ Q x̃ + uᵀ R u dt)",
     },
+    "residual_w": {"units": "N m", "long_name": "policy's residual wheel torque"},
+    "residual_p": {"units": "N m", "long_name": "policy's residual pendulum torque"},
 }
 """CF attributes of the controllers' diagnostics in a trajectory file."""
 

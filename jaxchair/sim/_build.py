@@ -203,7 +203,8 @@ def _gains(controller: Controller, gains: Any, inputs: Mapping[str, Any]) -> Any
     if not isinstance(gains, Mapping) and not swept:
         return gains
     base = gains if not isinstance(gains, Mapping) else controller.default_gains
-    values = {k: float(v) for k, v in as_dict(base).items()}
+    # Numbers as floats; a policy's network (a pytree of arrays) as it is.
+    values = {k: float(v) if hasattr(v, "__float__") else v for k, v in as_dict(base).items()}
     if isinstance(gains, Mapping):
         values.update(gains)
     return controller.gains_type(**{**values, **swept})

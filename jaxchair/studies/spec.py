@@ -27,7 +27,7 @@ from jaxchair._validate import (
     table,
 )
 from jaxchair.control import DEFAULT_MODEL, get_controller
-from jaxchair.io import read_document
+from jaxchair.io import gains_table, read_document
 from jaxchair.physics import PARAM_NAMES, PARAM_UNITS, TABLE_2
 from jaxchair.sim import (
     PAPER_CASES,
@@ -135,7 +135,8 @@ class SweepSpec:
       also sweep a realism magnitude (`tau_w_max`, `motor_lag`, `noise_theta_b`, ...);
       fixed ones belong to `realism`.
     - `params`: nominal physical parameters (plant and controller), e.g. `{"b": 0.1}`.
-    - `gains`: controller name -> gains not swept (the rest are the paper's).
+    - `gains`: controller name -> gains not swept (the rest are the paper's); a policy's
+      `network` as a table of its arrays (`jaxchair.io.gains_to_dict`).
     - `config`: how each run is integrated and judged (`SimConfig`).
     - `realism`: the options beyond the paper every scenario shares (`Realism`); scenario
       i's noise key is `sensing_key(realism.noise_seed, i)`, i the flat scenario index.
@@ -163,7 +164,7 @@ class SweepSpec:
     points: dict[str, tuple[float, ...]] = dataclasses.field(default_factory=dict)
     fixed: dict[str, float] = dataclasses.field(default_factory=dict)
     params: dict[str, float] = dataclasses.field(default_factory=dict)
-    gains: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    gains: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     config: SimConfig = SimConfig()
     realism: Realism = Realism()
     precision: str = "float64"
@@ -332,7 +333,7 @@ def _normalise(spec: SweepSpec) -> None:
     put(
         "gains",
         {
-            c: numbers(f"sweep spec: gains.{c}", g)
+            c: gains_table(f"sweep spec: gains.{c}", g)
             for c, g in table("sweep spec: gains", spec.gains).items()
         },
     )
