@@ -34,7 +34,7 @@ from jaxchair.io import (
 )
 from jaxchair.studies.runner import run_scenario
 
-POLICIES = {"policy_cm": ("conventional", "lqr_cm"), "policy_pm": ("pendulum", "lqr_pm")}
+POLICIES = {"policy_cm": ("conventional", "lqi_cm"), "policy_pm": ("pendulum", "lqi_pm")}
 
 
 def trained_like(name: str, seed: int = 1, dtype=np.float64, hidden=(8, 6)):
@@ -132,11 +132,13 @@ def test_ravel_pytree_rebuilds_working_gains_under_jit():
     def torques(g):
         cg = controller.prepare(scenario.nominal, scenario.reference, g)
         memory = controller.init_state(state, scenario.nominal, scenario.reference, cg)
-        memory = dataclasses.replace(memory, z=memory.z + 0.4, t_prev=memory.t_prev + 0.1)
+        memory = dataclasses.replace(
+            memory, speed_integral=memory.speed_integral + 0.4, t_prev=memory.t_prev + 0.1
+        )
         tau, _, new = controller.control(
             state, jnp.asarray(0.2), scenario.reference, scenario.nominal, cg, memory
         )
-        return tau, new.z
+        return tau, new.speed_integral
 
     rebuilt = controller.make_gains(**gains_to_dict(gains))  # the spec's and --gain's path
     # One program for all three (each compile costs seconds): unravelled, as given, rebuilt.
@@ -164,7 +166,7 @@ def test_a_fresh_policy_is_its_base_law_bit_for_bit(name):
     got = run_scenario(
         model, name, theta_b0=0.15, omega_d=4.0, gains=fresh, config=config, realism=realism
     )
-    for key in ("q", "dq", "tau", "tau_cmd", "cost_to_go"):
+    for key in ("q", "dq", "tau", "tau_cmd", "cost_to_go", "speed_integral"):
         np.testing.assert_array_equal(got.trajectory[key], ref.trajectory[key], err_msg=key)
     assert not np.any(got.trajectory["residual_w"])
 
@@ -314,8 +316,8 @@ def test_a_policy_needs_a_policy_file_and_a_policy_file_its_controller(tmp_path)
         read_gains_file(path)
     policy = tmp_path / "policy.json"
     policy.write_text(json.dumps(policy_doc()))
-    with pytest.raises(ValueError, match="is for controller 'policy_pm', not 'lqr_pm'"):
-        jc.load_gains(policy, get_controller("lqr_pm"))
+    with pytest.raises(ValueError, match="is for controller 'policy_pm', not 'lqi_pm'"):
+        jc.load_gains(policy, get_controller("lqi_pm"))
 
 
 def test_a_policy_that_is_not_finite_is_not_written(tmp_path):
@@ -425,13 +427,13 @@ def test_simulate_and_sweep_run_a_policy_file(capsys, tmp_path, policy_file):
     assert doc["gains"]["network"]["hidden"] == [8, 6]
     sweep = tmp_path / "s"
     grid = ["--theta-b0", "0.1:0.2:2", "--omega-d", "2", "--T", "0.05", "--tau-w-max", "150"]
-    code = main(["sweep", "--controllers", "policy_pm,lqr_pm", "--gains", str(path), *grid,
+    code = main(["sweep", "--controllers", "policy_pm,lqi_pm", "--gains", str(path), *grid,
                  "--out", str(sweep), "--quiet", "--host-devices", "1"])  # fmt: skip
     assert code == 0
     import xarray as xr
 
     with xr.open_dataset(sweep / "sweep.nc") as ds:
-        assert list(ds["controller_name"].values) == ["policy_pm", "lqr_pm"]
+        assert list(ds["controller_name"].values) == ["policy_pm", "lqi_pm"]
         swept, base = ds["energy_w"].values
     assert swept[0] == pytest.approx(doc["metrics"]["energy_w"], rel=1e-12)
     assert not np.allclose(swept, base, rtol=1e-9, atol=0)  # the file's network acted
@@ -440,7 +442,7 @@ def test_simulate_and_sweep_run_a_policy_file(capsys, tmp_path, policy_file):
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
-        (["simulate", "--controller", "lqr_pm"], "is for controller 'policy_pm', not 'lqr_pm'"),
+        (["simulate", "--controller", "lqi_pm"], "is for controller 'policy_pm', not 'lqi_pm'"),
         (["simulate", "--controller", "policy_pm", "--gain", "network=1"], "network"),
         (["reproduce"], "does not apply: reproduce runs hsmc and qsmc"),
     ],

@@ -1,5 +1,5 @@
-"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines and the trainable
-policies.
+"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines, LQI and the
+trainable policies.
 
 Each module registers its controller by name (`register_controller`); importing this
 package imports all of them.
@@ -15,6 +15,7 @@ from jaxchair.control._base import (
     tracking_errors,
 )
 from jaxchair.control.hsmc import HSMCGains, hsmc
+from jaxchair.control.lqi import LQIConventionalGains, LQIPendulumGains, LQIState, lqi_cm, lqi_pm
 from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm
 from jaxchair.control.policy import (
     PolicyConventionalGains,
@@ -33,6 +34,9 @@ __all__ = [
     "DEFAULT_MODEL",
     "Controller",
     "HSMCGains",
+    "LQIConventionalGains",
+    "LQIPendulumGains",
+    "LQIState",
     "LQRConventionalGains",
     "LQRPendulumGains",
     "PolicyConventionalGains",
@@ -42,6 +46,8 @@ __all__ = [
     "hsmc",
     "init_policy",
     "is_policy",
+    "lqi_cm",
+    "lqi_pm",
     "lqr_cm",
     "lqr_pm",
     "network_arrays",

@@ -5,17 +5,18 @@ Not in the paper: the trainable controller of issue 25, on both chairs (`policy_
 
     u = u_base(x) + s ⊙ tanh(N(φ / φ_s)),
 
-where `u_base` is the base controller's law (`POLICY_BASES`: the LQR of the same chair,
-`jaxchair.control.lqr`), `N` a tanh MLP (`PolicyNetwork`, equinox), `s` the residual's
+where `u_base` is the base controller's law (`POLICY_BASES`: the LQI of the same chair,
+`jaxchair.control.lqi`), `N` a tanh MLP (`PolicyNetwork`, equinox), `s` the residual's
 bound per input (`RESIDUAL_SCALE`, N·m) and φ the features (`FEATURES`, divided by the fixed
 scales `FEATURE_SCALE` so that each is of order one):
 
     φ = [θ_b, θ̇_b, θ̇_w − ω_d, (θ_p, θ̇_p,) ω_d, z],   z = ∫ (θ̇_w − ω_d) dt,
 
 all as measured (Eq. 5's e1, e2, e4; the pendulum's angle and rate; the reference speed;
-the integral of the speed error, the policy's own controller state, integrated at the
-control instants). The network's last layer starts at zero, so a fresh policy *is* its base
-law, torque for torque. The torques go through the actuator path (limits, lag) like any
+the integral of the speed error). z is the base LQI's own integrator, its controller state
+(`LQIState`, integrated at the control instants); the policy's state is the base's, so the
+network adds parameters and no memory. The network's last layer starts at zero, so a fresh
+policy *is* its base law, torque for torque. The torques go through the actuator path (limits, lag) like any
 controller's.
 
 The gains (`PolicyConventionalGains`, `PolicyPendulumGains`) are the base's gains (its
@@ -38,7 +39,7 @@ from jax import Array
 
 from jaxchair._pytree import is_concrete, pytree_dataclass
 from jaxchair.control._base import Controller, get_controller, register_controller, tracking_errors
-from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains
+from jaxchair.control.lqi import LQIConventionalGains, LQIPendulumGains
 from jaxchair.physics import ChairState, PhysicalParams, Reference, desired_at
 
 FEATURES: dict[str, tuple[str, ...]] = {
@@ -71,8 +72,9 @@ RESIDUAL_SCALE: dict[str, tuple[float, ...]] = {
 }
 """The bound s of the residual torque per input (N·m): [τ_w] or [τ_w, τ_p]. Two thirds of
 the issue-25 limits (150, 50 N·m), which the actuator path still applies to the sum."""
-POLICY_BASES: dict[str, str] = {"conventional": "lqr_cm", "pendulum": "lqr_pm"}
-"""The base law each chair's policy adds its residual to."""
+POLICY_BASES: dict[str, str] = {"conventional": "lqi_cm", "pendulum": "lqi_pm"}
+"""The base law each chair's policy adds its residual to: the LQI, whose integral z the
+network also reads."""
 DEFAULT_HIDDEN = (32, 32)
 """Hidden widths of the default network (`gains_type()`)."""
 DEFAULT_SEED = 0
@@ -227,15 +229,15 @@ class _PolicyGainsMixin:
 
 
 @pytree_dataclass
-class PolicyConventionalGains(LQRConventionalGains, _PolicyGainsMixin):
-    """A conventional-chair policy: the base LQR's weights (`LQRConventionalGains`'s fields
+class PolicyConventionalGains(LQIConventionalGains, _PolicyGainsMixin):
+    """A conventional-chair policy: the base LQI's weights (`LQIConventionalGains`'s fields
     and defaults) plus the residual network.
 
     `PolicyConventionalGains()` is the default: the base's gains and `default_network`
     (a fresh policy: its torques are the base's). `init_policy` draws another.
 
     Arguments:
-    - the base's weights, as `LQRConventionalGains`.
+    - the base's weights, as `LQIConventionalGains`.
     - `network`: a `PolicyNetwork`, or a table of its arrays (`network_arrays`).
     """
 
@@ -248,15 +250,15 @@ class PolicyConventionalGains(LQRConventionalGains, _PolicyGainsMixin):
 
 
 @pytree_dataclass
-class PolicyPendulumGains(LQRPendulumGains, _PolicyGainsMixin):
-    """A pendulum-chair policy: the base LQR's weights (`LQRPendulumGains`'s fields and
+class PolicyPendulumGains(LQIPendulumGains, _PolicyGainsMixin):
+    """A pendulum-chair policy: the base LQI's weights (`LQIPendulumGains`'s fields and
     defaults) plus the residual network.
 
     `PolicyPendulumGains()` is the default: the base's gains and `default_network` (a fresh
     policy: its torques are the base's). `init_policy` draws another.
 
     Arguments:
-    - the base's weights, as `LQRPendulumGains`.
+    - the base's weights, as `LQIPendulumGains`.
     - `network`: a `PolicyNetwork`, or a table of its arrays (`network_arrays`).
     """
 
@@ -327,21 +329,6 @@ def init_policy(
 
 
 @pytree_dataclass
-class PolicyState:
-    """A policy's controller state (`Controller.init_state`).
-
-    Arguments:
-    - `z`: ∫ (θ̇_w − ω_d) dt so far (rad), by the rectangle rule at the control instants.
-    - `t_prev`: the time of the last control call (s).
-    - `base`: the base controller's state (`None` for a stateless base).
-    """
-
-    z: Any
-    t_prev: Any
-    base: Any = None
-
-
-@pytree_dataclass
 class PolicyControlGains:
     """What a policy's `prepare` makes of its gains: the base's prepared gains and the
     network.
@@ -397,23 +384,18 @@ def policy_options(controller: Controller) -> dict[str, Any]:
 
 def _make_policy(name: str, model: str, motor_reaction: bool) -> Controller:
     base = get_controller(POLICY_BASES[model], motor_reaction=motor_reaction)
-    stateful_base = getattr(base, "init_state", None) is not None
     residual_names = ("residual_w", "residual_p")[: len(RESIDUAL_SCALE[model])]
     scale = np.array(RESIDUAL_SCALE[model])
 
     def prepare(nominal: PhysicalParams, reference: Reference, gains: Any) -> PolicyControlGains:
-        bg = base_gains(gains, base)
-        prepared = bg if base.prepare is None else base.prepare(nominal, reference, bg)
-        return PolicyControlGains(base=prepared, network=gains.network)
+        return PolicyControlGains(
+            base=base.prepare(nominal, reference, base_gains(gains, base)), network=gains.network
+        )
 
     def init_state(
         measured: ChairState, nominal: PhysicalParams, reference: Reference, cg: Any
-    ) -> PolicyState:
-        zero = jnp.zeros((), measured.dq.dtype)
-        memory = None
-        if stateful_base:
-            memory = base.init_state(measured, nominal, reference, cg.base)
-        return PolicyState(z=zero, t_prev=zero, base=memory)
+    ) -> Any:
+        return base.init_state(measured, nominal, reference, cg.base)
 
     def control(
         state: ChairState,
@@ -421,21 +403,14 @@ def _make_policy(name: str, model: str, motor_reaction: bool) -> Controller:
         reference: Reference,
         nominal: PhysicalParams,
         cg: PolicyControlGains,
-        memory: PolicyState,
-    ) -> tuple[Array, dict, PolicyState]:
-        if stateful_base:
-            torques, diagnostics, base_memory = base.control(
-                state, t, reference, nominal, cg.base, memory.base
-            )
-        else:
-            torques, diagnostics = base.control(state, t, reference, nominal, cg.base)
-            base_memory = None
-        speed_error = tracking_errors(state, desired_at(reference, t))[3]
-        z = memory.z + (t - memory.t_prev) * speed_error
-        phi = policy_features(state, t, reference, z, model)
+        memory: Any,
+    ) -> tuple[Array, dict, Any]:
+        torques, diagnostics, memory = base.control(state, t, reference, nominal, cg.base, memory)
+        # The base's z after this instant's increment: the integral the LQI law just used.
+        phi = policy_features(state, t, reference, memory.speed_integral, model)
         residual = scale.astype(torques.dtype) * jnp.tanh(cg.network(phi.astype(torques.dtype)))
         diagnostics = {**diagnostics, **dict(zip(residual_names, residual, strict=True))}
-        return torques + residual, diagnostics, PolicyState(z=z, t_prev=t, base=base_memory)
+        return torques + residual, diagnostics, memory
 
     return Controller(
         name=name,

@@ -1,7 +1,7 @@
 """Policy files: a trained policy (`jaxchair.control.policy`) as strict JSON, never a pickle.
 
     {"format": "jaxchair-policy", "version": 1, "controller": "policy_pm",
-     "options": {"base": "lqr_pm", "features": [...], "feature_scale": [...],
+     "options": {"base": "lqi_pm", "features": [...], "feature_scale": [...],
                  "residual_scale": [...], "activation": "tanh", "hidden": [32, 32]},
      "gains": {"q_theta_b": 5.0, ...}, "dtype": "float64",
      "params": {"layers.0.weight": [[...], ...], "layers.0.bias": [...], ...},
