@@ -422,16 +422,19 @@ def test_simulate_and_sweep_run_a_policy_file(capsys, tmp_path, policy_file):
     out = tmp_path / "m.json"
     args = ["--T", "0.05", "--theta-b0", "0.1", "--omega-d", "2", "--tau-w-max", "150"]
     assert main(["simulate", "--controller", "policy_pm", "--gains", str(path), *args,
-                 "--json", str(out)]) == 0  # fmt: skip
+                 "--json", str(out), "--out", str(tmp_path / "t.nc")]) == 0  # fmt: skip
     doc = json.loads(out.read_text())
     assert doc["gains"]["network"]["hidden"] == [8, 6]
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "t.nc") as trajectory:  # the residual, with its units
+        assert trajectory["residual_p"].attrs["units"] == "N m"
+        assert np.all(np.abs(trajectory["residual_p"].values) > 0)
     sweep = tmp_path / "s"
     grid = ["--theta-b0", "0.1:0.2:2", "--omega-d", "2", "--T", "0.05", "--tau-w-max", "150"]
     code = main(["sweep", "--controllers", "policy_pm,lqi_pm", "--gains", str(path), *grid,
                  "--out", str(sweep), "--quiet", "--host-devices", "1"])  # fmt: skip
     assert code == 0
-    import xarray as xr
-
     with xr.open_dataset(sweep / "sweep.nc") as ds:
         assert list(ds["controller_name"].values) == ["policy_pm", "lqi_pm"]
         swept, base = ds["energy_w"].values

@@ -207,6 +207,7 @@ TRAJECTORY_DIAGNOSTICS: dict[str, dict[str, str]] = {
         "units": "s",
         "long_name": "LQR cost-to-go x̃ᵀ P x̃ (the remaining ∫ x̃ᵀ Q x̃ + uᵀ R u dt)",
     },
+    "speed_integral": {"units": "rad", "long_name": "LQI integral z of the wheel-speed error"},
     "residual_w": {"units": "N m", "long_name": "policy's residual wheel torque"},
     "residual_p": {"units": "N m", "long_name": "policy's residual pendulum torque"},
 }
