@@ -117,6 +117,7 @@ def test_bad_networks_are_refused_naming_the_array(change, needle):
     assert needle in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_ravel_pytree_rebuilds_working_gains_under_jit():
     """The flat-parameter strategy of the tuner: one float vector, unravelled inside jit,
     gives the same torques as the gains themselves."""

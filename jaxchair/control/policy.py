@@ -321,7 +321,7 @@ def init_policy(
         isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in hidden
     ):
         raise ValueError(f"init_policy: hidden widths must be integers >= 1, got {hidden!r}")
-    dtype = jnp.zeros(()).dtype if dtype is None else np.dtype(dtype)
+    dtype = jax.dtypes.canonicalize_dtype(jnp.float64) if dtype is None else np.dtype(dtype)
     model = controller.gains_type.MODEL
     network = _network_module().init_network(key, network_sizes(model, hidden), dtype)
     gains = controller.default_gains if gains is None else gains
