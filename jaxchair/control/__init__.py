@@ -1,4 +1,5 @@
-"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines and LQI.
+"""Controllers: HSMC (Section 4.1), QSMC (Section 4.2), the LQR baselines, LQI and the
+trainable policies.
 
 Each module registers its controller by name (`register_controller`); importing this
 package imports all of them.
@@ -16,6 +17,16 @@ from jaxchair.control._base import (
 from jaxchair.control.hsmc import HSMCGains, hsmc
 from jaxchair.control.lqi import LQIConventionalGains, LQIPendulumGains, LQIState, lqi_cm, lqi_pm
 from jaxchair.control.lqr import LQRConventionalGains, LQRPendulumGains, lqr_cm, lqr_pm
+from jaxchair.control.policy import (
+    PolicyConventionalGains,
+    PolicyPendulumGains,
+    init_policy,
+    is_policy,
+    network_arrays,
+    policy_cm,
+    policy_options,
+    policy_pm,
+)
 from jaxchair.control.qsmc import QSMCGains, qsmc
 
 __all__ = [
@@ -28,13 +39,21 @@ __all__ = [
     "LQIState",
     "LQRConventionalGains",
     "LQRPendulumGains",
+    "PolicyConventionalGains",
+    "PolicyPendulumGains",
     "QSMCGains",
     "get_controller",
     "hsmc",
+    "init_policy",
+    "is_policy",
     "lqi_cm",
     "lqi_pm",
     "lqr_cm",
     "lqr_pm",
+    "network_arrays",
+    "policy_cm",
+    "policy_options",
+    "policy_pm",
     "qsmc",
     "register_controller",
     "smooth_sign",
