@@ -18,8 +18,8 @@ from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
-from jaxchair.studies.tune._gains import gains_from_log, log_gains
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
+from jaxchair.studies.tune._params import FlatParams, LogGains
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -54,6 +54,7 @@ def cmaes_search(
     on_record: Callable[[dict, dict | None], None] | None = None,
     resume: SearchState | None = None,
     on_checkpoint: Callable[[SearchState], None] | None = None,
+    parameterization: LogGains | FlatParams | None = None,
 ) -> TuneResult:
     """The gradient-free baseline: CMA-ES (pycma) on log-gains, same objective and budget.
 
@@ -68,6 +69,7 @@ def cmaes_search(
     - `popsize`: candidates per generation (default pycma's 4 + 3 ln n).
     - `per_candidate`: scenarios each candidate is judged on per generation.
     - `sigma0`: initial step size in log-gain units (0.5: about ×1.6).
+    - `parameterization`: as in `tune` (default `LogGains(names)`; `sigma0` is in its units).
     - The rest as in `tune` (`settings.steps` is not used; the budget decides). A resumed
       search rebuilds the strategy by replaying its stored generations (`ask`, then `tell`
       the stored values), checking that each `ask` gives the stored candidates bit for bit.
@@ -86,6 +88,7 @@ def cmaes_search(
         train_config,
         nominal,
         dtype,
+        parameterization,
     )
     steps = _cmaes_steps(s, budget, popsize, 8 if per_candidate is None else per_candidate, sigma0)
     bar = _progress(steps.iterations, progress, f"cma-es {controller.name}")
@@ -107,7 +110,7 @@ def _cmaes_steps(
     law on one fresh batch, as many as the budget allows (at least one)."""
     import cma  # pycma loads only for a baseline run
 
-    x0 = np.asarray(log_gains(s.controller, s.gains, s.names), dtype=np.float64)
+    x0 = np.asarray(s.param.init(s.controller, s.gains), dtype=np.float64)
     options = {"seed": s.settings.seed + 1, "verbose": -9}
     if popsize is not None:
         options["popsize"] = popsize
@@ -162,7 +165,7 @@ def _generation(
     (a non-finite cost counts as the worst), tell the strategy their risks (and `told`)."""
 
     def candidate_costs(log_values: Array, scenarios: Scenario) -> Array:
-        g = gains_from_log(s.controller, s.gains, s.names, log_values)
+        g = s.gains_of(log_values)
         return jax.vmap(
             lambda one: scenario_cost(
                 s.model,
@@ -180,7 +183,7 @@ def _generation(
     valid_fn = batch_validity(s.controller, s.train_config)
     population_valid = jax.jit(
         jax.vmap(
-            lambda x, sc: valid_fn(gains_from_log(s.controller, s.gains, s.names, x), sc),
+            lambda x, sc: valid_fn(s.gains_of(x), sc),
             in_axes=(0, None),
         )
     )

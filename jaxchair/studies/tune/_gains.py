@@ -78,29 +78,39 @@ def batch_value_and_grad(
 
     def run(log_values: Array, scenarios: Scenario) -> BatchValue:
         costs, grads = per_scenario(log_values, scenarios)
-        finite = jnp.isfinite(costs) & jnp.all(jnp.isfinite(grads), axis=-1)
-        n_finite = jnp.sum(finite)
-        # Dropped scenarios get the worst finite cost (so a CVaR still sees a bad batch) and
-        # no gradient.
-        worst = jnp.max(jnp.where(finite, costs, -jnp.inf))
-        filled = jnp.where(finite, costs, jnp.where(n_finite > 0, worst, 0.0))
-        value, weights = jax.value_and_grad(risk)(filled)
-        weights = jnp.where(finite, weights, 0.0)
-        grads = jnp.where(finite[:, None], grads, 0.0)
-        if scenario_clip is not None:
-            norms = jnp.linalg.norm(grads, axis=-1)
-            median = jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
-            limit = jnp.where(n_finite > 0, scenario_clip * median, jnp.inf)  # none: no clip
-            grads = grads * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-300))[:, None]
-        grad = jnp.sum(weights[:, None] * grads, axis=0)
-        return BatchValue(
-            value=value,
-            grad=grad,
-            costs=jnp.where(finite, costs, jnp.nan),
-            n_dropped=costs.shape[0] - n_finite,
-        )
+        return aggregate(costs, grads, risk, scenario_clip)[0]
 
     return run
+
+
+def aggregate(
+    costs: Array, grads: Array, risk: Callable[[Array], Array], scenario_clip: float | None
+) -> tuple[BatchValue, Array]:
+    """A batch's `BatchValue` from per-scenario costs `(n,)` and gradients `(n, d)` (any
+    estimate of them), and the per-scenario gradients as they entered the sum (zeroed where
+    dropped, clipped): `batch_value_and_grad`'s aggregation, shared by every estimator."""
+    finite = jnp.isfinite(costs) & jnp.all(jnp.isfinite(grads), axis=-1)
+    n_finite = jnp.sum(finite)
+    # Dropped scenarios get the worst finite cost (so a CVaR still sees a bad batch) and
+    # no gradient.
+    worst = jnp.max(jnp.where(finite, costs, -jnp.inf))
+    filled = jnp.where(finite, costs, jnp.where(n_finite > 0, worst, 0.0))
+    value, weights = jax.value_and_grad(risk)(filled)
+    weights = jnp.where(finite, weights, 0.0)
+    grads = jnp.where(finite[:, None], grads, 0.0)
+    if scenario_clip is not None:
+        norms = jnp.linalg.norm(grads, axis=-1)
+        median = jnp.nanmedian(jnp.where(finite, norms, jnp.nan))
+        limit = jnp.where(n_finite > 0, scenario_clip * median, jnp.inf)  # none: no clip
+        grads = grads * jnp.minimum(1.0, limit / jnp.maximum(norms, 1e-300))[:, None]
+    grad = jnp.sum(weights[:, None] * grads, axis=0)
+    out = BatchValue(
+        value=value,
+        grad=grad,
+        costs=jnp.where(finite, costs, jnp.nan),
+        n_dropped=costs.shape[0] - n_finite,
+    )
+    return out, grads
 
 
 def default_optimizer(learning_rate: float = 0.05, steps: int = 60, clip_norm: float = 1.0) -> Any:

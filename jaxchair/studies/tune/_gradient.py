@@ -21,13 +21,17 @@ from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
-from jaxchair.studies.tune._gains import (
-    batch_value_and_grad,
-    default_optimizer,
-    gains_from_log,
-    log_gains,
+from jaxchair.studies.tune._estimators import (
+    Blend,
+    CostProblem,
+    Estimator,
+    FirstOrder,
+    ShortHorizon,
+    ZerothOrder,
 )
+from jaxchair.studies.tune._gains import batch_value_and_grad, default_optimizer
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
+from jaxchair.studies.tune._params import FlatParams, LogGains
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -60,6 +64,8 @@ def tune(
     on_record: Callable[[dict, dict | None], None] | None = None,
     resume: SearchState | None = None,
     on_checkpoint: Callable[[SearchState], None] | None = None,
+    estimator: Estimator | None = None,
+    parameterization: LogGains | FlatParams | None = None,
 ) -> TuneResult:
     """Refine `controller`'s gains by gradient descent through the simulator.
 
@@ -70,7 +76,8 @@ def tune(
     - `settings`: steps, batch sizes, validation cadence, early stopping, seed.
     - `optimizer`: an optax `GradientTransformation` on log-gains (default
       `default_optimizer(steps=settings.steps)`: clipped Adam, cosine schedule).
-    - `gains`: the starting gains (default the paper's); `names`: those to tune (default all).
+    - `gains`: the starting gains (default the paper's); `names`: those to tune (default all),
+      in log space: `LogGains(names)`.
     - `train_controller`: the law differentiated (default `controller`); for HSMC pass
       `hsmc(switching=smooth_sign(w))`. It must take the same gains.
     - `config`: horizon and step of validation (and of training unless `train_config`).
@@ -82,8 +89,21 @@ def tune(
     - `on_checkpoint(state)`: called after each step with the `SearchState` (log-gains,
       optimizer state, history) that `resume=` continues from: a search resumed with the
       same arguments gives the gains and history (but `seconds`) of one never interrupted.
+    - `estimator`: how a batch gives the step's gradient (`FirstOrder()`, the default: the
+      exact gradient through the rollout; `ShortHorizon`, `ZerothOrder`, `Blend`). Each
+      step draws its estimator's key from `settings.seed` and the step index, so a resumed
+      search repeats it; `scenario_steps` counts what the estimator simulates.
+    - `parameterization`: what the optimizer moves (`LogGains(names)`, the default, or
+      `FlatParams()` for any pytree of float gains, such as a policy's weights); give it
+      or `names`, not both.
     """
     started = time.perf_counter()
+    estimator = FirstOrder() if estimator is None else estimator
+    if not isinstance(estimator, (FirstOrder, *_OTHER_ESTIMATORS)):
+        raise ValueError(
+            f"estimator: expected FirstOrder(), ShortHorizon(...), ZerothOrder(...) or "
+            f"Blend(...), got {type(estimator).__name__}"
+        )
     s = _Search.of(
         model,
         controller,
@@ -97,12 +117,13 @@ def tune(
         train_config,
         nominal,
         dtype,
+        parameterization,
     )
     train_controller = controller if train_controller is None else train_controller
     if train_controller.gains_type is not controller.gains_type:
         raise ValueError("train_controller must take the same gains type as controller")
     optimizer = default_optimizer(steps=settings.steps) if optimizer is None else optimizer
-    steps = _gradient_steps(s, train_controller, optimizer)
+    steps = _gradient_steps(s, train_controller, optimizer, estimator)
     bar = _progress(settings.steps, progress, f"tune {controller.name}")
     return _run_search(
         s,
@@ -115,12 +136,14 @@ def tune(
     )
 
 
-def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) -> _Steps:
-    """`tune`'s moves: one optimizer step on the batch gradient of the law trained through,
-    on fresh scenarios each step."""
+def _gradient_steps(
+    s: _Search, train_controller: Controller, optimizer: Any, estimator: Estimator
+) -> _Steps:
+    """`tune`'s moves: one optimizer step on the batch gradient (as `estimator` gives it) of
+    the law trained through, on fresh scenarios each step."""
 
     def cost(log_values: Array, scenario: Scenario):
-        g = gains_from_log(s.controller, s.gains, s.names, log_values)
+        g = s.gains_of(log_values)
         c, _ = scenario_cost(
             s.model,
             train_controller,
@@ -135,9 +158,7 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
 
     value_and_grad = jax.jit(batch_value_and_grad(cost, s.risk, s.settings.scenario_clip))
     valid_fn = batch_validity(s.controller, s.train_config)
-    validity = jax.jit(
-        lambda x, sc: valid_fn(gains_from_log(s.controller, s.gains, s.names, x), sc)
-    )
+    validity = jax.jit(lambda x, sc: valid_fn(s.gains_of(x), sc))
     masked: list[Callable] = []  # compiled only for a batch that holds an invalid scenario
 
     def masked_value_and_grad(log_values: Array, scenarios: Scenario, valid: Array) -> Any:
@@ -153,14 +174,19 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
     draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype)
 
     validate = s.validator()
-    state = {"params": log_gains(s.controller, s.gains, s.names).astype(s.dtype)}
+    state = {"params": s.initial()}
     state["opt"] = optimizer.init(state["params"])
     train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 0)
+    estimate = (
+        None if isinstance(estimator, FirstOrder) else _estimate(s, train_controller, estimator)
+    )
+    estimator_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 3)
 
     def advance(step: int) -> dict[str, Any]:
         scenarios = draw(jax.random.fold_in(train_key, step))
-        valid = validity(state["params"], scenarios)
-        if bool(jnp.all(valid)):
+        if estimate is not None:  # judges the inputs in its own cost (NaN: dropped)
+            out = estimate(state["params"], scenarios, jax.random.fold_in(estimator_key, step))
+        elif bool(jnp.all(valid := validity(state["params"], scenarios))):
             out = value_and_grad(state["params"], scenarios)
         else:  # an invalid scenario is dropped, as a non-finite one is
             out = masked_value_and_grad(state["params"], scenarios, valid)
@@ -191,7 +217,7 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
         stored = [jnp.asarray(arrays[n]) for n in names[1:]]
         state["opt"] = jax.tree_util.tree_unflatten(treedef, stored)
 
-    steps_per_iteration = s.settings.batch * s.train_config.n_steps
+    steps_per_iteration = estimator.scenario_steps(s.settings.batch, s.train_config)
     return _Steps(
         s.settings.steps,
         steps_per_iteration,
@@ -201,3 +227,34 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
         snapshot,
         restore,
     )
+
+
+def _estimate(s: _Search, train_controller: Controller, estimator: Estimator) -> Callable:
+    """`(x, scenarios, key) -> Estimate` of a non-default estimator, jitted: its cost judges
+    each scenario's inputs in the same program (NaN where they are not a chair)."""
+
+    def cost(x: Array, scenario: Scenario) -> Array:
+        return scenario_cost(
+            s.model,
+            train_controller,
+            scenario,
+            s.gains_of(x),
+            s.objective,
+            s.train_config,
+            s.settings.checkpoint_every,
+        )[0]
+
+    problem = CostProblem(
+        cost,
+        s.model,
+        train_controller,
+        s.objective,
+        s.train_config,
+        s.gains_of,
+        s.settings.checkpoint_every,
+        s.settings.scenario_clip,
+    )
+    return jax.jit(lambda x, sc, key: estimator.estimate(problem, s.risk, x, sc, key))
+
+
+_OTHER_ESTIMATORS = (ShortHorizon, ZerothOrder, Blend)

@@ -21,17 +21,16 @@ from jax import Array
 
 from jaxchair._validate import MAX_INT, MAX_SEED, integer, number
 from jaxchair.control import Controller
-from jaxchair.io import gains_to_dict
 from jaxchair.physics import Model, PhysicalParams
 from jaxchair.sim import SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
-from jaxchair.studies.tune._gains import gains_from_log
 from jaxchair.studies.tune._objective import (
     TuneObjective,
     batch_validity,
     evaluate_fn,
     within_torque_limits,
 )
+from jaxchair.studies.tune._params import FlatParams, LogGains
 from jaxchair.studies.tune._risk import mean_risk
 
 
@@ -164,6 +163,7 @@ class _Search(NamedTuple):
     train_config: SimConfig
     nominal: PhysicalParams
     dtype: Any
+    param: LogGains | FlatParams = LogGains()
 
     @classmethod
     def of(
@@ -180,16 +180,36 @@ class _Search(NamedTuple):
         train_config: SimConfig | None,
         nominal: PhysicalParams,
         dtype: Any,
+        parameterization: LogGains | FlatParams | None = None,
     ) -> _Search:
-        """The searches' defaults: mean risk, the paper's gains, all of them, the
-        validation horizon for training, JAX's default float."""
+        """The searches' defaults: mean risk, the paper's gains, all of them (in log
+        space: `LogGains(names)`), the validation horizon for training, JAX's default
+        float."""
         risk = mean_risk() if risk is None else risk
         gains = controller.default_gains if gains is None else gains
-        names = controller.gain_names if names is None else tuple(names)
+        if parameterization is None:
+            parameterization = LogGains(None if names is None else tuple(names))
+        elif names is not None:
+            raise ValueError("give the gains to tune as names or as a parameterization, not both")
+        if not isinstance(parameterization, (LogGains, FlatParams)):
+            raise ValueError(
+                f"parameterization: expected LogGains(...) or FlatParams(), got "
+                f"{type(parameterization).__name__}"
+            )
+        param = parameterization.resolve(controller)
+        names = param.names if isinstance(param, LogGains) else ()
         dtype = jnp.result_type(float) if dtype is None else dtype
         train_config = config if train_config is None else train_config
         fields = (model, controller, box, objective, risk, settings, gains, names, config)
-        return cls(*fields, train_config, nominal, dtype)
+        return cls(*fields, train_config, nominal, dtype, param)
+
+    def gains_of(self, x: Array) -> Any:
+        """The gains pytree of the search variables `x` (traceable)."""
+        return self.param.gains(self.controller, self.gains, x)
+
+    def initial(self) -> Array:
+        """The search variables of the starting gains, in the search's dtype."""
+        return jnp.asarray(self.param.init(self.controller, self.gains)).astype(self.dtype)
 
     def validator(self) -> Callable[[Any], dict[str, float]]:
         """Validation of gains with the exact law on the fixed batch (compiled once)."""
@@ -278,8 +298,8 @@ def _run_search(
     best = None if best_index is None else history[best_index]
     i = len(history)
     while i <= iterations and not (settings.patience and stale >= settings.patience):
-        now = gains_from_log(controller, s.gains, s.names, steps.current())
-        record: dict[str, Any] = {"step": i, "gains": gains_to_dict(now)}
+        now = s.gains_of(steps.current())
+        record: dict[str, Any] = {"step": i, "gains": s.param.record(now)}
         evaluate = i % settings.eval_every == 0 or i == iterations
         if evaluate:
             record.update(steps.validate(now))
@@ -303,7 +323,7 @@ def _run_search(
     bar.close()
     assert best is not None
     return TuneResult(
-        gains=controller.make_gains(**best["gains"]),
+        gains=s.param.from_record(controller, s.gains, best["gains"]),
         best=best,
         history=history,
         scenario_steps=history[-1]["scenario_steps"],
