@@ -123,18 +123,30 @@ def _add_optimiser_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--baseline",
         default="cmaes",
-        choices=["cmaes", "none"],
-        help="gradient-free baseline on the same budget (default cmaes)",
+        choices=["cmaes", "openes", "snes", "pgpe", "none"],
+        help="gradient-free baseline on the same budget: CMA-ES (pycma) or an evosax "
+        "strategy (OpenAI-ES, SNES, PGPE; needs jaxchair[train]) (default cmaes)",
     )
     p.add_argument(
-        "--popsize", type=positive_int, metavar="N", help="CMA-ES population (default pycma's)"
+        "--popsize",
+        type=positive_int,
+        metavar="N",
+        help="baseline population (default 4 + 3 ln n; even for evosax's)",
     )
     p.add_argument(
         "--baseline-batch",
         type=positive_int,
         metavar="N",
         default=8,
-        help="scenarios per CMA-ES candidate and generation (default 8)",
+        help="scenarios per baseline candidate and generation (default 8)",
+    )
+    p.add_argument(
+        "--estimator",
+        default="first-order",
+        metavar="NAME[:FIELD=VALUE,...]",
+        help="the gradient estimator: first-order (default), short-horizon[:window_s=S,"
+        "windows=N], zeroth-order[:sigma=S,samples=N,antithetic=BOOL] or blend[:sigma=S,"
+        "samples=N,outlier=R]",
     )
 
 
@@ -144,6 +156,7 @@ def build_tune_job(args: argparse.Namespace) -> Any:
     from jaxchair.studies.tune import ScenarioBox, TuneJob, TuneSettings
 
     config = _options.config_values(args)
+    estimator = _estimator(args.estimator)
     objective = _objective(args, config.pop("theta_p_max", None))
     box = ScenarioBox(
         **_options.scenario_values(args),
@@ -176,7 +189,18 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         motor_reaction=bool(args.motor_reaction),
         heldout=_heldout(args.heldout),
         config=SimConfig(**config),
+        estimator=estimator,
     )
+
+
+def _estimator(text: str) -> str:
+    """`--estimator`'s canonical text (`parse_estimator`), or a one-line usage error."""
+    from jaxchair.studies.tune import estimator_text, parse_estimator
+
+    try:
+        return estimator_text(parse_estimator(text))
+    except ValueError as exc:
+        raise UsageError(f"--estimator: {exc}") from None
 
 
 def _objective(args: argparse.Namespace, theta_p_max: float | None) -> Any:

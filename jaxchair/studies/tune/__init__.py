@@ -17,8 +17,14 @@ The pieces are pure functions, composed by `tune`, one concern per module:
   per-scenario values and gradients (vmapped), so a scenario whose gradient is not finite
   is dropped and counted rather than turning the batch's into NaN; `default_optimizer`.
 - The search loop (`_search.py`): validation, selection, early stopping, `SearchState`.
-- `tune` (`_gradient.py`: optax, Adam by default) and `cmaes_search` (`_cmaes.py`: pycma),
-  on the same objective and the same budget of simulated scenario-steps; each hands its
+- What a search moves (`_params.py`): `LogGains(names)` (the default) or `FlatParams()`
+  (any pytree of float gains, raveled: a policy's weights).
+- Gradient estimators (`_estimators.py`), `tune(..., estimator=)`: `FirstOrder()` (the
+  default), `ShortHorizon`, `ZerothOrder`, `Blend`; each counts the scenario-steps it
+  simulates; `parse_estimator` reads `--estimator`'s text.
+- `tune` (`_gradient.py`: optax, Adam by default), `cmaes_search` (`_cmaes.py`: pycma) and
+  `evosax_search` (`_evosax.py`: OpenAI-ES, SNES, PGPE; evosax loads only then), on the
+  same objective and the same budget of simulated scenario-steps; each hands its
   `SearchState` to `on_checkpoint` after every step and goes on from one (`resume=`) to the
   uninterrupted result.
 - The `jaxchair tune` job: `TuneJob` (`_job.py`), its folder on the durable-run layer
@@ -40,6 +46,18 @@ from jaxchair.studies.tune._box import (
     scenarios_from_inputs,
 )
 from jaxchair.studies.tune._cmaes import cmaes_search
+from jaxchair.studies.tune._estimators import (
+    ESTIMATORS,
+    Blend,
+    CostProblem,
+    Estimate,
+    FirstOrder,
+    ShortHorizon,
+    ZerothOrder,
+    estimator_text,
+    parse_estimator,
+)
+from jaxchair.studies.tune._evosax import EVOSAX_METHODS, evosax_search
 from jaxchair.studies.tune._folder import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -74,6 +92,7 @@ from jaxchair.studies.tune._objective import (
     within_limits,
     within_torque_limits,
 )
+from jaxchair.studies.tune._params import FlatParams, LogGains
 from jaxchair.studies.tune._risk import RISKS, cvar_risk, mean_risk, parse_risk, softmax_risk
 from jaxchair.studies.tune._run import report_markdown, run_tune_job
 from jaxchair.studies.tune._search import (
@@ -88,19 +107,29 @@ __all__ = [
     "CHECKPOINTS",
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "ESTIMATORS",
+    "EVOSAX_METHODS",
     "HELDOUT_LABELS",
     "JOB_FILE",
     "NOISE_INDEX",
     "RISKS",
     "TUNE_VERDICTS",
     "BatchValue",
+    "Blend",
+    "CostProblem",
+    "Estimate",
+    "FirstOrder",
+    "FlatParams",
+    "LogGains",
     "ResumeError",
     "ScenarioBox",
     "SearchState",
+    "ShortHorizon",
     "TuneJob",
     "TuneObjective",
     "TuneResult",
     "TuneSettings",
+    "ZerothOrder",
     "batch_sampler",
     "batch_validity",
     "batch_value_and_grad",
@@ -111,6 +140,8 @@ __all__ = [
     "cmaes_search",
     "cvar_risk",
     "default_optimizer",
+    "estimator_text",
+    "evosax_search",
     "evaluate_fn",
     "gains_from_log",
     "heldout_fraction",
@@ -118,6 +149,7 @@ __all__ = [
     "job_fingerprint",
     "log_gains",
     "mean_risk",
+    "parse_estimator",
     "parse_risk",
     "peak_torque_cost",
     "realism_table",

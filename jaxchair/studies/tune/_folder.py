@@ -177,6 +177,8 @@ def canonical_job(doc: Any) -> Any:
     Arguments:
     - `doc`: the document read from `job.json`.
     """
+    if isinstance(doc, dict) and "settings" in doc and "estimator" not in doc:
+        doc = {**doc, "estimator": "first-order"}  # written before the choice: first order
     box = doc.get("box") if isinstance(doc, dict) else None
     if not isinstance(box, dict) or not isinstance(box.get("realism"), dict):
         return doc

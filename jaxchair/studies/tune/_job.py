@@ -17,6 +17,8 @@ from jaxchair.sim import SimConfig, check_push_timing
 from jaxchair.studies.engine import check_sweep_memory, default_chunk_size
 from jaxchair.studies.spec import GridAxis, SweepSpec
 from jaxchair.studies.tune._box import ScenarioBox
+from jaxchair.studies.tune._estimators import Blend, estimator_text, parse_estimator
+from jaxchair.studies.tune._evosax import EVOSAX_METHODS
 from jaxchair.studies.tune._objective import TuneObjective
 from jaxchair.studies.tune._risk import parse_risk
 from jaxchair.studies.tune._search import TuneSettings
@@ -37,9 +39,14 @@ class TuneJob:
     - `config`: how validation runs and the held-out sweeps are integrated and judged
       (`SimConfig`: horizon, step, control period, measurement delay); its `theta_p_max`
       is the objective's. `train_T`: the training horizon (default `config.T`).
-    - `baseline`: `"cmaes"` (same budget of simulated scenario-steps) or `"none"`.
-    - `popsize`: CMA-ES candidates per generation (default pycma's).
-    - `baseline_batch`: scenarios each CMA-ES candidate is judged on per generation.
+    - `baseline`: the gradient-free search on the same budget of simulated scenario-steps:
+      `"cmaes"` (pycma), `"openes"`, `"snes"`, `"pgpe"` (evosax) or `"none"`.
+    - `popsize`: the baseline's candidates per generation (default 4 + 3 ln n; even for
+      evosax's).
+    - `baseline_batch`: scenarios each baseline candidate is judged on per generation.
+    - `estimator`: the gradient search's estimator as `parse_estimator` reads it
+      (`first-order`, the default; `zeroth-order:sigma=0.05,samples=4`, ...), stored in
+      its canonical form.
     - `motor_reaction`: the plant option of SPEC (the per-scenario realism magnitudes live
       in `box.realism`); with `config`'s timing it holds in training, validation and the
       held-out maps alike.
@@ -64,6 +71,7 @@ class TuneJob:
     baseline_batch: int = 8
     motor_reaction: bool = False
     heldout: tuple[int, int] = (121, 71)
+    estimator: str = "first-order"
 
     def __post_init__(self) -> None:
         def put(name: str, value: Any) -> None:
@@ -79,7 +87,9 @@ class TuneJob:
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"TuneJob.{name}: expected a {kind.__name__}")
         parse_risk(string("TuneJob.risk", self.risk))
-        string("TuneJob.baseline", self.baseline, ("cmaes", "none"))
+        string("TuneJob.baseline", self.baseline, ("cmaes", *EVOSAX_METHODS, "none"))
+        estimator = parse_estimator(string("TuneJob.estimator", self.estimator))
+        put("estimator", estimator_text(estimator))
         if self.gains is not None:
             put("gains", numbers("TuneJob.gains", self.gains))
             controller.make_gains(**self.gains)
@@ -116,19 +126,21 @@ class TuneJob:
                 "(gains are tuned in log space); start from positive values or leave them "
                 "out of --tune"
             )
-        if self.baseline == "cmaes":  # CMA-ES gets the gradient run's budget: one generation
+        if self.baseline != "none":  # the baseline gets the gradient run's budget: one generation
             n_gains = len(self.names or controller.gain_names)
             popsize = self.popsize or 4 + int(3 * math.log(n_gains))  # pycma's default
+            popsize += popsize % 2 if self.baseline in EVOSAX_METHODS else 0
             need, have = popsize * self.baseline_batch, self.settings.steps * self.settings.batch
             if have < need:
                 raise ValueError(
-                    f"tune: the CMA-ES baseline needs {popsize} x {self.baseline_batch} = {need} "
+                    f"tune: the {self.baseline} baseline needs {popsize} x {self.baseline_batch} = {need} "
                     f"runs for one generation, but steps x batch gives {have}; raise --steps or "
                     "--batch, lower --baseline-batch or --popsize, or use --baseline none"
                 )
         # One pendulum range: the objective's judges the runs the config integrates.
         put("config", dataclasses.replace(self.config, theta_p_max=self.objective.theta_p_max))
-        self.train_config  # noqa: B018 - validates train_T against the config's step
+        # Validates train_T against the config's step, and a window against the horizon.
+        parse_estimator(self.estimator).scenario_steps(1, self.train_config)
 
     @property
     def train_config(self) -> SimConfig:
@@ -151,7 +163,10 @@ def check_tune_memory(job: TuneJob) -> None:
     batch (`jax.checkpoint` segments of ~sqrt(N) steps); the held-out maps are sweeps.
     """
     n_steps = job.train_config.n_steps
-    batch = max(job.settings.batch, job.settings.validation, job.baseline_batch)
+    estimator = parse_estimator(job.estimator)
+    # Blend backpropagates `samples` perturbed runs per scenario at once.
+    per_scenario = estimator.samples if isinstance(estimator, Blend) else 1
+    batch = max(job.settings.batch * per_scenario, job.settings.validation, job.baseline_batch)
     check_memory(
         f"training on batches of {batch} scenarios of {n_steps} steps",
         batch * (2 * math.isqrt(n_steps) + 2) * 512,

@@ -32,6 +32,8 @@ from jaxchair.studies.runner import run_scenario
 from jaxchair.studies.sweep import prepare_folder_check, run_sweep
 from jaxchair.studies.tune._box import central_objects
 from jaxchair.studies.tune._cmaes import cmaes_search
+from jaxchair.studies.tune._estimators import parse_estimator
+from jaxchair.studies.tune._evosax import evosax_search
 from jaxchair.studies.tune._folder import (
     CHECKPOINTS,
     _load_checkpoint,
@@ -99,8 +101,9 @@ def _run_tune_job(
 ) -> dict[str, Any]:
     run = _prepare(job, out, progress, log, resume, identity)
     result, methods, histories = _gradient(run)
-    if job.baseline == "cmaes":
-        methods["baseline"], histories["CMA-ES"] = _baseline(run, result.scenario_steps)
+    if job.baseline != "none":
+        label = _BASELINE_LABELS[job.baseline]
+        methods["baseline"], histories[label] = _baseline(run, result.scenario_steps)
     if all(job.heldout):
         _heldout(run, methods, progress)
     from jaxchair.plotting import plot_tuning_history  # here: plotting loads pyplot
@@ -194,6 +197,7 @@ def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list
             optimizer=default_optimizer(job.learning_rate, job.settings.steps, job.clip_norm),
             train_controller=train_controller,
             train_config=job.train_config,
+            estimator=parse_estimator(job.estimator),
             **more,
             **run.common,
         ),
@@ -204,7 +208,8 @@ def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list
         "gains": gains_to_dict(run.start_gains),
         "validation": {k: v for k, v in result.history[0].items() if k.startswith("val_")},
     }
-    return result, {"paper": paper, "tuned": _method(result)}, {"gradient (Adam)": result.history}
+    label = "gradient (Adam)" if job.estimator == "first-order" else f"Adam, {job.estimator}"
+    return result, {"paper": paper, "tuned": _method(result)}, {label: result.history}
 
 
 def _resumable(run: _Run, prefix: str, search: Callable[..., Any]) -> Any:
@@ -228,19 +233,26 @@ def _resumable(run: _Run, prefix: str, search: Callable[..., Any]) -> Any:
 
 
 def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
-    """The gradient-free baseline: CMA-ES on the gradient search's budget."""
+    """The gradient-free baseline (CMA-ES or an evosax strategy) on the gradient search's
+    budget."""
     job = run.job
-    run.log(f"gradient-free baseline: CMA-ES on the same budget ({budget:.3g} scenario-steps)")
+    label = _BASELINE_LABELS[job.baseline]
+    run.log(f"gradient-free baseline: {label} on the same budget ({budget:.3g} scenario-steps)")
+    search, more_args = cmaes_search, {}
+    if job.baseline != "cmaes":
+        search = evosax_search
+        more_args = {"method": job.baseline, "learning_rate": job.learning_rate}
     base = _resumable(
         run,
         "baseline_",
-        lambda **more: cmaes_search(
+        lambda **more: search(
             run.model,
             run.controller,
             budget=budget,
             popsize=job.popsize,
             per_candidate=job.baseline_batch,
             train_config=job.train_config,
+            **more_args,
             **more,
             **run.common,
         ),
@@ -248,6 +260,9 @@ def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
     write_json(run.out / "baseline_history.json", base.history)
     save_gains(run.out / "baseline_gains.json", run.controller, base.gains)
     return _method(base), base.history
+
+
+_BASELINE_LABELS = {"cmaes": "CMA-ES", "openes": "OpenAI-ES", "snes": "SNES", "pgpe": "PGPE"}
 
 
 def _heldout(run: _Run, methods: dict[str, dict[str, Any]], progress: bool) -> None:
