@@ -56,6 +56,7 @@ from jaxchair.studies.tune._estimators import (
     ZerothOrder,
     estimator_text,
     parse_estimator,
+    window_scenario,
 )
 from jaxchair.studies.tune._evosax import EVOSAX_METHODS, evosax_search
 from jaxchair.studies.tune._folder import (
@@ -166,5 +167,6 @@ __all__ = [
     "tune_inventory",
     "tune_rules",
     "within_limits",
+    "window_scenario",
     "within_torque_limits",
 ]

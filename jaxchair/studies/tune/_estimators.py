@@ -148,12 +148,9 @@ class ShortHorizon:
             t0 = jnp.arange(self.windows, dtype=x.dtype) * stride * problem.config.dt
 
             def window_cost(y: Array, state: Any, t: Array) -> Array:
-                q = state.q.at[1].add(-sc.reference.omega_d * t)
-                push = None if sc.push is None else replace(sc.push, start=sc.push.start - t)
-                shifted = replace(sc, initial=replace(state, q=q), push=push)
                 return scenario_cost(
-                    problem.model, problem.controller, shifted, problem.gains_of(y),
-                    problem.objective, window, None, check_inputs=False,
+                    problem.model, problem.controller, window_scenario(sc, state, t),
+                    problem.gains_of(y), problem.objective, window, None, check_inputs=False,
                 )[0]  # fmt: skip
 
             grads = jax.vmap(jax.grad(window_cost), in_axes=(None, 0, 0))(x, states, t0)
@@ -161,6 +158,20 @@ class ShortHorizon:
 
         costs, grads = jax.vmap(one)(scenarios)
         return _estimate(costs, grads, jnp.ones_like(costs), risk, problem.scenario_clip)
+
+
+def window_scenario(scenario: Scenario, state: Any, t0: Array) -> Scenario:
+    """`scenario` as seen from time `t0` in state `state` (`ShortHorizon`'s windows): the
+    wheel angle shifted by −ω_d t0 (the reference θ_wd = θ_w0 + ω_d t then reads the same
+    error at the window's t = 0; the dynamics do not depend on θ_w) and each push by −t0.
+
+    Arguments:
+    - `scenario`: the run's; `state`: its plant state at `t0`; `t0`: the window's start (s).
+    """
+    q = state.q.at[1].add(-scenario.reference.omega_d * t0)
+    push = scenario.push
+    push = None if push is None else replace(push, start=jnp.asarray(push.start) - t0)
+    return replace(scenario, initial=replace(state, q=q), push=push)
 
 
 def _directions(key: Array, x: Array, scenarios: Scenario, samples: int) -> Array:
