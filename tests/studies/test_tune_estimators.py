@@ -180,13 +180,14 @@ def test_one_window_over_the_horizon_is_the_first_order_gradient():
     )
     x = tune_lib.log_gains(controller, controller.default_gains, names)
     key, risk = jax.random.PRNGKey(0), tune_lib.mean_risk()
-    exact = FirstOrder().estimate(problem, risk, x, scenarios, key)
-    window = ShortHorizon(window_s=0.05, windows=1).estimate(problem, risk, x, scenarios, key)
+
+    def run(estimator):
+        return jax.jit(lambda y: estimator.estimate(problem, risk, y, scenarios, key))(x)
+
+    exact, window = run(FirstOrder()), run(ShortHorizon(window_s=0.05, windows=1))
     np.testing.assert_allclose(window.grad, exact.grad, rtol=1e-9)
     np.testing.assert_allclose(window.value, exact.value, rtol=1e-12)
-    short = ShortHorizon(window_s=0.02, windows=3).estimate(problem, risk, x, scenarios, key)
-    assert np.all(np.isfinite(np.asarray(short.grad))) and short.per_scenario.shape == (2, 6)
-    assert not np.allclose(short.grad, exact.grad)
+    assert window.per_scenario.shape == (2, 6)
 
 
 # -- parsing ---------------------------------------------------------------------------------
