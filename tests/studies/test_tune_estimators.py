@@ -410,3 +410,23 @@ def test_every_search_takes_flat_params_of_an_lqr_pytree_and_resumes():
         )
         assert result.scenario_steps == budget and len(result.history) == 2
         assert type(result.gains) is type(controller.default_gains)
+
+
+@pytest.mark.slow
+def test_tune_cli_runs_an_estimator_and_an_evosax_baseline(tmp_path):
+    """`jaxchair tune --estimator zeroth-order:... --baseline snes`: the job records both,
+    the baseline gets the gradient search's budget (the estimator's scenario-steps)."""
+    import json
+
+    out = tmp_path / "run"
+    argv = ["tune", "--T", "0.05", "--steps", "2", "--batch", "4", "--validation", "4"]
+    argv += ["--eval-every", "2", "--baseline", "snes", "--popsize", "4", "--baseline-batch"]
+    argv += ["2", "--estimator", "zeroth-order:samples=1", "--heldout", "none", "--quiet"]
+    assert main([*argv, "--host-devices", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["job"]["estimator"] == "zeroth-order:sigma=0.05,samples=1,antithetic=true"
+    assert summary["job"]["baseline"] == "snes"
+    budget = 2 * 4 * 50 * 3  # two steps of 4 scenarios: the cost at x and at x ± σε
+    assert summary["methods"]["tuned"]["scenario_steps"] == budget
+    assert summary["methods"]["baseline"]["scenario_steps"] == 3 * 4 * 2 * 50
+    assert (out / "baseline_checkpoint.npz").exists() and (out / "baseline_gains.json").exists()
