@@ -1,8 +1,11 @@
 """Shared test setup: float64 everywhere (SPEC: "float64 for reproduction")."""
 
+import json
 import os
 import shutil
 import tempfile
+from collections import defaultdict
+from pathlib import Path
 
 import jax
 import pytest
@@ -45,11 +48,52 @@ def _keep_xla_flags(monkeypatch):
         monkeypatch.delenv("XLA_FLAGS")
 
 
+# Test modules in order of their seconds, longest first. `-n 2` hands each worker half the
+# items and a worker that runs dry steals the tail of the other's queue, so modules started
+# longest first leave only short tests for the end and the two workers finish together.
+# Seconds: tests/durations.json where a module is recorded (refresh it with a whole run:
+# `JAXCHAIR_TEST_DURATIONS=tests/durations.json pytest`), else estimated from its marks.
+DURATIONS = Path(__file__).with_name("durations.json")
+_SLOW_S, _QUICK_S = 4.0, 0.1  # a module not recorded: seconds per slow and per quick test
+
+
 def pytest_collection_modifyitems(items):
     """`cli` on every test that calls the command line's `main` (in any test module), so
-    `-m cli` selects them all without each being decorated by hand."""
+    `-m cli` selects them all without each being decorated by hand; then the modules in order
+    of their seconds, longest first (a module's own order kept, so its fixtures are made
+    once)."""
     for item in items:
         function = getattr(item, "function", None)
         names = getattr(getattr(function, "__code__", None), "co_names", ())
         if "main" in names:
             item.add_marker(pytest.mark.cli)
+    recorded = json.loads(DURATIONS.read_text(encoding="utf-8")) if DURATIONS.exists() else {}
+    first: dict[str, int] = {}
+    estimate: defaultdict[str, float] = defaultdict(float)
+    for index, item in enumerate(items):
+        module = _module(item.nodeid)
+        first.setdefault(module, index)
+        estimate[module] += _SLOW_S if item.get_closest_marker("slow") else _QUICK_S
+    seconds = {m: recorded.get(m, estimate[m]) for m in first}
+    items.sort(key=lambda item: (-seconds[_module(item.nodeid)], first[_module(item.nodeid)]))
+
+
+def _module(nodeid: str) -> str:
+    return nodeid.split("::", 1)[0]
+
+
+_seconds: defaultdict[str, float] = defaultdict(float)
+
+
+def pytest_runtest_logreport(report):
+    """Sum each module's setup, call and teardown seconds (for `JAXCHAIR_TEST_DURATIONS`)."""
+    _seconds[_module(report.nodeid)] += report.duration
+
+
+def pytest_sessionfinish(session):
+    """With `JAXCHAIR_TEST_DURATIONS=PATH`, write the modules' seconds there (the process
+    that sees every report: xdist's controller, or the only one)."""
+    path = os.environ.get("JAXCHAIR_TEST_DURATIONS")
+    if path and not hasattr(session.config, "workerinput"):
+        ranked = dict(sorted(((m, round(s, 1)) for m, s in _seconds.items()), key=lambda x: -x[1]))
+        Path(path).write_text(json.dumps(ranked, indent=1) + "\n", encoding="utf-8")
