@@ -167,9 +167,11 @@ def test_gradient_through_simulation_matches_finite_difference(model_name, contr
         return result.metrics.final_theta_b
 
     value = float(getattr(controller.default_gains, gain))
-    grad = float(jax.jit(jax.grad(final_pitch))(jnp.asarray(value)))
-    f = jax.jit(final_pitch)
+    # One program gives the gradient and the differences' values (a second, forward-only
+    # compile of the same scan would cost as much again).
+    run = jax.jit(jax.value_and_grad(final_pitch))
+    grad = float(run(jnp.asarray(value))[1])
     h = 1e-5 * value
-    fd = (float(f(jnp.asarray(value + h))) - float(f(jnp.asarray(value - h)))) / (2 * h)
+    fd = (float(run(jnp.asarray(value + h))[0]) - float(run(jnp.asarray(value - h))[0])) / (2 * h)
     assert np.isfinite(grad) and abs(grad) > 1e-6
     assert grad == pytest.approx(fd, rel=1e-5)

@@ -162,8 +162,13 @@ def test_gain_gradient_matches_finite_differences(controller_name, model_name):
         k, _ = lqr_gain(a, b, jnp.diag(w[:n_x]), jnp.diag(w[n_x:]))
         return jnp.sum(probe * k)
 
-    grad = np.asarray(jax.jit(jax.grad(objective))(jnp.asarray(weights)))
-    f = jax.jit(objective)
+    # One program gives the gradient and the differences' values (no second compile).
+    run = jax.jit(jax.value_and_grad(objective))
+    grad = np.asarray(run(jnp.asarray(weights))[1])
+
+    def f(w):
+        return run(jnp.asarray(w))[0]
+
     fd = np.empty_like(weights)
     for i, step in enumerate(1e-5 * weights):
         up, down = weights.copy(), weights.copy()
@@ -379,8 +384,14 @@ def test_rollout_gradient_matches_finite_differences(controller_name, model_name
         )
 
     zero = np.zeros(len(names))
-    grad = np.asarray(jax.jit(jax.grad(cost))(jnp.asarray(zero)))
-    f = jax.jit(cost)
+    # One program gives the gradient and the differences' values (a second, forward-only
+    # compile of the same scan would cost as much again).
+    run = jax.jit(jax.value_and_grad(cost))
+    grad = np.asarray(run(jnp.asarray(zero))[1])
+
+    def f(log_weights):
+        return run(jnp.asarray(log_weights))[0]
+
     h = 1e-5
     fd = np.array([(float(f(h * e)) - float(f(-h * e))) / (2 * h) for e in np.eye(len(names))])
     assert np.all(np.isfinite(grad))
