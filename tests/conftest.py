@@ -48,6 +48,31 @@ def _keep_xla_flags(monkeypatch):
         monkeypatch.delenv("XLA_FLAGS")
 
 
+# XLA's cheap optimisation level (`JAX_DISABLE_MOST_OPTIMIZATIONS`: LLVM at -O0), for a
+# compile-bound test whose checks compare its runs with each other or with bounds, never with
+# goldens or recorded numbers: it moves last bits (a 20 s sweep's hash changes, its verdicts
+# do not). The persistent cache keys on the level, so its entries never mix with others.
+
+
+@pytest.fixture
+def cheap_child_compiles(monkeypatch):
+    """The cheap level in the processes the test starts (this one's compiles unchanged)."""
+    monkeypatch.setenv("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+
+
+@pytest.fixture
+def cheap_compiles(cheap_child_compiles):
+    """The cheap level here too. The jit caches are cleared on both sides, so the test reuses
+    no program compiled at the full level and no later test reuses one of its cheap ones."""
+    jax.clear_caches()
+    jax.config.update("jax_disable_most_optimizations", True)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_disable_most_optimizations", False)
+        jax.clear_caches()
+
+
 # Test modules in order of their seconds, longest first. `-n 2` hands each worker half the
 # items and a worker that runs dry steals the tail of the other's queue, so modules started
 # longest first leave only short tests for the end and the two workers finish together.

@@ -128,7 +128,7 @@ def _rows(result, impl):
 
 @pytest.mark.slow
 @pytest.mark.cli
-def test_run_bench_quick_is_json_and_all_agree(capsys, tmp_path):
+def test_run_bench_quick_is_json_and_all_agree(capsys, tmp_path, cheap_compiles):
     """The quick bench, once, from the command line (which computes `run_bench(quick=True)`
     and writes it): the table printed, strict JSON written, and everything in it."""
     from jaxchair.cli import main

@@ -14,7 +14,7 @@ pytestmark = pytest.mark.slow
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "gpu_check.py"
 
 
-def test_gpu_check_quick_run_reports_throughput_and_time_to_map(tmp_path):
+def test_gpu_check_quick_run_reports_throughput_and_time_to_map(tmp_path, cheap_child_compiles):
     out = tmp_path / "gpu_check.json"
     subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],

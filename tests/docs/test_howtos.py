@@ -32,7 +32,7 @@ def test_every_howto_page_is_found():
 
 @pytest.mark.slow
 @pytest.mark.parametrize("page", [p for p in HOWTOS if code_of(p)], ids=lambda p: p.stem)
-def test_howto_code_runs(page, tmp_path):
+def test_howto_code_runs(page, tmp_path, cheap_child_compiles):
     code = code_of(page)
     private = [path for path in NAMES.findall(code) if "._" in path]
     assert not private, f"{page.name} uses private names {private}: a how-to uses public ones"

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.cli]
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "world_study.py"
 
 
-def test_world_study_quick_run_writes_its_tables_and_figures(tmp_path):
+def test_world_study_quick_run_writes_its_tables_and_figures(tmp_path, cheap_child_compiles):
     out = tmp_path / "world"
     subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--controllers", "hsmc", "--out", str(out)],
