@@ -55,6 +55,13 @@ def test_augmented_pair():
         np.testing.assert_array_equal(a_i[:, -1], 0)
         np.testing.assert_array_equal(b_i[-1], 0)
         np.testing.assert_array_equal(a_i[-1, :-1], np.eye(2 * n - 1)[keep.index(n + 1)])
+    # With the pitch integrator (the pendulum chair's): a second row, ż_b = θ_b.
+    a, b = rng.normal(size=(6, 6)), rng.normal(size=(6, 2))
+    a_i, b_i = (np.asarray(x) for x in jax.jit(augment_integrator, static_argnums=2)(a, b, True))
+    np.testing.assert_array_equal(a_i[:-2, :-2], a[np.ix_([0, 2, 3, 4, 5], [0, 2, 3, 4, 5])])
+    np.testing.assert_array_equal(a_i[-2:, :-2], np.eye(5)[[3, 0]])  # θ̇_w, θ_b
+    np.testing.assert_array_equal(a_i[:, -2:], 0)
+    np.testing.assert_array_equal(b_i[-2:], 0)
 
 
 @pytest.mark.slow
@@ -79,14 +86,17 @@ def test_gain_and_poles_match_python_control(controller_name, model_name, seed, 
     n = a.shape[0] // 2
     keep = [0, *range(2, 2 * n)]
     a_r, b_r = a[np.ix_(keep, keep)], b[keep]
-    speed = np.eye(2 * n - 1)[[keep.index(n + 1)]]
+    # The integrated outputs: the wheel-speed error, and on the pendulum chair the pitch.
+    rows = [keep.index(n + 1)] + ([0] if model_name == "pendulum" else [])
+    speed = np.eye(2 * n - 1)[rows]
+    m = len(rows)
     q, r = (np.asarray(x) for x in weight_matrices(gains))
     sys = control.ss(a_r, b_r, np.eye(2 * n - 1), 0)
     k_ref, _, poles_ref = control.lqr(sys, q, r, integral_action=speed)
     k = np.asarray(policy.feedback)
     np.testing.assert_allclose(k, k_ref, rtol=1e-7, atol=1e-9 * np.max(np.abs(k_ref)))
-    a_i = np.block([[a_r, np.zeros((2 * n - 1, 1))], [speed, np.zeros((1, 1))]])
-    b_i = np.vstack([b_r, np.zeros((1, b.shape[1]))])
+    a_i = np.block([[a_r, np.zeros((2 * n - 1, m))], [speed, np.zeros((m, m))]])
+    b_i = np.vstack([b_r, np.zeros((m, b.shape[1]))])
     poles = np.linalg.eigvals(a_i - b_i @ k)
     assert np.all(poles.real < 0)
     np.testing.assert_allclose(
@@ -95,10 +105,11 @@ def test_gain_and_poles_match_python_control(controller_name, model_name, seed, 
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("controller_name", "model_name"), LQI, ids=IDS)
+@pytest.mark.parametrize(("controller_name", "model_name"), LQI[:1], ids=IDS[:1])
 def test_with_lqr_weights_it_is_lqr_with_z_for_the_wheel_angle(controller_name, model_name):
     """In the linear model z and e3 = θ_w − ω_d t obey the same equation (both start at 0),
-    so LQI with LQR's weights (q_z = q_theta_w) has LQR's gain, its columns reordered."""
+    so LQI with LQR's weights (q_z = q_theta_w) has LQR's gain, its columns reordered. (The
+    pendulum chair's LQI also integrates the pitch, which LQR has no counterpart of.)"""
     lqr = jc.get_controller(controller_name.replace("lqi", "lqr"))
     weights = as_dict(lqr.default_gains)
     weights["q_z"] = weights.pop("q_theta_w")
