@@ -1,4 +1,4 @@
-"""Variance and bias of `tune`'s gradient estimators on the six-gain QSMC ramp problem.
+"""Variance and bias of `tune`'s gradient estimators, on a six-gain or a real-world problem.
 
 At fixed parameters (the paper's QSMC gains, in log space), each estimator
 (`FirstOrder`, `ShortHorizon`, `ZerothOrder`, `Blend`) gives the batch gradient of `batches`
@@ -14,7 +14,13 @@ Each estimator runs raw (`scenario_clip=None`) and as `tune` runs it by default
 (`scenario_clip=3`: each scenario's gradient at most 3× the batch median's). Writes
 `experiments/results/estimators_qsmc.json`.
 
-    python experiments/estimator_variance.py [--T 2] [--batch 4] [--batches 6]
+`--problem lqi-realworld` measures instead on issue 25's real-world box (every effect on;
+`realworld_heldout.py`'s box) at the pendulum chair's LQI weights (nine, in log space),
+over the full 20 s horizon by default of that problem: the problem `jaxchair tune` was run
+on for `lqi_pm`. It writes `experiments/results/estimators_lqi_realworld.json`.
+
+    python experiments/estimator_variance.py [--problem qsmc-ramp|lqi-realworld] [--T 2] \
+        [--batch 4] [--batches 6]
 """
 
 from __future__ import annotations
@@ -25,12 +31,17 @@ import sys
 import time
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parent / "results" / "estimators_qsmc.json"
+HERE = Path(__file__).resolve().parent
+OUT = {
+    "qsmc-ramp": HERE / "results" / "estimators_qsmc.json",
+    "lqi-realworld": HERE / "results" / "estimators_lqi_realworld.json",
+}
 
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--T", type=float, default=2.0)
+    p.add_argument("--problem", choices=sorted(OUT), default="qsmc-ramp")
+    p.add_argument("--T", type=float, default=None, help="default 2 (qsmc-ramp), 20")
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--batches", type=int, default=6)
     p.add_argument("--sigma", type=float, default=0.05)
@@ -39,8 +50,11 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--fd-step", type=float, default=0.01)
     p.add_argument("--window", type=float, default=0.5)
     p.add_argument("--windows", type=int, default=4)
-    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
+    realworld = args.problem == "lqi-realworld"
+    args.T = args.T if args.T is not None else (20.0 if realworld else 2.0)
+    args.out = args.out or OUT[args.problem]
 
     import jax
 
@@ -51,15 +65,26 @@ def main(argv: list[str] | None = None) -> dict:
     import jaxchair as jc
     from jaxchair.studies import tune as t
 
-    model, controller = jc.pendulum(), jc.qsmc()
-    config = jc.SimConfig(T=args.T)
-    box = t.ScenarioBox(
-        theta_b0=(-0.1, 0.1),
-        delta_m_b=(-30.0, 40.0),
-        omega_d=4.0,
-        params={"slope": (-0.083, 0.083)},
-    )
-    names, objective = controller.gain_names, t.TuneObjective()
+    model = jc.pendulum()
+    if realworld:
+        sys.path.insert(0, str(HERE))
+        from realworld_heldout import real_world_box
+
+        controller, box = jc.lqi_pm(), real_world_box(noise_seed=0)
+        config = jc.SimConfig(T=args.T, delay_periods=5)
+        problem_text = "lqi_pm weights, issue 25's real-world box, mean risk, default weights"
+    else:
+        controller = jc.qsmc()
+        config = jc.SimConfig(T=args.T)
+        box = t.ScenarioBox(
+            theta_b0=(-0.1, 0.1),
+            delta_m_b=(-30.0, 40.0),
+            omega_d=4.0,
+            params={"slope": (-0.083, 0.083)},
+        )
+        problem_text = "QSMC six gains, ramp box (qsmc_ramp_tune), mean risk, paper's gains"
+    names = controller.gain_names
+    objective = t.TuneObjective(verdict="tracking") if realworld else t.TuneObjective()
 
     def gains_of(x):
         return t.gains_from_log(controller, controller.default_gains, names, x)
@@ -139,7 +164,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     doc = {
         "command": "python experiments/estimator_variance.py " + " ".join(argv or sys.argv[1:]),
-        "problem": "QSMC six gains, ramp box (qsmc_ramp_tune), mean risk, paper's gains",
+        "problem": problem_text,
         "T": args.T,
         "batch": args.batch,
         "batches": args.batches,
