@@ -24,6 +24,7 @@ import numpy as np
 from jax import Array
 
 from jaxchair._validate import number
+from jaxchair.control import Controller
 from jaxchair.physics import PARAM_NAMES, TABLE_2, Model, PhysicalParams
 from jaxchair.sim import (
     PUSH_NAMES,
@@ -289,10 +290,30 @@ def central_objects(box: ScenarioBox) -> RealismObjects:
     )
 
 
-def _batch_sharding(n: int) -> Any:
-    """Split a batch of `n` scenarios over the local devices (CPU cores as host devices),
-    or `None` where it does not divide evenly or there is one device."""
+def batch_devices(controller: Controller) -> list[Any]:
+    """The devices a tuning lays its batches over: the local ones, except on several CPU
+    host devices for a controller with a `prepare` step (LQR's Riccati solve), which then
+    runs on one.
+
+    In a tuning `prepare`'s inputs vary per scenario (ω_d is drawn for each; CMA-ES also
+    batches the gains), so its solves are batched LAPACK calls. XLA:CPU's LAPACK kernels
+    split a big enough batch over the thread pool the host devices execute on and block
+    until the pieces are done: with two devices on two cores both pool threads block and
+    the pieces never run (a `tune` of LQR-PM on 16 validation scenarios never returned).
+    The sweep engine has the same rule (`Engine.devices_of`).
+
+    Arguments:
+    - `controller`: its `prepare`.
+    """
     devices = jax.local_devices()
+    if len(devices) > 1 and devices[0].platform == "cpu" and controller.prepare is not None:
+        return devices[:1]
+    return devices
+
+
+def _batch_sharding(n: int, devices: list[Any]) -> Any:
+    """Split a batch of `n` scenarios over `devices` (CPU cores as host devices), or `None`
+    where it does not divide evenly or there is one device."""
     if len(devices) < 2 or n % len(devices):
         return None
     mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
@@ -300,13 +321,20 @@ def _batch_sharding(n: int) -> Any:
 
 
 def batch_sampler(
-    model: Model, box: ScenarioBox, n: int, nominal: PhysicalParams, dtype: Any
+    model: Model,
+    box: ScenarioBox,
+    n: int,
+    nominal: PhysicalParams,
+    dtype: Any,
+    devices: list[Any] | None = None,
 ) -> Callable[[Array], Scenario]:
-    """`key -> n scenarios from box`, jitted, laid out over the local devices: every
-    computation on the batch is then split between them by jit's sharding propagation."""
+    """`key -> n scenarios from box`, jitted, laid out over `devices` (default: the local
+    ones; a search passes `batch_devices(controller)`): every computation on the batch is
+    then split between them by jit's sharding propagation."""
 
     def draw(key: Array) -> Scenario:
         inputs = sample_box(key, box, n, dtype)
         return scenarios_from_inputs(model, inputs, nominal, dtype, box.realism)
 
-    return jax.jit(draw, out_shardings=_batch_sharding(n))
+    devices = jax.local_devices() if devices is None else list(devices)
+    return jax.jit(draw, out_shardings=_batch_sharding(n, devices))

@@ -17,7 +17,7 @@ from jax import Array
 from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
 from jaxchair.studies.tune._gains import gains_from_log, log_gains
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
 from jaxchair.studies.tune._search import (
@@ -185,7 +185,8 @@ def _generation(
         )
     )
 
-    draw = batch_sampler(s.model, s.box, per_candidate, s.nominal, s.dtype)
+    devices = batch_devices(s.controller)
+    draw = batch_sampler(s.model, s.box, per_candidate, s.nominal, s.dtype, devices)
 
     train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 2)
 

@@ -20,7 +20,7 @@ from jax import Array
 from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
 from jaxchair.studies.tune._gains import (
     batch_value_and_grad,
     default_optimizer,
@@ -150,7 +150,8 @@ def _gradient_steps(s: _Search, train_controller: Controller, optimizer: Any) ->
             masked.append(jax.jit(batch_value_and_grad(checked, risk, clip)))
         return masked[0](log_values, (scenarios, valid))
 
-    draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype)
+    devices = batch_devices(s.controller)
+    draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype, devices)
 
     validate = s.validator()
     state = {"params": log_gains(s.controller, s.gains, s.names).astype(s.dtype)}

@@ -24,7 +24,7 @@ from jaxchair.control import Controller
 from jaxchair.io import gains_to_dict
 from jaxchair.physics import Model, PhysicalParams
 from jaxchair.sim import SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
 from jaxchair.studies.tune._gains import gains_from_log
 from jaxchair.studies.tune._objective import (
     TuneObjective,
@@ -99,7 +99,8 @@ class _Validator:
 
     def __init__(self, model, controller, objective, config, box, settings, dtype, nominal):
         key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 1)
-        draw = batch_sampler(model, box, settings.validation, nominal, dtype)
+        devices = batch_devices(controller)
+        draw = batch_sampler(model, box, settings.validation, nominal, dtype, devices)
         self.scenarios = draw(key)
         self.objective = objective
         self.run = jax.jit(evaluate_fn(model, controller, objective, config, check_inputs=False))
