@@ -23,7 +23,7 @@ from jaxchair._validate import MAX_INT, MAX_SEED, integer, number
 from jaxchair.control import Controller
 from jaxchair.physics import Model, PhysicalParams
 from jaxchair.sim import SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
 from jaxchair.studies.tune._objective import (
     TuneObjective,
     batch_validity,
@@ -98,7 +98,8 @@ class _Validator:
 
     def __init__(self, model, controller, objective, config, box, settings, dtype, nominal):
         key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 1)
-        draw = batch_sampler(model, box, settings.validation, nominal, dtype)
+        devices = batch_devices(controller)
+        draw = batch_sampler(model, box, settings.validation, nominal, dtype, devices)
         self.scenarios = draw(key)
         self.objective = objective
         self.run = jax.jit(evaluate_fn(model, controller, objective, config, check_inputs=False))
