@@ -93,6 +93,7 @@ nav:
   - Notebooks:
       - Stability regions: notebooks/stability_regions.ipynb
       - Gain refinement: notebooks/gain_refinement.ipynb
+      - Policy training: notebooks/policy_training.ipynb
       - Sensitivity: notebooks/sensitivity.ipynb
   - Results:
       - Findings: findings.md

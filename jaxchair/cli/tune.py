@@ -1,5 +1,9 @@
 """`jaxchair tune`: refine a controller's gains by gradient descent through the simulator.
 
+A policy controller (`--controller policy_pm`, `policy_cm`) trains its network, its base
+LQI weights fixed: `--gains` takes a policy file (go on from a trained policy) or the base
+LQI's gains file (its weights, a fresh network); `--lr` defaults to 0.005 for a network.
+
 The scenarios are drawn from a box (`--theta-b0 LOW:HIGH`, `--plant l=LOW:HIGH`, ...); the
 realism flags hold on every scenario as in `simulate` (`--tau-w-max` clips the wheel
 torque); the objective judges the runs against its own limits (`--limit-tau-w`).
@@ -101,12 +105,13 @@ def _add_optimiser_options(p: argparse.ArgumentParser) -> None:
         ("--validation", positive_int, 256, "validation scenarios"),
         ("--eval-every", positive_int, 5, "validate every N steps"),
         ("--patience", nonnegative_int, 0, "stop after N validations without gain; 0: never"),
-        ("--lr", finite_float, 0.05, "Adam's peak rate on log-gains"),
+        ("--lr", finite_float, None, "Adam's peak rate on log-gains; on a policy's weights"),
         ("--clip", finite_float, 1.0, "gradient global-norm clip"),
     ):
         metavar = "VALUE" if kind is finite_float else "N"
+        shown = f"{default:g}" if default is not None else "0.05, a policy's 0.005"
         p.add_argument(
-            flag, type=kind, default=default, metavar=metavar, help=f"{what} (default {default:g})"
+            flag, type=kind, default=default, metavar=metavar, help=f"{what} (default {shown})"
         )
     _options.add_seed(p, default=0)
     p.add_argument("--tune", metavar="GAINS", help="comma-separated gains to tune (default all)")
@@ -177,7 +182,7 @@ def build_tune_job(args: argparse.Namespace) -> Any:
         objective=objective,
         settings=settings,
         risk=args.risk,
-        learning_rate=args.lr,
+        learning_rate=args.lr if args.lr is not None else _default_lr(args.controller),
         clip_norm=args.clip,
         gains=_start_gains(args),
         names=tuple(n.strip() for n in args.tune.split(",")) if args.tune else None,
@@ -235,14 +240,50 @@ def _realism(args: argparse.Namespace, objective: Any) -> dict[str, Any]:
     return realism
 
 
-def _start_gains(args: argparse.Namespace) -> dict[str, float] | None:
-    from jaxchair.control import get_controller
+POLICY_LEARNING_RATE = 0.005
+"""`--lr`'s default for a policy: Adam moves each of ~10³ weights by about the rate a step,
+and the log-gains' 0.05 would swing the residual torque by tens of N·m at once."""
+
+
+def _default_lr(controller: str) -> float:
+    from jaxchair.control import get_controller, is_policy
+
+    try:
+        policy = is_policy(get_controller(controller))
+    except ValueError:  # an unknown name: TuneJob says so
+        return 0.05
+    return POLICY_LEARNING_RATE if policy else 0.05
+
+
+def _start_gains(args: argparse.Namespace) -> dict[str, Any] | None:
+    from jaxchair.control import get_controller, is_policy
     from jaxchair.io import gains_to_dict
 
-    gains = _options.one_gains_file(args.gains, get_controller(args.controller))
+    controller = get_controller(args.controller)
+    if is_policy(controller) and len(args.gains) == 1:
+        gains = _policy_start(args.gains[0], controller)
+    else:
+        gains = _options.one_gains_file(args.gains, controller)
     start = gains_to_dict(gains) if gains is not None else {}
     start.update(_options.once("--gain", args.gain))
     return start or None
+
+
+def _policy_start(path: Path, controller: Any) -> Any:
+    """A policy's starting gains from a policy file for it, or from its base LQI's gains
+    file (those weights, the default network); a one-line error for any other file."""
+    from jaxchair.io import read_gains_file
+
+    found, gains = read_gains_file(path)
+    base = controller.options["base"]
+    if found.name == controller.name:
+        return gains
+    if found.name == base:
+        return controller.make_gains(**{n: getattr(gains, n) for n in found.gain_names})
+    raise UsageError(
+        f"--gains: {str(path)!r} is for controller {found.name!r}; {controller.name} takes "
+        f"a policy file for it or a gains file of its base {base!r}"
+    )
 
 
 def _heldout(text: str) -> tuple[int, int]:
@@ -291,5 +332,6 @@ def _finish(out: Path, summary: dict[str, Any]) -> None:
             for verdict in ("balanced", "tracking")
             if f"{prefix}{verdict}_within_limits" in numbers
         ]
+        # A policy's network by its widths, size and checksum (the weights: gains.json).
         print(f"{label}: {where} {', '.join(parts)}; gains {json.dumps(m['gains'])}")
     print(f"wrote {out / 'gains.json'}, {out / 'report.md'} and pictures in {out}/")

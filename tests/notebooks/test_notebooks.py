@@ -178,3 +178,27 @@ def test_sensitivity_notebook_runs(tmp_path, monkeypatch):
     # In memory only: the notebook on disk is untouched, nothing written beside the kernel.
     assert SENSITIVITY.read_bytes() == on_disk
     assert not any(workdir.iterdir())
+
+
+POLICY_TRAINING = REPO / "notebooks" / "policy_training.ipynb"
+SMALL_TRAINING = (
+    "STEPS = 2\nBATCH = 2\nVALIDATION = 2\nEVAL_EVERY = 1\nT = 0.6\nN_THETA = 2\nN_MASS = 2\n"
+    "LR = 0.003"
+)
+
+
+def test_policy_training_notebook_runs(tmp_path, monkeypatch):
+    on_disk = POLICY_TRAINING.read_bytes()
+    nb = nbformat.reads(on_disk.decode("utf-8"), as_version=4)
+    nb = _with_parameters(nb, SMALL_TRAINING, ("STEPS", "BATCH", "T", "N_THETA", "LR"))
+    workdir = tmp_path / "work"
+    workdir.mkdir()
+    everything = _text(_execute_fresh(nb, tmp_path, monkeypatch, workdir))
+    assert "2 steps x 2 scenarios x 600 steps, validation 2, held-out 2x2" in everything
+    assert "network weights trained (NetworkParams), LQI weights fixed" in everything
+    assert "Held-out tracking within limits: trained policy" in everything
+    curves = [o for o in _outputs(nb, "plot_tuning_history(") if "image/png" in o.get("data", {})]
+    trajectory = [o for o in _outputs(nb, "run_scenario(") if "image/png" in o.get("data", {})]
+    assert len(curves) == 1 and len(trajectory) == 1
+    assert "trained policy: tracking" in everything
+    assert POLICY_TRAINING.read_bytes() == on_disk

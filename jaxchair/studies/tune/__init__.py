@@ -17,8 +17,9 @@ The pieces are pure functions, composed by `tune`, one concern per module:
   per-scenario values and gradients (vmapped), so a scenario whose gradient is not finite
   is dropped and counted rather than turning the batch's into NaN; `default_optimizer`.
 - The search loop (`_search.py`): validation, selection, early stopping, `SearchState`.
-- What a search moves (`_params.py`): `LogGains(names)` (the default) or `FlatParams()`
-  (any pytree of float gains, raveled: a policy's weights).
+- What a search moves (`_params.py`): `LogGains(names)` (the default), `FlatParams()`
+  (any pytree of float gains, raveled) or `NetworkParams()` (a policy's network alone, its
+  base LQI weights fixed: what `TuneJob` trains for `policy_cm` / `policy_pm`).
 - Gradient estimators (`_estimators.py`), `tune(..., estimator=)`: `FirstOrder()` (the
   default), `ShortHorizon`, `ZerothOrder`, `Blend`; each counts the scenario-steps it
   simulates; `parse_estimator` reads `--estimator`'s text.
@@ -93,7 +94,7 @@ from jaxchair.studies.tune._objective import (
     within_limits,
     within_torque_limits,
 )
-from jaxchair.studies.tune._params import FlatParams, LogGains
+from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._risk import RISKS, cvar_risk, mean_risk, parse_risk, softmax_risk
 from jaxchair.studies.tune._run import report_markdown, run_tune_job
 from jaxchair.studies.tune._search import (
@@ -122,6 +123,7 @@ __all__ = [
     "FirstOrder",
     "FlatParams",
     "LogGains",
+    "NetworkParams",
     "ResumeError",
     "ScenarioBox",
     "SearchState",

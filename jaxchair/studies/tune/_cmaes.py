@@ -19,7 +19,7 @@ from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
-from jaxchair.studies.tune._params import FlatParams, LogGains
+from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -54,7 +54,7 @@ def cmaes_search(
     on_record: Callable[[dict, dict | None], None] | None = None,
     resume: SearchState | None = None,
     on_checkpoint: Callable[[SearchState], None] | None = None,
-    parameterization: LogGains | FlatParams | None = None,
+    parameterization: LogGains | FlatParams | NetworkParams | None = None,
 ) -> TuneResult:
     """The gradient-free baseline: CMA-ES (pycma) on log-gains, same objective and budget.
 
@@ -69,7 +69,8 @@ def cmaes_search(
     - `popsize`: candidates per generation (default pycma's 4 + 3 ln n).
     - `per_candidate`: scenarios each candidate is judged on per generation.
     - `sigma0`: initial step size in log-gain units (0.5: about ×1.6).
-    - `parameterization`: as in `tune` (default `LogGains(names)`; `sigma0` is in its units).
+    - `parameterization`: as in `tune` (default `LogGains(names)`; `sigma0` is in its units;
+      `NetworkParams()` runs the diagonal CMA-ES, pycma's `CMA_diagonal`).
     - The rest as in `tune` (`settings.steps` is not used; the budget decides). A resumed
       search rebuilds the strategy by replaying its stored generations (`ask`, then `tell`
       the stored values), checking that each `ask` gives the stored candidates bit for bit.
@@ -114,6 +115,10 @@ def _cmaes_steps(
     options = {"seed": s.settings.seed + 1, "verbose": -9}
     if popsize is not None:
         options["popsize"] = popsize
+    if isinstance(s.param, NetworkParams):
+        # A full covariance over a network's ~10^3 weights costs O(n^2) memory and O(n^3)
+        # updates; the diagonal (separable) CMA-ES is O(n).
+        options["CMA_diagonal"] = True
     es = cma.CMAEvolutionStrategy(x0, sigma0, options)
     lam = es.popsize
     steps_per_generation = lam * per_candidate * s.train_config.n_steps

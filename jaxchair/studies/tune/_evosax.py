@@ -21,7 +21,7 @@ from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_sampler
 from jaxchair.studies.tune._objective import TuneObjective, scenario_cost
-from jaxchair.studies.tune._params import FlatParams, LogGains
+from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -61,7 +61,7 @@ def evosax_search(
     on_record: Callable[[dict, dict | None], None] | None = None,
     resume: SearchState | None = None,
     on_checkpoint: Callable[[SearchState], None] | None = None,
-    parameterization: LogGains | FlatParams | None = None,
+    parameterization: LogGains | FlatParams | NetworkParams | None = None,
 ) -> TuneResult:
     """An evosax evolution strategy on the search variables, same objective and budget.
 

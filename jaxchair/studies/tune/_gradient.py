@@ -31,7 +31,7 @@ from jaxchair.studies.tune._estimators import (
 )
 from jaxchair.studies.tune._gains import batch_value_and_grad, default_optimizer
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
-from jaxchair.studies.tune._params import FlatParams, LogGains
+from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._search import (
     ResumeError,
     SearchState,
@@ -65,7 +65,7 @@ def tune(
     resume: SearchState | None = None,
     on_checkpoint: Callable[[SearchState], None] | None = None,
     estimator: Estimator | None = None,
-    parameterization: LogGains | FlatParams | None = None,
+    parameterization: LogGains | FlatParams | NetworkParams | None = None,
 ) -> TuneResult:
     """Refine `controller`'s gains by gradient descent through the simulator.
 
@@ -93,9 +93,9 @@ def tune(
       exact gradient through the rollout; `ShortHorizon`, `ZerothOrder`, `Blend`). Each
       step draws its estimator's key from `settings.seed` and the step index, so a resumed
       search repeats it; `scenario_steps` counts what the estimator simulates.
-    - `parameterization`: what the optimizer moves (`LogGains(names)`, the default, or
-      `FlatParams()` for any pytree of float gains, such as a policy's weights); give it
-      or `names`, not both.
+    - `parameterization`: what the optimizer moves (`LogGains(names)`, the default;
+      `FlatParams()` for any pytree of float gains; `NetworkParams()` for a policy's
+      network alone, its base weights fixed); give it or `names`, not both.
     """
     started = time.perf_counter()
     estimator = FirstOrder() if estimator is None else estimator

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from jaxchair._validate import boolean, check_memory, integer, number, numbers, sequence, string
-from jaxchair.control import get_controller
+from jaxchair.control import get_controller, is_policy
 from jaxchair.io import gains_to_dict, to_jsonable
 from jaxchair.sim import SimConfig, check_push_timing
 from jaxchair.studies.engine import check_sweep_memory, default_chunk_size
@@ -20,6 +20,7 @@ from jaxchair.studies.tune._box import ScenarioBox
 from jaxchair.studies.tune._estimators import Blend, estimator_text, parse_estimator
 from jaxchair.studies.tune._evosax import EVOSAX_METHODS
 from jaxchair.studies.tune._objective import TuneObjective
+from jaxchair.studies.tune._params import LogGains, NetworkParams
 from jaxchair.studies.tune._risk import parse_risk
 from jaxchair.studies.tune._search import TuneSettings
 
@@ -33,7 +34,11 @@ class TuneJob:
     - `box`, `objective`, `settings`: see `ScenarioBox`, `TuneObjective`, `TuneSettings`.
     - `risk`: `mean`, `cvar:ALPHA` or `softmax:T`.
     - `learning_rate`, `clip_norm`: Adam's peak rate (cosine-decayed) and gradient clipping.
-    - `gains`: starting gains (default the paper's); `names`: those tuned (default all).
+    - `gains`: starting gains (default the paper's) as `gains_to_dict` gives them (a
+      policy's with its `network` table); `names`: those tuned (default all).
+    - A policy controller (`policy_cm`, `policy_pm`) trains its network alone
+      (`NetworkParams`: `parameterization`), its base LQI weights fixed at `gains`'
+      (tune the LQI for those); it takes no `names`.
     - `smooth_sign_width`: the width of `smooth_sign` that trains a controller with a
       `switching` option (HSMC); evaluation always uses the exact law.
     - `config`: how validation runs and the held-out sweeps are integrated and judged
@@ -61,7 +66,7 @@ class TuneJob:
     risk: str = "mean"
     learning_rate: float = 0.05
     clip_norm: float = 1.0
-    gains: dict[str, float] | None = None
+    gains: dict[str, Any] | None = None
     names: tuple[str, ...] | None = None
     smooth_sign_width: float = 0.01
     config: SimConfig = SimConfig()
@@ -90,9 +95,26 @@ class TuneJob:
         string("TuneJob.baseline", self.baseline, ("cmaes", *EVOSAX_METHODS, "none"))
         estimator = parse_estimator(string("TuneJob.estimator", self.estimator))
         put("estimator", estimator_text(estimator))
+        policy = is_policy(controller)
         if self.gains is not None:
-            put("gains", numbers("TuneJob.gains", self.gains))
-            controller.make_gains(**self.gains)
+            if not isinstance(self.gains, dict):
+                raise ValueError(
+                    f"TuneJob.gains: expected a table, got {type(self.gains).__name__}"
+                )
+            network = self.gains.get("network") if policy else None
+            scalars = {k: v for k, v in self.gains.items() if not (policy and k == "network")}
+            checked = numbers("TuneJob.gains", scalars)
+            start_gains = controller.make_gains(
+                **checked, **({} if network is None else {"network": network})
+            )
+            # A policy's network as the table of lists a gains dict holds (checked).
+            put("gains", checked if network is None else gains_to_dict(start_gains))
+        if self.names is not None and policy:
+            raise ValueError(
+                f"tune: {self.controller!r} trains its network (its LQI weights stay fixed), "
+                f"so it takes no --tune; tune {controller.options['base']!r} for the weights "
+                "and start from its gains file (--gains)"
+            )
         if self.names is not None:
             names = tuple(string("TuneJob.names", n) for n in sequence("TuneJob.names", self.names))
             unknown = sorted(set(names) - set(controller.gain_names))
@@ -118,8 +140,10 @@ class TuneJob:
         if len(heldout) != 2:
             raise ValueError(f"TuneJob.heldout: expected two counts, got {self.heldout!r}")
         put("heldout", tuple(integer("TuneJob.heldout", n) for n in heldout))
-        start = gains_to_dict(controller.make_gains(**(self.gains or {})))
-        flat = [n for n in self.names or controller.gain_names if not start[n] > 0]
+        start_gains = controller.make_gains(**(self.gains or {}))
+        start = gains_to_dict(start_gains)
+        tuned = () if policy else self.names or controller.gain_names
+        flat = [n for n in tuned if not start[n] > 0]
         if flat:  # gains are tuned in log space
             raise ValueError(
                 f"tune: cannot tune gain(s) {flat} of {self.controller!r} from a value <= 0 "
@@ -127,7 +151,9 @@ class TuneJob:
                 "out of --tune"
             )
         if self.baseline != "none":  # the baseline gets the gradient run's budget: one generation
-            n_gains = len(self.names or controller.gain_names)
+            n_gains = len(tuned)
+            if policy:  # the network's weights, whatever its widths
+                n_gains = int(NetworkParams().init(controller, start_gains).size)
             popsize = self.popsize or 4 + int(3 * math.log(n_gains))  # pycma's default
             popsize += popsize % 2 if self.baseline in EVOSAX_METHODS else 0
             need, have = popsize * self.baseline_batch, self.settings.steps * self.settings.batch
@@ -141,6 +167,15 @@ class TuneJob:
         put("config", dataclasses.replace(self.config, theta_p_max=self.objective.theta_p_max))
         # Validates train_T against the config's step, and a window against the horizon.
         parse_estimator(self.estimator).scenario_steps(1, self.train_config)
+
+    @property
+    def parameterization(self) -> LogGains | NetworkParams:
+        """What the searches move: `NetworkParams()` for a policy controller, else
+        `LogGains(names)`."""
+        controller = get_controller(self.controller)
+        if is_policy(controller):
+            return NetworkParams()
+        return LogGains(self.names).resolve(controller)
 
     @property
     def train_config(self) -> SimConfig:

@@ -21,7 +21,7 @@ from jaxchair.io import (
     FolderError,
     atomic_write_text,
     fingerprint,
-    gains_to_dict,
+    gains_record,
     save_gains,
     warn,
     write_json,
@@ -44,6 +44,7 @@ from jaxchair.studies.tune._folder import (
 from jaxchair.studies.tune._gains import default_optimizer
 from jaxchair.studies.tune._gradient import tune
 from jaxchair.studies.tune._job import TuneJob, _heldout_spec, heldout_fraction
+from jaxchair.studies.tune._params import NetworkParams
 from jaxchair.studies.tune._risk import parse_risk
 from jaxchair.studies.tune._search import ResumeError, SearchState
 
@@ -101,11 +102,17 @@ def _run_tune_job(
 ) -> dict[str, Any]:
     run = _prepare(job, out, progress, log, resume, identity)
     result, methods, histories = _gradient(run)
+    found = {"paper": run.start_gains, "tuned": result.gains}
     if job.baseline != "none":
         label = _BASELINE_LABELS[job.baseline]
-        methods["baseline"], histories[label] = _baseline(run, result.scenario_steps)
+        base = _baseline(run, result.scenario_steps)
+        methods["baseline"], histories[label], found["baseline"] = (
+            _method(base),
+            base.history,
+            base.gains,
+        )
     if all(job.heldout):
-        _heldout(run, methods, progress)
+        _heldout(run, methods, found, progress)
     from jaxchair.plotting import plot_tuning_history  # here: plotting loads pyplot
 
     plot_tuning_history(histories, out / "objective.png")
@@ -139,7 +146,7 @@ def _prepare(
         risk=parse_risk(job.risk),
         settings=job.settings,
         gains=controller.make_gains(**(job.gains or {})),
-        names=job.names,
+        parameterization=job.parameterization,
         config=job.config,
         dtype=jnp.float64,
         progress=progress,
@@ -160,16 +167,18 @@ def _saver(
         if "val_objective" in record or record is history[0]:
             write_json(run.out / f"{prefix}history.json", history)
             if best is not None:
-                gains = run.controller.make_gains(**best["gains"])
+                param = run.common["parameterization"]
+                gains = param.from_record(run.controller, run.start_gains, best["gains"])
                 save_gains(run.out / f"{prefix}gains.json", run.controller, gains)
 
     return on_record
 
 
 def _method(result: Any) -> dict[str, Any]:
-    """A search's entry of the summary: gains, best validation, cost."""
+    """A search's entry of the summary: gains (a policy's network by its checksum: the
+    weights are in the gains file), best validation, cost."""
     return {
-        "gains": gains_to_dict(result.gains),
+        "gains": gains_record(result.gains),
         "validation": {k: v for k, v in result.best.items() if k.startswith("val_")},
         "scenario_steps": result.scenario_steps,
         "seconds": result.seconds,
@@ -205,7 +214,7 @@ def _gradient(run: _Run) -> tuple[Any, dict[str, dict[str, Any]], dict[str, list
     write_json(run.out / "history.json", result.history)
     save_gains(run.out / "gains.json", controller, result.gains)
     paper = {
-        "gains": gains_to_dict(run.start_gains),
+        "gains": gains_record(run.start_gains),
         "validation": {k: v for k, v in result.history[0].items() if k.startswith("val_")},
     }
     label = "gradient (Adam)" if job.estimator == "first-order" else f"Adam, {job.estimator}"
@@ -232,9 +241,9 @@ def _resumable(run: _Run, prefix: str, search: Callable[..., Any]) -> Any:
     return search(on_record=_saver(run, prefix, None), on_checkpoint=_save_checkpoint(run, prefix))
 
 
-def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
+def _baseline(run: _Run, budget: float) -> Any:
     """The gradient-free baseline (CMA-ES or an evosax strategy) on the gradient search's
-    budget."""
+    budget: its `TuneResult`."""
     job = run.job
     label = _BASELINE_LABELS[job.baseline]
     run.log(f"gradient-free baseline: {label} on the same budget ({budget:.3g} scenario-steps)")
@@ -242,6 +251,8 @@ def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
     if job.baseline != "cmaes":
         search = evosax_search
         more_args = {"method": job.baseline, "learning_rate": job.learning_rate}
+    if isinstance(run.common["parameterization"], NetworkParams):
+        more_args["sigma0"] = NETWORK_SIGMA0
     base = _resumable(
         run,
         "baseline_",
@@ -259,20 +270,26 @@ def _baseline(run: _Run, budget: float) -> tuple[dict[str, Any], list]:
     )
     write_json(run.out / "baseline_history.json", base.history)
     save_gains(run.out / "baseline_gains.json", run.controller, base.gains)
-    return _method(base), base.history
+    return base
 
 
+NETWORK_SIGMA0 = 0.02
+"""The baselines' initial deviation on a policy's network weights: each of the ~10³ weights
+moves by ~0.02, a residual torque of a few N·m (the log-gains' 0.5 would saturate it)."""
 _BASELINE_LABELS = {"cmaes": "CMA-ES", "openes": "OpenAI-ES", "snes": "SNES", "pgpe": "PGPE"}
 
 
-def _heldout(run: _Run, methods: dict[str, dict[str, Any]], progress: bool) -> None:
-    """Each method's gains on the held-out grid: its fraction within limits, and the maps."""
+def _heldout(
+    run: _Run, methods: dict[str, dict[str, Any]], found: dict[str, Any], progress: bool
+) -> None:
+    """Each method's gains (`found`, by label) on the held-out grid: its fraction within
+    limits, and the maps."""
     from jaxchair.plotting import plot_tuning_maps  # here: plotting loads pyplot
 
     job, datasets = run.job, {}
     for label, entry in methods.items():
         run.log(f"held-out grid {job.heldout[0]}×{job.heldout[1]}: {label} gains")
-        spec = _heldout_spec(job, run.controller.make_gains(**entry["gains"]))
+        spec = _heldout_spec(job, found[label])
         folder = run.out / "heldout" / label
         resume = run.resume and (folder / "run.json").exists()
         if resume:  # a resumed run finishes (or reuses) its own sweep, and replaces any other

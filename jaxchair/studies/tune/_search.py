@@ -30,7 +30,7 @@ from jaxchair.studies.tune._objective import (
     evaluate_fn,
     within_torque_limits,
 )
-from jaxchair.studies.tune._params import FlatParams, LogGains
+from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._risk import mean_risk
 
 
@@ -163,7 +163,7 @@ class _Search(NamedTuple):
     train_config: SimConfig
     nominal: PhysicalParams
     dtype: Any
-    param: LogGains | FlatParams = LogGains()
+    param: LogGains | FlatParams | NetworkParams = LogGains()
 
     @classmethod
     def of(
@@ -180,7 +180,7 @@ class _Search(NamedTuple):
         train_config: SimConfig | None,
         nominal: PhysicalParams,
         dtype: Any,
-        parameterization: LogGains | FlatParams | None = None,
+        parameterization: LogGains | FlatParams | NetworkParams | None = None,
     ) -> _Search:
         """The searches' defaults: mean risk, the paper's gains, all of them (in log
         space: `LogGains(names)`), the validation horizon for training, JAX's default
@@ -191,9 +191,9 @@ class _Search(NamedTuple):
             parameterization = LogGains(None if names is None else tuple(names))
         elif names is not None:
             raise ValueError("give the gains to tune as names or as a parameterization, not both")
-        if not isinstance(parameterization, (LogGains, FlatParams)):
+        if not isinstance(parameterization, (LogGains, FlatParams, NetworkParams)):
             raise ValueError(
-                f"parameterization: expected LogGains(...) or FlatParams(), got "
+                f"parameterization: expected LogGains(...), FlatParams() or NetworkParams(), got "
                 f"{type(parameterization).__name__}"
             )
         param = parameterization.resolve(controller)
@@ -299,8 +299,9 @@ def _run_search(
     i = len(history)
     while i <= iterations and not (settings.patience and stale >= settings.patience):
         now = s.gains_of(steps.current())
-        record: dict[str, Any] = {"step": i, "gains": s.param.record(now)}
         evaluate = i % settings.eval_every == 0 or i == iterations
+        # Only a validated record can be kept as best: the others may record less.
+        record: dict[str, Any] = {"step": i, "gains": s.param.record(now, evaluate)}
         if evaluate:
             record.update(steps.validate(now))
         if i < iterations:
