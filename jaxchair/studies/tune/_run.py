@@ -65,7 +65,8 @@ def run_tune_job(
     """Run `job`, writing into `out`; returns the summary (also `out/summary.json`).
 
     Files: `job.json`; `gains.json` (the tuned gains, SPEC's gains-file format, readable by
-    `--gains`) and `history.json`; `baseline_gains.json` and `baseline_history.json`;
+    `--gains`; for a policy controller a policy file, its network trained) and
+    `history.json`; `baseline_gains.json` and `baseline_history.json`;
     `checkpoint.npz` and `baseline_checkpoint.npz` (each search's state after every
     iteration); `heldout/{paper,tuned,baseline}/sweep.nc`; `heldout_maps.png`,
     `objective.png`; `summary.json` and `report.md`. The run holds `out`'s lock
