@@ -12,6 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import jaxchair as jc
 from jaxchair import cli as cli_module
@@ -61,6 +63,18 @@ def test_network_params_move_the_network_alone():
         p.from_record(c, start, brief)
     with pytest.raises(ValueError, match="not a policy"):
         tune_lib.NetworkParams().resolve(get_controller("lqi_pm"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(1e-300, 1e300))
+def test_a_full_record_gives_back_the_weights_bit_for_bit(seed, scale):
+    c = get_controller("policy_cm")
+    p = tune_lib.NetworkParams()
+    start = c.default_gains
+    n = p.init(c, start).size
+    x = jnp.asarray(np.random.default_rng(seed).standard_normal(n) * scale)
+    doc = json.loads(json.dumps(p.record(p.gains(c, start, x), True)))
+    np.testing.assert_array_equal(np.asarray(p.init(c, p.from_record(c, start, doc))), x)
 
 
 def test_a_policy_job_trains_its_network_and_refuses_names():
