@@ -227,3 +227,19 @@ def test_policy_training_from_the_cli_resumes_after_a_kill(tmp_path, capsys):
     assert read(killed, "baseline_gains.json") == read(full, "baseline_gains.json")
     a, b = read(killed, "summary.json")["methods"], summary["methods"]
     assert {k: v["heldout"] for k, v in a.items()} == {k: v["heldout"] for k, v in b.items()}
+
+
+def test_the_documented_policy_training_command_builds_its_job(no_compute):
+    """docs/tuning.md's real-world training command parses into a policy job."""
+    import shlex
+
+    from jaxchair.cli import build_parser
+    from jaxchair.cli.tune import build_tune_job
+
+    text = (Path(__file__).parents[2] / "docs" / "tuning.md").read_text()
+    start = text.index("```\njaxchair tune --controller policy_pm") + 4
+    argv = shlex.split(text[start : text.index("```", start)].replace("\\\n", " "))[1:]
+    job = build_tune_job(build_parser().parse_args(argv))
+    assert isinstance(job.parameterization, tune_lib.NetworkParams)
+    assert job.learning_rate == 0.005 and job.config.delay_periods == 5
+    assert job.box.params["slope"] == (-0.083, 0.083) and job.box.realism.tau_w_max == 150.0
