@@ -24,6 +24,9 @@ from jaxchair.studies.tune._params import LogGains, NetworkParams
 from jaxchair.studies.tune._risk import parse_risk
 from jaxchair.studies.tune._search import TuneSettings
 
+BASELINE_NAMES = {"cmaes": "CMA-ES", "openes": "OpenAI-ES", "snes": "SNES", "pgpe": "PGPE"}
+"""How a message names each gradient-free baseline (`--baseline`)."""
+
 
 @dataclasses.dataclass(frozen=True)
 class TuneJob:
@@ -158,8 +161,9 @@ class TuneJob:
             popsize += popsize % 2 if self.baseline in EVOSAX_METHODS else 0
             need, have = popsize * self.baseline_batch, self.settings.steps * self.settings.batch
             if have < need:
+                method = BASELINE_NAMES.get(self.baseline, self.baseline)
                 raise ValueError(
-                    f"tune: the {self.baseline} baseline needs {popsize} x {self.baseline_batch} = {need} "
+                    f"tune: the {method} baseline needs {popsize} x {self.baseline_batch} = {need} "
                     f"runs for one generation, but steps x batch gives {have}; raise --steps or "
                     "--batch, lower --baseline-batch or --popsize, or use --baseline none"
                 )
