@@ -81,6 +81,7 @@ nav:
       - Simulation and realism: simulation-and-realism.md
       - Sweeps: sweeps.md
       - Tuning: tuning.md
+      - Policies: policies.md
       - Boundaries: boundaries.md
       - Sensitivity: sensitivity.md
       - Command line: cli.md
