@@ -17,7 +17,7 @@ from jax import Array
 from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox
 from jaxchair.studies.tune._objective import TuneObjective, batch_validity, scenario_cost
 from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._search import (
@@ -193,8 +193,7 @@ def _generation(
         )
     )
 
-    devices = batch_devices(s.controller)
-    draw = batch_sampler(s.model, s.box, per_candidate, s.nominal, s.dtype, devices)
+    draw = s.sampler(per_candidate)
 
     train_key = jax.random.fold_in(jax.random.PRNGKey(s.settings.seed), 2)
 

@@ -19,7 +19,7 @@ from jax import Array
 from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox
 from jaxchair.studies.tune._objective import TuneObjective, scenario_cost
 from jaxchair.studies.tune._params import FlatParams, LogGains, NetworkParams
 from jaxchair.studies.tune._search import (
@@ -214,10 +214,7 @@ def _population_values(s: _Search, per_candidate: int) -> Callable:
             )[0]  # inputs judged in the program: NaN where not a chair
         )(scenarios)
 
-    # One device for a controller with a `prepare` (LQR's batched LAPACK, `batch_devices`).
-    draw = batch_sampler(
-        s.model, s.box, per_candidate, s.nominal, s.dtype, batch_devices(s.controller)
-    )
+    draw = s.sampler(per_candidate)
 
     def values(population: Array, key: Array) -> tuple[Array, Array]:
         costs = jax.vmap(candidate_costs, in_axes=(0, None))(population, draw(key))

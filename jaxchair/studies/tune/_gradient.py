@@ -20,7 +20,7 @@ from jax import Array
 from jaxchair.control import Controller
 from jaxchair.physics import TABLE_2, Model, PhysicalParams
 from jaxchair.sim import Scenario, SimConfig
-from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
+from jaxchair.studies.tune._box import ScenarioBox
 from jaxchair.studies.tune._estimators import (
     Blend,
     CostProblem,
@@ -171,8 +171,7 @@ def _gradient_steps(
             masked.append(jax.jit(batch_value_and_grad(checked, risk, clip)))
         return masked[0](log_values, (scenarios, valid))
 
-    devices = batch_devices(s.controller)
-    draw = batch_sampler(s.model, s.box, s.settings.batch, s.nominal, s.dtype, devices)
+    draw = s.sampler(s.settings.batch)
 
     validate = s.validator()
     state = {"params": s.initial()}

@@ -22,7 +22,7 @@ from jax import Array
 from jaxchair._validate import MAX_INT, MAX_SEED, integer, number
 from jaxchair.control import Controller
 from jaxchair.physics import Model, PhysicalParams
-from jaxchair.sim import SimConfig
+from jaxchair.sim import Scenario, SimConfig
 from jaxchair.studies.tune._box import ScenarioBox, batch_devices, batch_sampler
 from jaxchair.studies.tune._objective import (
     TuneObjective,
@@ -96,10 +96,8 @@ class TuneResult(NamedTuple):
 class _Validator:
     """The fixed validation batch and the exact-law evaluation, compiled once."""
 
-    def __init__(self, model, controller, objective, config, box, settings, dtype, nominal):
+    def __init__(self, model, controller, objective, config, settings, draw):
         key = jax.random.fold_in(jax.random.PRNGKey(settings.seed), 1)
-        devices = batch_devices(controller)
-        draw = batch_sampler(model, box, settings.validation, nominal, dtype, devices)
         self.scenarios = draw(key)
         self.objective = objective
         self.run = jax.jit(evaluate_fn(model, controller, objective, config, check_inputs=False))
@@ -212,12 +210,17 @@ class _Search(NamedTuple):
         """The search variables of the starting gains, in the search's dtype."""
         return jnp.asarray(self.param.init(self.controller, self.gains)).astype(self.dtype)
 
+    def sampler(self, n: int) -> Callable[[Array], Scenario]:
+        """`key -> n scenarios` of the box, laid out over the devices this controller's
+        batches may use (`batch_devices`: one CPU device for a controller with `prepare`)."""
+        devices = batch_devices(self.controller)
+        return batch_sampler(self.model, self.box, n, self.nominal, self.dtype, devices)
+
     def validator(self) -> Callable[[Any], dict[str, float]]:
         """Validation of gains with the exact law on the fixed batch (compiled once)."""
         s = self
-        validate = _Validator(
-            s.model, s.controller, s.objective, s.config, s.box, s.settings, s.dtype, s.nominal
-        )
+        draw = s.sampler(s.settings.validation)
+        validate = _Validator(s.model, s.controller, s.objective, s.config, s.settings, draw)
         return lambda g: validate(g, s.risk)
 
 
