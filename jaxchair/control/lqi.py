@@ -92,8 +92,9 @@ class LQIPendulumGains:
     x_I = [θ_b, θ_p, θ̇_b, θ̇_w − ω_d, θ̇_p, z, z_b].
 
     Q = diag(q_theta_b, q_theta_p, q_dtheta_b, q_dtheta_w, q_dtheta_p, q_z, q_zb),
-    R = diag(r_w, r_p); z = ∫ (θ̇_w − ω_d) dt, z_b = ∫ θ_b dt. The defaults are tuned on SPEC's two cases
-    and a ramp (docs/controllers.md says how); all weights must be > 0.
+    R = diag(r_w, r_p); z = ∫ (θ̇_w − ω_d) dt, z_b = ∫ θ_b dt. The defaults are tuned on
+    issue 25's real-world box and checked on SPEC's two cases and a ramp
+    (docs/controllers.md says how); all weights must be > 0.
 
     Arguments:
     - `q_theta_b`: pitch (rad⁻²).
